@@ -1,0 +1,43 @@
+# One-command set-up: every target creates .venv on first use (pinned requirements.txt plus
+# the workspace packages, editable), and later calls reuse it.
+PYTHON ?= python3.11
+VENV   := .venv
+BIN    := $(VENV)/bin
+PKGS   := fire_env uav_density_controller charger_planner px4_bridge firefleet
+STAMP  := $(VENV)/.installed
+OUT    ?= out/demo
+# The rerun CLI and SDK would ask for anonymous usage data on first use; this stack never sends it.
+export RERUN_TELEMETRY_ENABLED := false
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: venv demo test bench lock clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt $(foreach p,$(PKGS),ros_ws/src/$(p)/setup.py)
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps \
+		--no-build-isolation $(foreach p,$(PKGS),-e ros_ws/src/$(p))
+	touch $@
+
+# The main job: a fire-only run of the paper's scenario, with its summary and plot.
+demo: $(STAMP)
+	$(BIN)/firefleet simulate --controller none --scenario paper \
+		--json $(OUT)/summary.json --plot $(OUT)/fire_area.png
+	@echo "results in $(OUT)/"
+
+test: $(STAMP)
+	$(BIN)/python -m pytest tests
+
+bench: $(STAMP)
+	$(BIN)/firefleet bench fire --json out/bench/fire.json
+
+# Regenerate the full lock from requirements.in (needs the package index).
+lock:
+	$(PYTHON) -m pip install --dry-run --ignore-installed --quiet --report out/lock-report.json \
+		-r requirements.in
+	$(PYTHON) tools/lock_from_report.py out/lock-report.json > requirements.txt
+
+clean:
+	rm -rf $(VENV) out build install log

@@ -1,0 +1,73 @@
+"""The temperature sets of the paper and the fire metrics built on them.
+
+=================  =============================  =================================
+paper              here                           meaning
+=================  =============================  =================================
+T_low, T_high      ``deploy_low_K``, ``unsafe_K``  deployment band D = {T_low ≤ T ≤ T_high}
+A                  ``unsafe``                      no-fly region {T ≥ T_high}
+T_ignite           ``ignite_K``                    active fire F = {T ≥ T_ignite}
+A_f                ``fire_area_m2``                |F|
+=================  =============================  =================================
+
+D is the fire's edge, where water is wanted; A is the burning core the drones must avoid;
+F is the metric's notion of "burning". The default thresholds and why they fit the default
+fire are in docs/fire_model.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from fire_env.grid import Grid
+from fire_env.params import ParameterError, param, require_positive
+
+
+@dataclasses.dataclass(frozen=True)
+class RegionThresholds:
+    """Scenario section ``regions``: the temperature thresholds of D, A and F."""
+
+    deploy_low_K: float = param(330.0, 'K', 'T_low: lower edge of the deployment band D')
+    unsafe_K: float = param(600.0, 'K', 'T_high: upper edge of D; A = {T >= T_high}')
+    ignite_K: float = param(475.0, 'K', 'T_ignite: F = {T >= T_ignite} (fire-area metric)')
+
+    def __post_init__(self) -> None:
+        for name in ('deploy_low_K', 'unsafe_K', 'ignite_K'):
+            require_positive(f'regions.{name}', getattr(self, name))
+        if not self.deploy_low_K < self.unsafe_K:
+            raise ParameterError(
+                f'regions.deploy_low_K ({self.deploy_low_K}) must be below regions.unsafe_K '
+                f'({self.unsafe_K})')
+
+    def check_above_ambient(self, ambient_K: float) -> None:
+        for name in ('deploy_low_K', 'ignite_K'):
+            if getattr(self, name) <= ambient_K:
+                raise ParameterError(
+                    f'regions.{name} ({getattr(self, name)}) must be above '
+                    f'fire.ambient_temperature_K ({ambient_K})')
+
+
+def deployment_band(temperature: np.ndarray, thr: RegionThresholds) -> np.ndarray:
+    """Boolean mask of D = {T_low ≤ T ≤ T_high}."""
+    return (temperature >= thr.deploy_low_K) & (temperature <= thr.unsafe_K)
+
+
+def unsafe_region(temperature: np.ndarray, thr: RegionThresholds) -> np.ndarray:
+    """Boolean mask of A = {T ≥ T_high}."""
+    return temperature >= thr.unsafe_K
+
+
+def active_fire(temperature: np.ndarray, thr: RegionThresholds) -> np.ndarray:
+    """Boolean mask of F = {T ≥ T_ignite}."""
+    return temperature >= thr.ignite_K
+
+
+def fire_area_m2(temperature: np.ndarray, thr: RegionThresholds, grid: Grid) -> float:
+    """A_f = |F| [m²]."""
+    return float(np.count_nonzero(temperature >= thr.ignite_K)) * grid.cell_area_m2
+
+
+def burned_fraction(fuel: np.ndarray) -> float:
+    """Fraction of the domain's fuel consumed, ∫(1 − S) dr / |Ω|, in [0, 1]."""
+    return float(1.0 - fuel.mean())

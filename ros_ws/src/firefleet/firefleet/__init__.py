@@ -1,0 +1,1 @@
+"""firefleet: the command line and the batch simulator that tie the packages together."""

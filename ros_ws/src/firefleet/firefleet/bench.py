@@ -1,0 +1,100 @@
+"""Benchmarks: commands that print figures (never timed assertions in tests).
+
+``firefleet bench fire``: wall time of one 0.05 s step of the fire model on growing grids.
+
+* 40×40: the paper's scenario itself (4 m at 0.1 m).
+* 400×400 and 1000×1000: 4 km and 10 km squares at 10 m cells, with the paper's fire scaled
+  to the domain (ignitions at the same relative places and sizes), a 3 m/s east, 1 m/s north
+  wind, and η scaled with Δ² so that a step takes the paper's number of sub-steps. The model
+  is dense, so the cost per cell does not depend on how much of the domain burns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from fire_env.fire_model import FireField
+from fire_env.grid import GridParams
+from firefleet.scenario import Scenario, load_scenario
+
+FIRE_GRID_SIZES = (40, 400, 1000)
+LARGE_CELL_M = 10.0
+LARGE_WIND_MPS = (3.0, 1.0)
+
+
+def fire_bench_scenario(cells_per_side: int, base: Scenario) -> Scenario:
+    """The benchmark scenario for an n×n grid (the base scenario itself when it is n×n)."""
+    if base.grid.nx == cells_per_side:
+        return base
+    side = cells_per_side * LARGE_CELL_M
+    scale = side / base.grid_params.side_m
+    fire = dataclasses.replace(
+        base.fire,
+        diffusivity_m2ps=base.fire.diffusivity_m2ps * (LARGE_CELL_M / base.grid.cell_m) ** 2,
+        wind_mps=LARGE_WIND_MPS,
+        wind_field_file='',
+        ignition_x_m=tuple(x * scale for x in base.fire.ignition_x_m),
+        ignition_y_m=tuple(y * scale for y in base.fire.ignition_y_m),
+        ignition_radius_m=base.fire.ignition_radius_m * scale)
+    grid = GridParams(side_m=side, cell_m=LARGE_CELL_M)
+    return dataclasses.replace(base, grid_params=grid, fire=fire, source='')
+
+
+def percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values), q))
+
+
+def bench_fire(sizes: tuple[int, ...] = FIRE_GRID_SIZES, scenario: str = 'paper',
+               simulated_s: float = 5.0, min_steps: int = 20) -> dict[str, Any]:
+    """Time ``FireField.advance(dt)`` on each grid size; one row per size."""
+    base = load_scenario(scenario)
+    dt = base.run.dt_s
+    rows = []
+    for n in sizes:
+        sc = fire_bench_scenario(n, base)
+        field = FireField(sc.grid, sc.fire, sc.wind())
+        steps = max(min_steps, int(round(simulated_s / dt)))
+        field.advance(dt)   # warm the weight cache and the allocator
+        times_ms = []
+        for _ in range(steps):
+            started = time.perf_counter()
+            field.advance(dt)
+            times_ms.append((time.perf_counter() - started) * 1e3)
+        rows.append({
+            'grid': f'{n}x{n}',
+            'cells': n * n,
+            'cell_m': sc.grid.cell_m,
+            'side_m': sc.grid_params.side_m,
+            'substeps_per_step': field.substeps(dt),
+            'steps_timed': steps,
+            'ms_per_step_median': statistics.median(times_ms),
+            'ms_per_step_p95': percentile(times_ms, 95),
+            'ns_per_cell_substep': statistics.median(times_ms) * 1e6
+            / (n * n * field.substeps(dt)),
+            'realtime_factor': dt * 1e3 / statistics.median(times_ms),
+        })
+    return {
+        'benchmark': 'fire',
+        'dt_s': dt,
+        'machine': {'python': platform.python_version(), 'numpy': np.__version__,
+                    'processor': platform.machine()},
+        'rows': rows,
+    }
+
+
+def format_fire_table(result: dict[str, Any]) -> str:
+    header = (f'fire model: wall time per {result["dt_s"]} s of simulated time (one core)\n'
+              f'{"grid":>10} {"cell m":>7} {"substeps":>8} {"median ms":>10} {"p95 ms":>9} '
+              f'{"ns/cell":>8} {"x realtime":>10}')
+    lines = [header]
+    for r in result['rows']:
+        lines.append(f'{r["grid"]:>10} {r["cell_m"]:>7g} {r["substeps_per_step"]:>8d} '
+                     f'{r["ms_per_step_median"]:>10.3f} {r["ms_per_step_p95"]:>9.3f} '
+                     f'{r["ns_per_cell_substep"]:>8.1f} {r["realtime_factor"]:>10.1f}')
+    return '\n'.join(lines)

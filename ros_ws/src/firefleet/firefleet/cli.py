@@ -1,0 +1,187 @@
+"""``firefleet``: the one command-line entry point (scenario, simulate, bench, ...).
+
+Every subcommand that prints figures also takes ``--json [PATH]`` and writes the same figures
+there as JSON (``-`` or no PATH: standard output instead of the table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from fire_env.params import ParameterError
+from firefleet import bench
+from firefleet.scenario import DEFAULT_SCENARIO, dump_scenario, load_scenario
+from firefleet.simulate import CONTROLLERS, simulate
+
+
+def _write_json(target: str, payload: Any) -> None:
+    text = json.dumps(payload, indent=2, allow_nan=False)
+    if target == '-':
+        print(text)
+        return
+    path = Path(target)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text + '\n')
+
+
+def _add_json(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--json', nargs='?', const='-', metavar='PATH',
+                        help='write the figures as JSON to PATH (standard output if omitted)')
+
+
+def _add_scenario(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--scenario', default=DEFAULT_SCENARIO, metavar='NAME|PATH',
+                        help=f'shipped scenario name or YAML file (default: {DEFAULT_SCENARIO})')
+
+
+def _size_list(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(s) for s in text.split(','))
+    except ValueError:
+        sizes = ()
+    if not sizes or any(n < 1 for n in sizes):
+        raise argparse.ArgumentTypeError(f'expected positive integers like 40,400, got {text!r}')
+    return sizes
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'expected a finite number > 0, got {text!r}')
+    return value
+
+
+def _cmd_scenario(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.yaml:
+        print(dump_scenario(scenario), end='')
+        return 0
+    rows = scenario.describe()
+    if args.json is not None:
+        _write_json(args.json, {'scenario': scenario.run.name, 'source': scenario.source,
+                                'parameters': rows})
+        if args.json == '-':
+            return 0
+    print(f'scenario {scenario.run.name} ({scenario.source})')
+    width = max(len(r['name']) for r in rows)
+    for r in rows:
+        value = json.dumps(r['value'])
+        print(f'  {r["name"]:<{width}}  {value:<22} {r["unit"]:<6} {r["doc"]}')
+    return 0
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    def fmt(value: Any) -> str:
+        if value is None:
+            return 'none (fire outlived the run)'
+        return f'{value:.4g}' if isinstance(value, float) else str(value)
+    keys = ('scenario', 'controller', 'drones', 'duration_s', 'extinction_time_s',
+            'peak_fire_area_m2', 'peak_time_s', 'burned_fraction', 'wall_time_s')
+    for key in keys:
+        print(f'  {key:<20} {fmt(summary[key])}')
+
+
+def _plot_fire_area(summary: dict[str, Any], path: str) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    series = summary['series']
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    ax.plot(series['time_s'], series['fire_area_m2'], color='tab:red',
+            label=f'controller: {summary["controller"]}')
+    if summary['extinction_time_s'] is not None:
+        ax.axvline(summary['extinction_time_s'], color='grey', ls='--', lw=0.8,
+                   label=f'extinction {summary["extinction_time_s"]:.2f} s')
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('active fire area $A_f$ [m$^2$]')
+    ax.set_title(f'scenario {summary["scenario"]}')
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    summary = simulate(scenario, controller=args.controller, duration_s=args.duration)
+    if args.json is not None:
+        _write_json(args.json, summary)
+    if args.plot:
+        _plot_fire_area(summary, args.plot)
+    if args.json != '-':
+        _print_summary(summary)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.target == 'fire':
+        result = bench.bench_fire(sizes=args.sizes, scenario=args.scenario,
+                                  simulated_s=args.simulated_s)
+        table = bench.format_fire_table(result)
+    else:   # argparse restricts the choices
+        raise AssertionError(args.target)
+    if args.json is not None:
+        _write_json(args.json, result)
+    if args.json != '-':
+        print(table)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='firefleet',
+        description='Safe, energy-aware decentralized firefighting quadcopter teams '
+                    '(Niu & Notomista, DARS 2026).')
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    p = sub.add_parser('scenario', help='print the fully resolved scenario with units')
+    _add_scenario(p)
+    _add_json(p)
+    p.add_argument('--yaml', action='store_true',
+                   help='print the resolved scenario as a YAML parameter file instead')
+    p.set_defaults(func=_cmd_scenario)
+
+    p = sub.add_parser('simulate', help='run a scenario in the batch simulator')
+    _add_scenario(p)
+    p.add_argument('--controller', choices=CONTROLLERS, default='none',
+                   help='team controller (none: the fire alone, the no-drone baseline)')
+    p.add_argument('--duration', type=_positive_float, metavar='S', help='override run.duration_s')
+    p.add_argument('--plot', metavar='PNG', help='write the fire-area plot to PNG')
+    _add_json(p)
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser('bench', help='print performance figures')
+    p.add_argument('target', choices=('fire',), help='what to benchmark')
+    _add_scenario(p)
+    p.add_argument('--sizes', type=_size_list, default=bench.FIRE_GRID_SIZES, metavar='N,N,...',
+                   help='grid sizes (cells per side) for the fire benchmark')
+    p.add_argument('--simulated-s', type=_positive_float, default=5.0, metavar='S',
+                   help='simulated seconds timed per grid (at least 20 steps)')
+    _add_json(p)
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ParameterError as exc:
+        print(f'firefleet: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

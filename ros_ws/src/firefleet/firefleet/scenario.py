@@ -1,0 +1,176 @@
+"""Scenarios: one YAML file in the ROS 2 parameter-file layout, read by every node and the simulator.
+
+Layout::
+
+    /**:                      # or a node name: the file serves every node alike
+      ros__parameters:
+        run:     {...}        # RunParams
+        grid:    {...}        # fire_env.grid.GridParams
+        fire:    {...}        # fire_env.fire_model.FireParams
+        regions: {...}        # fire_env.regions.RegionThresholds
+
+Nested keys are what ``--params-file`` turns into dotted ROS parameter names
+(``fire.diffusivity_m2ps``). Loading validates everything once; every error names the
+parameter. Shipped scenarios are looked up by name (``paper``) in this package's
+``scenarios/`` folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from fire_env.fire_model import FireParams, WindField
+from fire_env.grid import Grid, GridParams
+from fire_env.params import (ParameterError, describe_section, param, require_positive,
+                             require_range, section_from_mapping, section_to_mapping)
+from fire_env.regions import RegionThresholds
+
+SCENARIO_DIR = Path(__file__).parent / 'scenarios'
+DEFAULT_SCENARIO = 'paper'
+# The fire sub-steps itself; this bounds the control/simulation step that callers may ask for.
+MAX_DT_S = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class RunParams:
+    """Scenario section ``run``: name, length and step of a run."""
+
+    name: str = param('unnamed', '', 'scenario name')
+    duration_s: float = param(50.0, 's', 'simulated length of a run')
+    dt_s: float = param(0.05, 's', 'control and simulation step')
+    seed: int = param(0, '', 'seed of the run\'s random numbers')
+
+    def __post_init__(self) -> None:
+        require_positive('run.duration_s', self.duration_s)
+        require_range('run.dt_s', self.dt_s, 1e-6, MAX_DT_S)
+        if self.dt_s > self.duration_s:
+            raise ParameterError(
+                f'run.dt_s ({self.dt_s}) must not exceed run.duration_s ({self.duration_s})')
+        if self.seed < 0:
+            raise ParameterError(f'run.seed must be >= 0, got {self.seed}')
+
+    @property
+    def steps(self) -> int:
+        return int(math.floor(self.duration_s / self.dt_s + 1e-9))
+
+
+SECTIONS: dict[str, type] = {
+    'run': RunParams,
+    'grid': GridParams,
+    'fire': FireParams,
+    'regions': RegionThresholds,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A fully resolved, validated scenario."""
+
+    run: RunParams
+    grid_params: GridParams
+    fire: FireParams
+    regions: RegionThresholds
+    source: str = ''          # file it came from ('' when built in code)
+
+    def __post_init__(self) -> None:
+        self.fire.check_within(self.grid)
+        self.regions.check_above_ambient(self.fire.ambient_temperature_K)
+        if self.fire.wind_field_file:
+            self.wind()   # load and check the file now, not mid-run
+
+    @property
+    def grid(self) -> Grid:
+        return self.grid_params.grid()
+
+    def wind(self) -> WindField:
+        """The wind field: uniform ``fire.wind_mps`` or the per-cell ``fire.wind_field_file``."""
+        if not self.fire.wind_field_file:
+            return WindField.uniform(*self.fire.wind_mps)
+        path = Path(self.fire.wind_field_file)
+        if not path.is_absolute() and self.source:
+            path = Path(self.source).parent / path
+        try:
+            array = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise ParameterError(f'fire.wind_field_file: cannot read {path}: {exc}') from exc
+        return WindField.from_array(array, self.grid, 'fire.wind_field_file')
+
+    def sections(self) -> dict[str, Any]:
+        return {'run': self.run, 'grid': self.grid_params, 'fire': self.fire,
+                'regions': self.regions}
+
+    def to_document(self) -> dict[str, Any]:
+        """The scenario as a YAML document in the ros__parameters layout (round-trips)."""
+        params = {name: section_to_mapping(sec) for name, sec in self.sections().items()}
+        return {'/**': {'ros__parameters': params}}
+
+    def describe(self) -> list[dict[str, Any]]:
+        """Every parameter as a row: dotted name, value, unit, description."""
+        rows = []
+        for name, sec in self.sections().items():
+            rows.extend(describe_section(sec, name))
+        return rows
+
+
+def scenario_from_parameters(params: Mapping[str, Any], source: str = '') -> Scenario:
+    """Build a scenario from the ``ros__parameters`` mapping."""
+    if not isinstance(params, Mapping):
+        raise ParameterError(f'ros__parameters must be a mapping, got {type(params).__name__}')
+    unknown = sorted(set(params) - set(SECTIONS))
+    if unknown:
+        raise ParameterError(
+            f'{unknown[0]} is not a known scenario section; known: {", ".join(SECTIONS)}')
+    built = {name: section_from_mapping(cls, name, params.get(name))
+             for name, cls in SECTIONS.items()}
+    return Scenario(run=built['run'], grid_params=built['grid'], fire=built['fire'],
+                    regions=built['regions'], source=source)
+
+
+def scenario_from_document(document: Any, source: str = '') -> Scenario:
+    """Build a scenario from a parsed YAML document in the ROS 2 parameter-file layout."""
+    where = source or 'scenario'
+    if not isinstance(document, Mapping) or len(document) != 1:
+        raise ParameterError(
+            f'{where}: expected one top-level key (/** or a node name) holding ros__parameters')
+    (node, body), = document.items()
+    if not isinstance(body, Mapping) or set(body) != {'ros__parameters'}:
+        raise ParameterError(f'{where}: {node} must hold exactly one key, ros__parameters')
+    return scenario_from_parameters(body['ros__parameters'], source)
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """A shipped scenario's file by name, or the given path."""
+    path = Path(name_or_path)
+    if path.suffix in ('.yaml', '.yml') or path.exists():
+        return path
+    shipped = SCENARIO_DIR / f'{name_or_path}.yaml'
+    if shipped.exists():
+        return shipped
+    names = ', '.join(sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml')))
+    raise ParameterError(f'scenario {name_or_path!r} is neither a file nor a shipped scenario '
+                         f'({names})')
+
+
+def load_scenario(name_or_path: str = DEFAULT_SCENARIO) -> Scenario:
+    """Load and validate a scenario by shipped name or file path."""
+    path = resolve_scenario_path(name_or_path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ParameterError(f'cannot read scenario file {path}: {exc}') from exc
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'{path} is not valid YAML: {exc}') from exc
+    return scenario_from_document(document, str(path))
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """YAML text of a scenario (every parameter, in the ros__parameters layout)."""
+    return yaml.safe_dump(scenario.to_document(), sort_keys=False)
