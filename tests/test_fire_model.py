@@ -30,8 +30,8 @@ def test_diffusion_matches_the_heat_kernel(grid_4m_fine):
     s2 = sigma0 ** 2 + 2 * eta * t_end
     expected = gaussian_bump(grid_4m_fine, 0.0, 0.0, math.sqrt(s2), amplitude * sigma0 ** 2 / s2)
     error = np.abs(field.temperature - expected).max()
-    # Second-order in space, first in time: ~0.3 K of a 100 K bump here; allow 1 %.
-    assert error < 0.01 * amplitude
+    # Measured 0.007 K of a 100 K bump (Δ = 0.05 m); a 10 % error in η would give ~1 K.
+    assert error < 1e-3 * amplitude
     peak_expected = amplitude * sigma0 ** 2 / s2
     assert field.excess_K.max() == pytest.approx(peak_expected, rel=0.01)
 

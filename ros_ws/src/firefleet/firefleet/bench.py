@@ -21,7 +21,7 @@ import numpy as np
 
 from fire_env.fire_model import FireField
 from fire_env.grid import GridParams
-from firefleet.scenario import Scenario, load_scenario
+from firefleet.scenario import Scenario
 
 FIRE_GRID_SIZES = (40, 400, 1000)
 LARGE_CELL_M = 10.0
@@ -50,10 +50,9 @@ def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
 
 
-def bench_fire(sizes: tuple[int, ...] = FIRE_GRID_SIZES, scenario: str = 'paper',
+def bench_fire(base: Scenario, sizes: tuple[int, ...] = FIRE_GRID_SIZES,
                simulated_s: float = 5.0, min_steps: int = 20) -> dict[str, Any]:
     """Time ``FireField.advance(dt)`` on each grid size; one row per size."""
-    base = load_scenario(scenario)
     dt = base.run.dt_s
     rows = []
     for n in sizes:

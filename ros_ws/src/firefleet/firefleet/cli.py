@@ -37,6 +37,9 @@ def _add_json(parser: argparse.ArgumentParser) -> None:
 def _add_scenario(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--scenario', default=DEFAULT_SCENARIO, metavar='NAME|PATH',
                         help=f'shipped scenario name or YAML file (default: {DEFAULT_SCENARIO})')
+    parser.add_argument('--set', action='append', default=[], metavar='SECTION.KEY=VALUE',
+                        dest='overrides',
+                        help='override one scenario parameter (repeatable), e.g. grid.cell_m=0.05')
 
 
 def _size_list(text: str) -> tuple[int, ...]:
@@ -60,7 +63,7 @@ def _positive_float(text: str) -> float:
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, args.overrides)
     if args.yaml:
         print(dump_scenario(scenario), end='')
         return 0
@@ -113,7 +116,7 @@ def _plot_fire_area(summary: dict[str, Any], path: str) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, args.overrides)
     summary = simulate(scenario, controller=args.controller, duration_s=args.duration)
     if args.json is not None:
         _write_json(args.json, summary)
@@ -126,8 +129,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.target == 'fire':
-        result = bench.bench_fire(sizes=args.sizes, scenario=args.scenario,
-                                  simulated_s=args.simulated_s)
+        result = bench.bench_fire(load_scenario(args.scenario, args.overrides),
+                                  sizes=args.sizes, simulated_s=args.simulated_s)
         table = bench.format_fire_table(result)
     else:   # argparse restricts the choices
         raise AssertionError(args.target)

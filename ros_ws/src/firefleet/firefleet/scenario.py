@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -157,8 +157,33 @@ def resolve_scenario_path(name_or_path: str) -> Path:
                          f'({names})')
 
 
-def load_scenario(name_or_path: str = DEFAULT_SCENARIO) -> Scenario:
-    """Load and validate a scenario by shipped name or file path."""
+def apply_overrides(params: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """A copy of ``params`` with ``SECTION.KEY=VALUE`` overrides (VALUE read as YAML)."""
+    merged = {name: dict(sec) if isinstance(sec, Mapping) else sec
+              for name, sec in params.items()}
+    for text in overrides:
+        dotted, sep, raw = text.partition('=')
+        section, dot, key = dotted.strip().partition('.')
+        if not (sep and dot and section and key):
+            raise ParameterError(f'an override must look like SECTION.KEY=VALUE, got {text!r}')
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise ParameterError(f'{dotted}: cannot read value {raw!r}: {exc}') from exc
+        current = merged.setdefault(section, {})
+        if not isinstance(current, dict):
+            raise ParameterError(f'{section} must be a mapping of parameters, got {current!r}')
+        current[key] = value
+    return merged
+
+
+def load_scenario(name_or_path: str = DEFAULT_SCENARIO,
+                  overrides: Sequence[str] = ()) -> Scenario:
+    """Load and validate a scenario by shipped name or file path.
+
+    ``overrides`` are ``SECTION.KEY=VALUE`` strings applied on top of the file, validated like
+    the file itself (e.g. ``grid.cell_m=0.05``).
+    """
     path = resolve_scenario_path(name_or_path)
     try:
         text = path.read_text()
@@ -168,6 +193,11 @@ def load_scenario(name_or_path: str = DEFAULT_SCENARIO) -> Scenario:
         document = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ParameterError(f'{path} is not valid YAML: {exc}') from exc
+    if overrides:
+        scenario_from_document(document, str(path))   # report the file's own errors first
+        (node, body), = document.items()
+        document = {node: {'ros__parameters': apply_overrides(body['ros__parameters'],
+                                                              overrides)}}
     return scenario_from_document(document, str(path))
 
 

@@ -1,0 +1,83 @@
+"""The firefleet command line, run as a user runs it (the installed console script)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+FIREFLEET = str(Path(sys.executable).parent / 'firefleet')
+
+
+def firefleet(*args, check=True):
+    result = subprocess.run([FIREFLEET, *args], capture_output=True, text=True, timeout=120)
+    if check and result.returncode != 0:
+        raise AssertionError(f'firefleet {" ".join(args)} failed:\n{result.stderr}')
+    return result
+
+
+def test_scenario_prints_every_parameter_with_units():
+    out = firefleet('scenario').stdout
+    assert 'fire.diffusivity_m2ps' in out and 'm^2/s' in out
+    assert 'regions.unsafe_K' in out and 'grid.cell_m' in out
+
+
+def test_scenario_json_and_yaml_agree(tmp_path):
+    rows = json.loads(firefleet('scenario', '--json').stdout)['parameters']
+    values = {r['name']: r['value'] for r in rows}
+    assert values['grid.side_m'] == 4.0 and values['fire.ignition_x_m'] == [-0.3, -0.1, 0.5]
+    yaml_file = tmp_path / 'resolved.yaml'
+    yaml_file.write_text(firefleet('scenario', '--yaml').stdout)
+    again = json.loads(firefleet('scenario', '--scenario', str(yaml_file), '--json').stdout)
+    assert {r['name']: r['value'] for r in again['parameters']} == values
+
+
+def test_simulate_writes_the_summary_and_the_fire_area_series(tmp_path):
+    out = tmp_path / 'run.json'
+    plot = tmp_path / 'area.png'
+    printed = firefleet('simulate', '--controller', 'none', '--duration', '10',
+                        '--json', str(out), '--plot', str(plot)).stdout
+    summary = json.loads(out.read_text())
+    for key in ('extinction_time_s', 'peak_fire_area_m2', 'peak_time_s', 'burned_fraction'):
+        assert key in summary and key in printed
+    assert summary['extinction_time_s'] is None          # 10 s is too short for this fire
+    series = summary['series']
+    assert len(series['time_s']) == len(series['fire_area_m2']) == 201
+    assert series['time_s'][-1] == pytest.approx(10.0)
+    assert max(series['fire_area_m2']) == summary['peak_fire_area_m2']
+    assert plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_bench_fire_prints_and_writes_the_same_figures(tmp_path):
+    out = tmp_path / 'bench.json'
+    printed = firefleet('bench', 'fire', '--sizes', '40,60', '--simulated-s', '0.5',
+                        '--json', str(out)).stdout
+    result = json.loads(out.read_text())
+    assert [r['grid'] for r in result['rows']] == ['40x40', '60x60']
+    for row in result['rows']:
+        assert row['grid'] in printed
+        assert row['ms_per_step_median'] > 0 and row['substeps_per_step'] >= 1
+        assert f'{row["ms_per_step_median"]:.3f}' in printed
+
+
+@pytest.mark.parametrize('args,message', [
+    (('scenario', '--scenario', 'no_such'), 'neither a file nor a shipped scenario'),
+    (('simulate', '--controller', 'magic'), "invalid choice: 'magic'"),
+    (('simulate', '--duration', 'nan'), 'expected a finite number > 0'),
+    (('bench', 'fire', '--sizes', '40,x'), 'expected positive integers'),
+    (('simulate', '--set', 'fire.diffusivity_m2ps=-1'), 'fire.diffusivity_m2ps must be >= 0'),
+])
+def test_bad_arguments_fail_cleanly(args, message):
+    result = firefleet(*args, check=False)
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert 'Traceback' not in result.stderr
+
+
+def test_a_bad_scenario_file_is_reported_by_parameter_name(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    fire:\n      diffusivity_m2ps: -1.0\n')
+    result = firefleet('simulate', '--scenario', str(bad), check=False)
+    assert result.returncode == 2
+    assert 'fire.diffusivity_m2ps must be >= 0' in result.stderr

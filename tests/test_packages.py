@@ -1,0 +1,65 @@
+"""The ROS 2 workspace: real ament_python packages that colcon builds into a runnable install."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from catkin_pkg.package import parse_package
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / 'ros_ws' / 'src'
+PACKAGES = ['fire_env', 'uav_density_controller', 'charger_planner', 'px4_bridge', 'firefleet']
+
+
+@pytest.mark.parametrize('name', PACKAGES)
+def test_package_manifest_is_format_3_ament_python(name):
+    pkg = parse_package(str(SRC / name / 'package.xml'))
+    assert pkg.name == name and pkg.package_format == 3
+    assert [e.content for e in pkg.exports if e.tagname == 'build_type'] == ['ament_python']
+    assert (SRC / name / 'resource' / name).is_file()
+    cfg = (SRC / name / 'setup.cfg').read_text()
+    assert f'install_scripts=$base/lib/{name}' in cfg and f'script_dir=$base/lib/{name}' in cfg
+
+
+def test_packages_depend_on_the_packages_they_import():
+    """Every workspace package a module imports is declared in its package.xml."""
+    for name in PACKAGES:
+        pkg = parse_package(str(SRC / name / 'package.xml'))
+        declared = {d.name for d in pkg.exec_depends}
+        sources = '\n'.join(p.read_text() for p in (SRC / name / name).rglob('*.py'))
+        for other in PACKAGES:
+            if other != name and (f'from {other}' in sources or f'import {other}' in sources):
+                assert other in declared, f'{name} imports {other} without depending on it'
+
+
+def test_colcon_builds_the_workspace_and_installs_runnable_executables(tmp_path):
+    colcon = Path(sys.executable).parent / 'colcon'
+    work = tmp_path / 'ws'
+    shutil.copytree(SRC, work / 'src', ignore=shutil.ignore_patterns('*.egg-info',
+                                                                     '__pycache__'))
+    env = {**os.environ, 'COLCON_HOME': str(tmp_path / 'colcon_home')}
+    result = subprocess.run([str(colcon), 'build', '--base-paths', 'src'], cwd=work, env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    for name in PACKAGES:
+        assert (work / 'install' / name / 'share' / name / 'package.xml').is_file()
+        index = work / 'install' / name / 'share' / 'ament_index' / 'resource_index' / 'packages'
+        assert (index / name).is_file()
+    exe = work / 'install' / 'firefleet' / 'lib' / 'firefleet' / 'firefleet'
+    assert exe.is_file()
+    scenario = work / 'install' / 'firefleet' / 'share' / 'firefleet' / 'scenarios' / 'paper.yaml'
+    assert scenario.is_file()
+    # What `ros2 run firefleet firefleet` executes, from the install space alone.
+    run = subprocess.run(
+        ['bash', '-c', f'. install/setup.bash && {exe} scenario --scenario {scenario} --json'],
+        cwd=work, env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert '"grid.side_m"' in run.stdout
+    where = subprocess.run(
+        ['bash', '-c', f'. install/setup.bash && {sys.executable} -c '
+                       '"import fire_env, firefleet; print(fire_env.__file__, firefleet.__file__)"'],
+        cwd=work, env=env, capture_output=True, text=True, timeout=60)
+    assert where.stdout.count(str(work / 'install')) == 2, where.stdout + where.stderr
