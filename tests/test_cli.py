@@ -54,7 +54,8 @@ def test_bench_fire_prints_and_writes_the_same_figures(tmp_path):
     printed = firefleet('bench', 'fire', '--sizes', '40,60', '--simulated-s', '0.5',
                         '--json', str(out)).stdout
     result = json.loads(out.read_text())
-    assert [r['grid'] for r in result['rows']] == ['40x40', '60x60']
+    assert [(r['grid'], r['sprays']) for r in result['rows']] == [
+        ('40x40', 0), ('40x40', 10), ('60x60', 0), ('60x60', 10)]
     for row in result['rows']:
         assert row['grid'] in printed
         assert row['ms_per_step_median'] > 0 and row['substeps_per_step'] >= 1

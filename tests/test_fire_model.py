@@ -104,8 +104,9 @@ def test_spray_cools_exactly_where_it_lands_and_nowhere_else():
     dist = np.hypot(x - x0, y - y0)
     kernel = np.exp(-dist ** 2 / (2 * 0.2 ** 2))
     drop = 800.0 - field.temperature
-    near = dist <= SPRAY_CUTOFF_SIGMAS * 0.2
-    np.testing.assert_allclose(drop[near], 500.0 * flow * dt * kernel[near], rtol=1e-9)
+    reach = SPRAY_CUTOFF_SIGMAS * 0.2
+    near = (np.abs(x - x0) <= reach) & (np.abs(y - y0) <= reach)
+    np.testing.assert_allclose(drop[near], 500.0 * flow * dt * kernel[near], rtol=1e-9, atol=1e-9)
     assert np.all(drop[~near] == 0.0)
     assert drop.max() == pytest.approx(50.0, rel=0.05)
 

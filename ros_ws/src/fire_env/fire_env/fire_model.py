@@ -57,10 +57,9 @@ from fire_env.params import (ParameterError, param, require_length, require_non_
 # Sum of the neighbour weights of one explicit transport sub-step. ≤ 1 keeps the update a
 # convex combination (monotone); 0.5 also damps the grid-scale checkerboard mode completely.
 TRANSPORT_WEIGHT_LIMIT = 0.5
-# The spray kernel is evaluated within this many σ_s of the drone; beyond it the kernel is
-# below exp(−12.5) ≈ 4e-6 of its peak and is taken as zero ("not elsewhere").
+# The spray kernel is evaluated within this many σ_s of the drone along x and along y;
+# beyond, it is below exp(−12.5) ≈ 4e-6 of its peak and is taken as zero ("not elsewhere").
 SPRAY_CUTOFF_SIGMAS = 5.0
-_SPRAY_CUTOFF_VALUE = math.exp(-0.5 * SPRAY_CUTOFF_SIGMAS ** 2)
 # r(T) underflows to exactly 0 for T − T_a below γ/745; this floor only avoids dividing by 0.
 _MIN_EXCESS_K = 1e-12
 
@@ -151,19 +150,41 @@ class WindField:
         return float(np.max(np.abs(self.east_mps) + np.abs(self.north_mps)))
 
 
-def spray_kernel(grid: Grid, x: float, y: float, sigma_m: float) -> tuple[tuple[slice, slice],
-                                                                          np.ndarray]:
-    """K(r, x) = exp(−|r − x|²/(2σ²)) within ``SPRAY_CUTOFF_SIGMAS`` σ of (x, y), 0 beyond.
+def spray_cooling_rate(grid: Grid, sprays: np.ndarray, sigma_m: float,
+                       kappa_K: float) -> tuple[tuple[slice, slice], np.ndarray] | None:
+    """The water term's rate −u_s = κ_w Σ_i f_i K(r, x_i) [K/s] on the cells it touches.
 
-    Returns the window (row and column slices) and the kernel values on it.
+    K is cut to 0 where |x − x_i| or |y − y_i| exceeds ``SPRAY_CUTOFF_SIGMAS`` σ_s, so water
+    lands nowhere else. The Gaussian is separable, K = k_y ⊗ k_x, so the team's whole rate is
+    one matrix product, (f k_y)ᵀ k_x, over the bounding box of the sprays' squares.
+
+    Parameters
+    ----------
+    sprays : ndarray, shape (n, 3)
+        Rows (x_m, y_m, flow_ps) with flow > 0.
+
+    Returns
+    -------
+    (rows, cols), rate
+        The box (clipped to the grid) and the rate on it; None when no water lands on the grid.
     """
-    window = grid.window(x, y, SPRAY_CUTOFF_SIGMAS * sigma_m)
-    rows, cols = window
-    kx = np.exp(-0.5 * ((grid.x_centres[cols] - x) / sigma_m) ** 2)
-    ky = np.exp(-0.5 * ((grid.y_centres[rows] - y) / sigma_m) ** 2)
-    kernel = ky[:, None] * kx[None, :]   # the Gaussian is separable
-    kernel[kernel < _SPRAY_CUTOFF_VALUE] = 0.0   # a disc, not the window's corners
-    return window, kernel
+    reach = SPRAY_CUTOFF_SIGMAS * sigma_m
+    x, y, flow = sprays[:, 0], sprays[:, 1], sprays[:, 2]
+    # The box: cells whose centre lies within reach of some spray along each axis.
+    rows = slice(int(np.searchsorted(grid.y_centres, y.min() - reach, 'left')),
+                 int(np.searchsorted(grid.y_centres, y.max() + reach, 'right')))
+    cols = slice(int(np.searchsorted(grid.x_centres, x.min() - reach, 'left')),
+                 int(np.searchsorted(grid.x_centres, x.max() + reach, 'right')))
+    if rows.start >= rows.stop or cols.start >= cols.stop:
+        return None
+    dx = grid.x_centres[cols][None, :] - x[:, None]          # (n, box columns)
+    dy = grid.y_centres[rows][None, :] - y[:, None]          # (n, box rows)
+    kx = np.exp(-0.5 * (dx / sigma_m) ** 2)
+    ky = np.exp(-0.5 * (dy / sigma_m) ** 2)
+    kx[np.abs(dx) > reach] = 0.0
+    ky[np.abs(dy) > reach] = 0.0
+    rate = (ky * (kappa_K * flow)[:, None]).T @ kx
+    return (rows, cols), rate
 
 
 class FireField:
@@ -251,31 +272,32 @@ class FireField:
         """
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ValueError(f'dt_s must be finite and > 0, got {dt_s!r}')
-        patches = self._spray_patches(sprays)
+        water = self._water_rate(sprays)
         n = self.substeps(dt_s)
         h = dt_s / n
         for _ in range(n):
             self._transport(h)
             self._react_and_cool(h)
-            for window, rate in patches:
-                self._apply_water(window, rate, h)
+            if water is not None:
+                self._apply_water(*water, h)
         self.time_s += dt_s
 
     # -- parts of one sub-step -------------------------------------------------------------
 
-    def _spray_patches(self, sprays: Iterable) -> list[tuple[tuple[slice, slice], np.ndarray]]:
-        patches = []
-        kappa = self.params.spray_cooling_K
-        for k, spray in enumerate(sprays):
-            x, y, flow = (float(v) for v in spray)
-            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(flow)) or flow < 0:
-                raise ValueError(f'sprays[{k}] must be finite with flow >= 0, got {spray!r}')
-            if flow == 0 or kappa == 0:
-                continue
-            window, kernel = spray_kernel(self.grid, x, y, self.params.spray_sigma_m)
-            if kernel.size:
-                patches.append((window, (kappa * flow) * kernel))
-        return patches
+    def _water_rate(self, sprays) -> tuple[tuple[slice, slice], np.ndarray] | None:
+        """Validate the sprays and return the water's cooling rate where it lands."""
+        sprays = np.asarray(sprays, dtype=float).reshape(-1, 3) if len(sprays) else \
+            np.empty((0, 3))
+        bad = ~np.all(np.isfinite(sprays), axis=1) | (sprays[:, 2] < 0)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(f'sprays[{k}] must be finite with flow >= 0, got '
+                             f'{tuple(sprays[k])!r}')
+        sprays = sprays[sprays[:, 2] > 0]
+        if len(sprays) == 0 or self.params.spray_cooling_K == 0:
+            return None
+        return spray_cooling_rate(self.grid, sprays, self.params.spray_sigma_m,
+                                  self.params.spray_cooling_K)
 
     def _transport_weights(self, h: float) -> tuple:
         """Weights (centre, west, east, south, north) of the explicit transport update."""

@@ -7,6 +7,10 @@
   to the domain (ignitions at the same relative places and sizes), a 3 m/s east, 1 m/s north
   wind, and η scaled with Δ² so that a step takes the paper's number of sub-steps. The model
   is dense, so the cost per cell does not depend on how much of the domain burns.
+
+Each grid is timed twice in the same run: the fire alone, and with ``sprays`` drones' water in
+every step (default 10, the paper's largest team) spread on a circle of a quarter of the side
+around the centre, each spraying at 0.1 /s.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from firefleet.scenario import Scenario
 FIRE_GRID_SIZES = (40, 400, 1000)
 LARGE_CELL_M = 10.0
 LARGE_WIND_MPS = (3.0, 1.0)
+BENCH_SPRAYS = 10
+BENCH_FLOW_PS = 0.1
 
 
 def fire_bench_scenario(cells_per_side: int, base: Scenario) -> Scenario:
@@ -50,50 +56,69 @@ def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
 
 
+def bench_sprays(scenario: Scenario, count: int) -> np.ndarray:
+    """``count`` sprays (x, y, flow) on a circle of radius side/4 around the domain centre."""
+    angles = 2 * np.pi * np.arange(count) / max(count, 1)
+    radius = scenario.grid_params.side_m / 4
+    return np.column_stack([scenario.grid_params.center_x_m + radius * np.cos(angles),
+                            scenario.grid_params.center_y_m + radius * np.sin(angles),
+                            np.full(count, BENCH_FLOW_PS)])
+
+
 def bench_fire(base: Scenario, sizes: tuple[int, ...] = FIRE_GRID_SIZES,
-               simulated_s: float = 5.0, min_steps: int = 20) -> dict[str, Any]:
-    """Time ``FireField.advance(dt)`` on each grid size; one row per size."""
-    dt = base.run.dt_s
+               simulated_s: float = 5.0, min_steps: int = 20,
+               sprays: int = BENCH_SPRAYS) -> dict[str, Any]:
+    """Time ``FireField.advance(dt)`` on each grid size, without and with sprays."""
     rows = []
     for n in sizes:
         sc = fire_bench_scenario(n, base)
-        field = FireField(sc.grid, sc.fire, sc.wind())
-        steps = max(min_steps, int(round(simulated_s / dt)))
-        field.advance(dt)   # warm the weight cache and the allocator
-        times_ms = []
-        for _ in range(steps):
-            started = time.perf_counter()
-            field.advance(dt)
-            times_ms.append((time.perf_counter() - started) * 1e3)
-        rows.append({
-            'grid': f'{n}x{n}',
-            'cells': n * n,
-            'cell_m': sc.grid.cell_m,
-            'side_m': sc.grid_params.side_m,
-            'substeps_per_step': field.substeps(dt),
-            'steps_timed': steps,
-            'ms_per_step_median': statistics.median(times_ms),
-            'ms_per_step_p95': percentile(times_ms, 95),
-            'ns_per_cell_substep': statistics.median(times_ms) * 1e6
-            / (n * n * field.substeps(dt)),
-            'realtime_factor': dt * 1e3 / statistics.median(times_ms),
-        })
+        for count in sorted({0, sprays}):
+            rows.append(_time_fire(sc, bench_sprays(sc, count), simulated_s, min_steps))
     return {
         'benchmark': 'fire',
-        'dt_s': dt,
+        'dt_s': base.run.dt_s,
         'machine': {'python': platform.python_version(), 'numpy': np.__version__,
                     'processor': platform.machine()},
         'rows': rows,
     }
 
 
+def _time_fire(sc: Scenario, water: np.ndarray, simulated_s: float,
+               min_steps: int) -> dict[str, Any]:
+    dt = sc.run.dt_s
+    field = FireField(sc.grid, sc.fire, sc.wind())
+    steps = max(min_steps, int(round(simulated_s / dt)))
+    field.advance(dt, water)   # warm the weight cache and the allocator
+    times_ms = []
+    for _ in range(steps):
+        started = time.perf_counter()
+        field.advance(dt, water)
+        times_ms.append((time.perf_counter() - started) * 1e3)
+    n = sc.grid.nx
+    median = statistics.median(times_ms)
+    return {
+        'grid': f'{n}x{n}',
+        'cells': n * n,
+        'cell_m': sc.grid.cell_m,
+        'side_m': sc.grid_params.side_m,
+        'sprays': len(water),
+        'substeps_per_step': field.substeps(dt),
+        'steps_timed': steps,
+        'ms_per_step_median': median,
+        'ms_per_step_p95': percentile(times_ms, 95),
+        'ns_per_cell_substep': median * 1e6 / (n * n * field.substeps(dt)),
+        'realtime_factor': dt * 1e3 / median,
+    }
+
+
 def format_fire_table(result: dict[str, Any]) -> str:
     header = (f'fire model: wall time per {result["dt_s"]} s of simulated time (one core)\n'
-              f'{"grid":>10} {"cell m":>7} {"substeps":>8} {"median ms":>10} {"p95 ms":>9} '
+              f'{"grid":>10} {"cell m":>7} {"sprays":>6} {"substeps":>8} {"median ms":>10} {"p95 ms":>9} '
               f'{"ns/cell":>8} {"x realtime":>10}')
     lines = [header]
     for r in result['rows']:
-        lines.append(f'{r["grid"]:>10} {r["cell_m"]:>7g} {r["substeps_per_step"]:>8d} '
+        lines.append(f'{r["grid"]:>10} {r["cell_m"]:>7g} {r["sprays"]:>6d} '
+                     f'{r["substeps_per_step"]:>8d} '
                      f'{r["ms_per_step_median"]:>10.3f} {r["ms_per_step_p95"]:>9.3f} '
                      f'{r["ns_per_cell_substep"]:>8.1f} {r["realtime_factor"]:>10.1f}')
     return '\n'.join(lines)

@@ -130,7 +130,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.target == 'fire':
         result = bench.bench_fire(load_scenario(args.scenario, args.overrides),
-                                  sizes=args.sizes, simulated_s=args.simulated_s)
+                                  sizes=args.sizes, simulated_s=args.simulated_s,
+                                  sprays=args.sprays)
         table = bench.format_fire_table(result)
     else:   # argparse restricts the choices
         raise AssertionError(args.target)
@@ -171,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='grid sizes (cells per side) for the fire benchmark')
     p.add_argument('--simulated-s', type=_positive_float, default=5.0, metavar='S',
                    help='simulated seconds timed per grid (at least 20 steps)')
+    p.add_argument('--sprays', type=int, default=bench.BENCH_SPRAYS, metavar='N',
+                   help='drones spraying water in every step')
     _add_json(p)
     p.set_defaults(func=_cmd_bench)
     return parser
