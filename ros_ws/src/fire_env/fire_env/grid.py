@@ -126,6 +126,17 @@ class Grid:
         return (slice(max(row0, 0), max(min(row1, self.ny), 0)),
                 slice(max(col0, 0), max(min(col1, self.nx), 0)))
 
+    def bbox(self, points: np.ndarray, radius_m: float) -> tuple[slice, slice]:
+        """Row and column slices of the cells within ``radius_m`` of any of ``points`` (n, 2).
+
+        The bounding box of the points' windows, clipped to the grid (empty when all points
+        are far outside).
+        """
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        low = self.window(float(points[:, 0].min()), float(points[:, 1].min()), radius_m)
+        high = self.window(float(points[:, 0].max()), float(points[:, 1].max()), radius_m)
+        return (slice(low[0].start, high[0].stop), slice(low[1].start, high[1].stop))
+
     def disc_coverage(self, x: float, y: float, radius_m: float,
                       samples_per_side: int = 8) -> np.ndarray:
         """Fraction of each cell's area inside the disc, shape (ny, nx), in [0, 1].

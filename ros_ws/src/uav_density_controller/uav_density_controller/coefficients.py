@@ -1,0 +1,113 @@
+"""Coefficient builders shared by the decentralized and the centralized programs.
+
+Each builder turns the state of a set of drones (measured positions, water, battery) and the
+fields on a region into the affine coefficients of one barrier or Lyapunov derivative in the
+drones' inputs. The decentralized program calls them on {i} ∪ N_i over the box around those
+drones; the centralized one on the whole team over the whole grid. One formula, one place.
+
+CLF (SPEC §2.3), with Φ_j = K * ρ_j = (σ_s²/s²) exp(−|r − x_j|²/(2 s²)), s² = σ_s² + σ_l²,
+ρ_w = Σ_j w_j Φ_j and e = ρ_d − ρ_w::
+
+    V = ½ ∫ e²,   V̇ = Σ_j a_j·u_j + b_j f_j + c_j,
+    a_j = ∫ e w_j ∇Φ_j,   b_j = −∫ e Φ_j,   c_j = −D_m ∫ e w_j ΔΦ_j
+
+Spatial safety (SPEC §2.4), ρ = Σ_j ρ_j, ρ_j = N(x_j, σ_l² I)::
+
+    h_s = ε − ∫_A ρ²,   ḣ_s = Σ_j 2 u_j·g_j − 2 D_m q_j,
+    g_j = ∫_A ρ ∇ρ_j,   q_j = ∫_A ρ Δρ_j
+
+Collision (SPEC §2.6): h_ij = |x_i − x_j|² − d_c², ∇_{x_i} h_ij = 2 (x_i − x_j).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from uav_density_controller.densities import Region, SeparableGaussians, normalisation
+
+
+@dataclasses.dataclass(frozen=True)
+class ClfTerms:
+    """V and the coefficients of V̇ = Σ_j a_j·u_j + b_j f_j + c_j; arrays (n, 2) and (n,)."""
+
+    value: float
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class SafetyTerms:
+    """h_s and the coefficients of ḣ_s = Σ_j 2 u_j·g_j − 2 D_m q_j; arrays (n, 2) and (n,)."""
+
+    value: float
+    g: np.ndarray
+    q: np.ndarray
+
+
+def spray_footprint_sigma(sigma_localization_m: float, spray_sigma_m: float) -> float:
+    """s = √(σ_s² + σ_l²), the width of Φ_j = K * ρ_j."""
+    return math.hypot(sigma_localization_m, spray_sigma_m)
+
+
+def clf_terms(region: Region, target: np.ndarray, positions: np.ndarray, water: np.ndarray,
+              sigma_localization_m: float, spray_sigma_m: float,
+              motion_diffusion_m2ps: float) -> ClfTerms:
+    """The wildfire CLF on ``region`` for drones at ``positions`` (n, 2) with tanks ``water`` (n,).
+
+    ``target`` is ρ_d on the region, shape (R, C).
+    """
+    water = np.asarray(water, dtype=float)
+    s = spray_footprint_sigma(sigma_localization_m, spray_sigma_m)
+    amplitude = spray_sigma_m ** 2 / s ** 2
+    phi = SeparableGaussians(region, positions, s)
+    error = target - amplitude * phi.field(water)
+    m = phi.moments(error)
+    return ClfTerms(
+        value=0.5 * float(np.sum(error * error)) * region.cell_area_m2,
+        a=(water * amplitude)[:, None] * m.gradient,
+        b=-amplitude * m.mass,
+        c=-motion_diffusion_m2ps * water * amplitude * m.laplacian)
+
+
+def safety_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,
+                 sigma_localization_m: float, epsilon: float) -> SafetyTerms:
+    """The spatial-safety CBF on ``region`` for drones at ``positions`` (n, 2).
+
+    ``unsafe`` is the indicator of A on the region (bool or 0/1), shape (R, C).
+    """
+    rho_j = SeparableGaussians(region, positions, sigma_localization_m)
+    norm = normalisation(sigma_localization_m)
+    rho = norm * rho_j.field(np.ones(len(rho_j.gx)))
+    in_unsafe = np.where(unsafe, rho, 0.0)
+    m = rho_j.moments(in_unsafe)
+    return SafetyTerms(
+        value=epsilon - float(np.sum(in_unsafe * rho)) * region.cell_area_m2,
+        g=norm * m.gradient,
+        q=norm * m.laplacian)
+
+
+def worst_case_neighbour_term(safety: SafetyTerms, neighbours: np.ndarray, max_speed: float,
+                              motion_diffusion_m2ps: float) -> float:
+    """δ_i = Σ_{j∈N_i} 2 u_max |g_ij| + 2 D_m q_ij: the most any neighbour can lower ḣ_s,i.
+
+    ``neighbours`` selects the rows of ``safety`` that are neighbours (not decision drones).
+    """
+    g = safety.g[neighbours]
+    q = safety.q[neighbours]
+    return float(np.sum(2.0 * max_speed * np.linalg.norm(g, axis=1)
+                        + 2.0 * motion_diffusion_m2ps * q))
+
+
+def collision_gradient(x_i: np.ndarray, x_j: np.ndarray) -> np.ndarray:
+    """∇_{x_i} h_ij = 2 (x_i − x_j)."""
+    return 2.0 * (np.asarray(x_i, dtype=float) - np.asarray(x_j, dtype=float))
+
+
+def collision_value(x_i: np.ndarray, x_j: np.ndarray, radius_m: float) -> float:
+    """h_ij = |x_i − x_j|² − d_c²."""
+    d = np.asarray(x_i, dtype=float) - np.asarray(x_j, dtype=float)
+    return float(d @ d - radius_m * radius_m)

@@ -1,0 +1,416 @@
+"""The decentralized (per drone) and centralized (per team) safe, energy-aware density controllers.
+
+Both assemble the same program (``qp.TeamQP``, whose docstring writes it out) from the same
+coefficient builders (``coefficients``, ``energy``); they differ only in who the decision
+drones are, what each knows, and where the integrals run:
+
+* decentralized, drone i: decides (u_i, f_i); its neighbours N_i = {j : |x̂_j − x̂_i| ≤ d} enter
+  the CLF with their last commanded velocity and f_j = 0, and the safety barrier through the
+  worst case δ_i; the target comes from i's fused local map; integrals over the box around
+  {i} ∪ N_i, so a step costs the same on any grid;
+* centralized: decides every (u_j, f_j) at once from the true temperature field, one CLF and
+  one safety barrier for the team, over the whole grid.
+
+Inputs that cannot be trusted (non-finite or out-of-domain positions, a bad path, a malformed
+unsafe mask) never raise: the drone gets the safe command — zero velocity, no spray — and the
+result says why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import numpy as np
+
+from fire_env.grid import Grid
+from fire_env.regions import RegionThresholds
+from uav_density_controller.coefficients import (clf_terms, collision_gradient, collision_value,
+                                                 safety_terms, spray_footprint_sigma,
+                                                 worst_case_neighbour_term)
+from uav_density_controller.densities import Region
+from uav_density_controller.energy import PathError, energy_disc, path_energy
+from uav_density_controller.local_map import LocalMap
+from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
+                                           SensingParams)
+from uav_density_controller.qp import QPData, QPSettings, TeamQP
+from uav_density_controller.target import target_density
+
+# A relaxation larger than this counts as "the constraint gave way".
+RELAXATION_TOL = 1e-6
+# Where a drone with an unusable position is parked for the team's integrals: so far away that
+# its Gaussian is exactly 0 on the grid, yet finite.
+_FAR_AWAY = np.array([1e6, 1e6])
+
+
+@dataclasses.dataclass(frozen=True)
+class DroneState:
+    """What a controller knows of one drone at one step.
+
+    Attributes
+    ----------
+    position_m : ndarray, shape (2,)
+        Measured position x̂ [m; map frame, ENU].
+    water : float
+        Tank level w ∈ [0, 1].
+    energy : float
+        Battery E ∈ [0, 1] (not needed for neighbours).
+    velocity_mps : ndarray, shape (2,)
+        Last commanded velocity [m/s; map frame] (the neighbours' motion prediction).
+    docked : bool
+        Charging in C: the drone holds still until full.
+    """
+
+    position_m: np.ndarray
+    water: float
+    energy: float = math.nan
+    velocity_mps: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
+    docked: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class StepResult:
+    """One drone's command and why (decentralized step, or one row of a team step)."""
+
+    velocity_mps: np.ndarray
+    flow_ps: float
+    status: str                      # 'ok', 'relaxed', 'docked', 'hover'
+    reason: str                      # '' when nothing needs saying
+    relaxed: tuple[str, ...] = ()    # constraints that gave way: 'energy', 'safety', 'collision'
+    active: tuple[str, ...] = ()     # constraint families holding with equality
+    clf_value: float = math.nan      # V (V_i for the decentralized program)
+    clf_slack: float = math.nan
+    safety_value: float = math.nan   # h_s (h_s,i)
+    energy_value: float = math.nan   # h_E (nan inside C)
+    solve_time_s: float = 0.0
+    iterations: int = 0
+    neighbours: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class TeamResult:
+    """A centralized step: one StepResult per drone and the team's program figures."""
+
+    drones: tuple[StepResult, ...]
+    clf_value: float
+    safety_value: float
+    relaxed: tuple[str, ...]
+    solve_time_s: float
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return np.array([d.velocity_mps for d in self.drones]).reshape(-1, 2)
+
+    @property
+    def flows(self) -> np.ndarray:
+        return np.array([d.flow_ps for d in self.drones])
+
+
+def hover(reason: str, status: str = 'hover', **figures) -> StepResult:
+    """The safe command: zero velocity, no spray."""
+    return StepResult(np.zeros(2), 0.0, status, reason, **figures)
+
+
+class _Program:
+    """What both controllers share: parameters, validation and the per-drone rows."""
+
+    def __init__(self, grid: Grid, thresholds: RegionThresholds, ambient_K: float,
+                 spray_sigma_m: float, controller: ControllerParams, energy: EnergyParams,
+                 charger: ChargerParams, sensing: SensingParams) -> None:
+        self.grid = grid
+        self.thresholds = thresholds
+        self.ambient_K = ambient_K
+        self.spray_sigma_m = spray_sigma_m
+        self.p = controller
+        self.energy = energy
+        self.charger = charger
+        self.sensing = sensing
+        self.settings = QPSettings(
+            flow_weight=controller.flow_weight, clf_slack_weight=controller.clf_slack_weight,
+            energy_slack_weight=controller.energy_slack_weight,
+            safety_slack_weight=controller.safety_slack_weight,
+            polygon_sides=controller.polygon_sides)
+        footprint = max(spray_footprint_sigma(controller.sigma_localization_m, spray_sigma_m),
+                        controller.sigma_localization_m)
+        self.reach_m = controller.window_sigmas * footprint
+
+    def position_problem(self, state: DroneState) -> str:
+        """Why a drone's own state cannot be used ('' when it can)."""
+        x = np.asarray(state.position_m, dtype=float)
+        if x.shape != (2,) or not np.all(np.isfinite(x)):
+            return f'position {state.position_m!r} is not a finite (x, y)'
+        if not self.grid.contains(*x):
+            return f'position ({x[0]:.3f}, {x[1]:.3f}) is outside the domain'
+        if not (math.isfinite(state.water) and math.isfinite(state.energy)):
+            return f'water {state.water!r} or battery {state.energy!r} is not finite'
+        return ''
+
+    def unsafe_problem(self, unsafe: np.ndarray) -> str:
+        unsafe = np.asarray(unsafe)
+        if unsafe.shape != self.grid.shape:
+            return f'unsafe region has shape {unsafe.shape}, expected {self.grid.shape}'
+        return ''
+
+    def energy_row(self, state: DroneState, path: np.ndarray | None
+                   ) -> tuple[float, np.ndarray, float]:
+        """(h_E, disc centre, R²) for one drone; R² = inf inside C. Raises PathError."""
+        x = np.asarray(state.position_m, dtype=float)
+        if self.charger.contains(*x):
+            return math.nan, np.zeros(2), math.inf
+        if path is None:
+            raise PathError('no path to the charger')
+        home = path_energy(x, path, self.charger, self.energy)
+        disc = energy_disc(state.energy, home, self.energy, self.p.alpha_energy)
+        return disc.barrier, disc.centre, disc.radius_sq
+
+    def geofence_row(self, x: np.ndarray) -> np.ndarray:
+        """Bounds of (−u_x, u_x, −u_y, u_y): a barrier keeping x̂ a margin inside Ω.
+
+        The demanded return speed is capped so that the row can always be met inside the
+        speed polygon, even when noise has put the measured position past the margin.
+        """
+        x_min, x_max, y_min, y_max = self.grid.bounds
+        m, a = self.p.geofence_margin_m, self.p.alpha_geofence
+        room = np.array([x[0] - x_min - m, x_max - m - x[0], x[1] - y_min - m, y_max - m - x[1]])
+        cap = 0.5 * self.p.max_speed_mps * math.cos(math.pi / self.p.polygon_sides)
+        return np.maximum(a * room, -cap)
+
+    def finish(self, velocity: np.ndarray, flow: float, max_flow: float) -> tuple[np.ndarray,
+                                                                                 float]:
+        """Clip to the exact limits (the solver meets them only to its tolerance)."""
+        velocity = np.where(np.isfinite(velocity), velocity, 0.0)
+        speed = float(np.hypot(*velocity))
+        if speed > self.p.max_speed_mps:
+            velocity = velocity * (self.p.max_speed_mps / speed)
+        flow = float(min(max(flow if math.isfinite(flow) else 0.0, 0.0), max_flow))
+        return velocity, flow
+
+    def max_flow(self, water: float) -> float:
+        return self.p.max_flow_ps if water > 0.0 else 0.0
+
+
+def _relaxed(energy: float, safety: float, collision: float) -> tuple[str, ...]:
+    return tuple(name for name, value in (('energy', energy), ('safety', safety),
+                                          ('collision', collision)) if value > RELAXATION_TOL)
+
+
+class DecentralizedController(_Program):
+    """The decentralized program of one drone (the paper's eq. (9), SPEC §2.7).
+
+    One instance per drone; its OSQP workspace is set up once and updated every step.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        rows = [(0, None)] * self.p.max_neighbours
+        self.qp = TeamQP(1, rows, self.settings)
+
+    def step(self, time_s: float, own: DroneState, neighbours: Sequence[DroneState],
+             local_map: LocalMap, unsafe: np.ndarray, path: np.ndarray | None) -> StepResult:
+        """Command of this drone for one control step.
+
+        Parameters
+        ----------
+        time_s : float
+            Now [s] (ages the map's certainty).
+        own : DroneState
+            This drone (measured position, water, battery, docked).
+        neighbours : sequence of DroneState
+            Teammates whose fresh data arrived (position, water, last velocity); those beyond
+            the detection radius or with non-finite data are ignored.
+        local_map : LocalMap
+            This drone's fused map.
+        unsafe : ndarray of bool, shape (ny, nx)
+            The broadcast unsafe region A.
+        path : ndarray, shape (k, 2), or None
+            Waypoints to the charger.
+        """
+        problem = self.position_problem(own) or self.unsafe_problem(unsafe)
+        if problem:
+            return hover(problem)
+        if own.docked:
+            return hover('docked: charging', status='docked')
+        x = np.asarray(own.position_m, dtype=float)
+        water = min(max(float(own.water), 0.0), 1.0)
+        try:
+            h_energy, centre, radius_sq = self.energy_row(own, path)
+        except PathError as exc:
+            return hover(f'bad path to the charger: {exc}')
+
+        team = [own] + self._neighbours_of(x, neighbours)
+        positions = np.array([d.position_m for d in team], dtype=float)
+        waters = np.clip(np.array([d.water for d in team], dtype=float), 0.0, 1.0)
+        waters[0] = water
+        region = Region.around(self.grid, positions, self.reach_m)
+        target = target_density(region.take(local_map.temperature),
+                                local_map.certainty(time_s, region.rows, region.cols),
+                                self.ambient_K, self.thresholds, self.p)
+        notes = []
+        p = self.p
+        clf = clf_terms(region, target, positions, waters, p.sigma_localization_m,
+                        self.spray_sigma_m, p.motion_diffusion_m2ps)
+        if not np.any(target > 0):
+            # Nothing to do here (the paper's R3): no attraction, no spray; barriers still hold.
+            notes.append('no fire in view')
+            clf_a, clf_b, clf_rhs = np.zeros((1, 2)), np.zeros(1), math.inf
+        else:
+            others = sum(float(clf.a[j] @ np.asarray(team[j].velocity_mps, dtype=float))
+                         + clf.c[j] for j in range(1, len(team)))
+            clf_a, clf_b = clf.a[:1], clf.b[:1]
+            clf_rhs = -p.alpha_clf * clf.value - clf.c[0] - others
+        safety = safety_terms(region, region.take(unsafe), positions, p.sigma_localization_m,
+                              p.safety_epsilon)
+        delta = worst_case_neighbour_term(safety, np.arange(1, len(team)), p.max_speed_mps,
+                                          p.motion_diffusion_m2ps)
+        if water <= 0.0:
+            notes.append('tank empty')
+
+        rows = p.max_neighbours
+        coll_d = np.zeros((rows, 2))
+        coll_rhs = np.full(rows, math.inf)
+        for k, other in enumerate(team[1:rows + 1]):
+            coll_d[k] = collision_gradient(x, other.position_m)
+            # Reciprocal: each drone of the pair takes half of the decrease allowed.
+            coll_rhs[k] = 0.5 * p.alpha_collision * collision_value(
+                x, other.position_m, p.collision_radius_m)
+        data = QPData(
+            clf_a=clf_a, clf_b=clf_b, clf_rhs=clf_rhs,
+            safety_g=safety.g[:1],
+            safety_rhs=p.alpha_safety * safety.value
+            - 2.0 * p.motion_diffusion_m2ps * safety.q[0] - delta,
+            speed_limit=p.max_speed_mps,
+            energy_centre=centre[None, :], energy_radius_sq=np.array([radius_sq]),
+            geofence=self.geofence_row(x)[None, :],
+            collision_d=coll_d, collision_rhs=coll_rhs,
+            max_flow=np.array([self.max_flow(water)]))
+        first = 'energy' if radius_sq < 0 else 'none'
+        sol = self.qp.solve(data, first_stage=first)
+        if sol.status.startswith('failed'):
+            return hover(f'solver {sol.status}', clf_value=clf.value,
+                         safety_value=safety.value, energy_value=h_energy,
+                         solve_time_s=sol.solve_time_s, iterations=sol.iterations,
+                         neighbours=len(team) - 1)
+        velocity, flow = self.finish(sol.velocity[0], float(sol.flow[0]),
+                                     self.max_flow(water))
+        relaxed = _relaxed(float(sol.energy_relaxation[0]), sol.safety_relaxation,
+                           sol.collision_relaxation)
+        if relaxed:
+            notes.append('gave way: ' + ', '.join(relaxed))
+        return StepResult(
+            velocity_mps=velocity, flow_ps=flow, status='relaxed' if relaxed else 'ok',
+            reason='; '.join(notes), relaxed=relaxed, active=sol.active,
+            clf_value=clf.value, clf_slack=sol.clf_slack, safety_value=safety.value,
+            energy_value=h_energy, solve_time_s=sol.solve_time_s, iterations=sol.iterations,
+            neighbours=len(team) - 1)
+
+    def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> list[DroneState]:
+        """N_i: teammates with finite data within the detection radius, nearest first."""
+        found = []
+        for other in others:
+            pos = np.asarray(other.position_m, dtype=float)
+            vel = np.asarray(other.velocity_mps, dtype=float)
+            if (pos.shape != (2,) or vel.shape != (2,) or not np.all(np.isfinite(pos))
+                    or not np.all(np.isfinite(vel)) or not math.isfinite(other.water)):
+                continue
+            distance = float(np.hypot(*(pos - x)))
+            if distance <= self.sensing.detection_radius_m:
+                found.append((distance, other))
+        found.sort(key=lambda item: item[0])
+        return [other for _, other in found]
+
+
+class CentralizedController(_Program):
+    """The centralized program for a team of ``n`` drones (the paper's eq. (6), SPEC §2.7)."""
+
+    def __init__(self, n: int, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        if n < 1:
+            raise ValueError(f'a team needs at least one drone, got {n}')
+        self.n = n
+        self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+        self.qp = TeamQP(n, self.pairs, self.settings)
+        self.region = Region.whole(self.grid)
+
+    def step(self, time_s: float, drones: Sequence[DroneState], temperature: np.ndarray,
+             unsafe: np.ndarray, paths: Sequence[np.ndarray | None]) -> TeamResult:
+        """Commands of the whole team from the true field ``temperature`` (ny, nx)."""
+        if len(drones) != self.n or len(paths) != self.n:
+            raise ValueError(f'expected {self.n} drones and paths, got {len(drones)} and '
+                             f'{len(paths)}')
+        problem = self.unsafe_problem(unsafe)
+        if np.asarray(temperature).shape != self.grid.shape:
+            problem = problem or (f'temperature has shape {np.asarray(temperature).shape}, '
+                                  f'expected {self.grid.shape}')
+        if problem:
+            return TeamResult(tuple(hover(problem) for _ in drones), math.nan, math.nan,
+                              (), 0.0)
+        p = self.p
+        n = self.n
+        reasons = [self.position_problem(d) for d in drones]
+        held = [bool(r) or d.docked for r, d in zip(reasons, drones)]
+        positions = np.array([_FAR_AWAY if r else np.asarray(d.position_m, dtype=float)
+                              for r, d in zip(reasons, drones)])
+        waters = np.array([0.0 if r else min(max(float(d.water), 0.0), 1.0)
+                           for r, d in zip(reasons, drones)])
+        h_energy = np.full(n, math.nan)
+        centres = np.zeros((n, 2))
+        radii = np.full(n, math.inf)
+        for i, (d, path) in enumerate(zip(drones, paths)):
+            if held[i]:
+                continue
+            try:
+                h_energy[i], centres[i], radii[i] = self.energy_row(d, path)
+            except PathError as exc:
+                reasons[i] = f'bad path to the charger: {exc}'
+                held[i] = True
+        target = target_density(temperature, 1.0, self.ambient_K, self.thresholds, p)
+        clf = clf_terms(self.region, target, positions, waters, p.sigma_localization_m,
+                        self.spray_sigma_m, p.motion_diffusion_m2ps)
+        safety = safety_terms(self.region, unsafe, positions, p.sigma_localization_m,
+                              p.safety_epsilon)
+        fences = np.array([self.geofence_row(x) if not h else np.zeros(4)
+                           for x, h in zip(positions, held)])
+        coll_d = np.zeros((len(self.pairs), 2))
+        coll_rhs = np.full(len(self.pairs), math.inf)
+        for k, (i, j) in enumerate(self.pairs):
+            if reasons[i] or reasons[j]:
+                continue
+            coll_d[k] = collision_gradient(positions[i], positions[j])
+            coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j],
+                                                              p.collision_radius_m)
+        max_flow = np.array([0.0 if h else self.max_flow(w) for h, w in zip(held, waters)])
+        # A held drone's speed is pinned to 0 through its geofence rows (both signs ≤ 0).
+        data = QPData(
+            clf_a=clf.a, clf_b=clf.b, clf_rhs=-p.alpha_clf * clf.value - float(np.sum(clf.c)),
+            safety_g=safety.g,
+            safety_rhs=p.alpha_safety * safety.value
+            - 2.0 * p.motion_diffusion_m2ps * float(np.sum(safety.q)),
+            speed_limit=p.max_speed_mps, energy_centre=centres,
+            energy_radius_sq=np.where(np.asarray(held), math.inf, radii), geofence=fences,
+            collision_d=coll_d, collision_rhs=coll_rhs, max_flow=max_flow)
+        first = 'energy' if np.any(radii < 0) else 'none'
+        sol = self.qp.solve(data, first_stage=first)
+        relaxed = _relaxed(float(sol.energy_relaxation.max(initial=0.0)),
+                           sol.safety_relaxation, sol.collision_relaxation)
+        results = []
+        for i, d in enumerate(drones):
+            if reasons[i]:
+                results.append(hover(reasons[i]))
+            elif d.docked:
+                results.append(hover('docked: charging', status='docked'))
+            elif sol.status.startswith('failed'):
+                results.append(hover(f'solver {sol.status}'))
+            else:
+                velocity, flow = self.finish(sol.velocity[i], float(sol.flow[i]), max_flow[i])
+                mine = _relaxed(float(sol.energy_relaxation[i]), sol.safety_relaxation,
+                                sol.collision_relaxation)
+                notes = (['tank empty'] if waters[i] <= 0 else []) + \
+                    (['gave way: ' + ', '.join(mine)] if mine else [])
+                results.append(StepResult(
+                    velocity_mps=velocity, flow_ps=flow, status='relaxed' if mine else 'ok',
+                    reason='; '.join(notes), relaxed=mine, active=sol.active,
+                    clf_value=clf.value, clf_slack=sol.clf_slack, safety_value=safety.value,
+                    energy_value=float(h_energy[i]), solve_time_s=sol.solve_time_s,
+                    iterations=sol.iterations, neighbours=n - 1))
+        return TeamResult(tuple(results), clf.value, safety.value, relaxed, sol.solve_time_s)

@@ -1,0 +1,134 @@
+"""Energy: the battery model, the energy to reach the charger along a path, and the energy CBF.
+
+SPEC §2.5::
+
+    outside C:  Ė = −c_1 |u|² − c_2;   docked in C: Ė = +charge rate
+    P(g, x) = e_m L(x),  L(x) = |x − g_1| + (length of the rest of the path),
+    e_m = (c_1 v_r² + c_2) / v_r,  ∇P = e_m (x − g_1)/|x − g_1|
+    h_E = E − E_min − P,   ḣ_E = −c_1|u|² − c_2 − ∇P·u
+    CBF:  c_1 |u|² + ∇P·u ≤ α_E h_E − c_2,
+          i.e. the disc |u − u_c|² ≤ R²,  u_c = −∇P/(2 c_1),  R² = (α_E h_E − c_2)/c_1 + |u_c|²
+
+Flying home along the path at v_r keeps h_E constant, so the disc is non-empty whenever
+h_E ≥ 0. Docking (hysteresis): a drone in C below ``dock_energy`` docks and stays, charging and
+refilling its tank, until E ≥ E_full and the tank is full.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from uav_density_controller.params import ChargerParams, EnergyParams
+
+# Below this distance to the first waypoint the path's own direction gives ∇P.
+_REACHED_M = 1e-6
+
+
+class PathError(ValueError):
+    """The path to the charger cannot be used (empty, non-finite, of length 0, not ending in C)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PathEnergy:
+    """P(g, x) and ∇P at the drone's position."""
+
+    energy: float            # P, battery fraction needed to reach C along the path
+    gradient: np.ndarray     # ∇P, shape (2,)
+    length_m: float          # L(x)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnergyDisc:
+    """The energy CBF as a disc in u; ``radius_sq < 0`` means no u satisfies it."""
+
+    barrier: float           # h_E
+    centre: np.ndarray       # u_c, shape (2,)
+    radius_sq: float         # R²
+
+
+def straight_path(charger: ChargerParams) -> np.ndarray:
+    """The default path: straight to the centre of C, as waypoints shape (1, 2)."""
+    return np.array([charger.center_m], dtype=float)
+
+
+def path_energy(position: np.ndarray, waypoints: np.ndarray, charger: ChargerParams,
+                params: EnergyParams) -> PathEnergy:
+    """P and ∇P for a drone at ``position`` following ``waypoints`` (k, 2) to C.
+
+    Raises PathError for a path that cannot bound the energy home.
+    """
+    path = np.asarray(waypoints, dtype=float)
+    if path.ndim != 2 or path.shape[1] != 2 or len(path) == 0:
+        raise PathError(f'path must be a non-empty (k, 2) array of waypoints, got shape '
+                        f'{path.shape}')
+    if not np.all(np.isfinite(path)):
+        raise PathError('path has non-finite waypoints')
+    if not charger.contains(*path[-1]):
+        raise PathError(f'path ends at {tuple(path[-1])}, outside the charger')
+    rest = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    offset = np.asarray(position, dtype=float) - path[0]
+    distance = float(np.hypot(*offset))
+    length = distance + rest
+    e_m = params.energy_per_metre
+    if distance > _REACHED_M:
+        direction = offset / distance
+    elif len(path) > 1 and rest > 0:
+        # On the first waypoint: moving along the next segment shortens L.
+        step = path[1] - path[0]
+        direction = -step / np.hypot(*step)
+    else:
+        if not charger.contains(*position):
+            raise PathError('path has length 0 but the drone is outside the charger')
+        direction = np.zeros(2)
+    return PathEnergy(energy=e_m * length, gradient=e_m * direction, length_m=length)
+
+
+def energy_disc(energy: float, path: PathEnergy, params: EnergyParams,
+                alpha_energy: float) -> EnergyDisc:
+    """The energy CBF c_1|u|² + ∇P·u ≤ α_E h_E − c_2 as a disc in u."""
+    barrier = energy - params.min_energy - path.energy
+    c1 = params.motion_cost
+    centre = -path.gradient / (2.0 * c1)
+    radius_sq = (alpha_energy * barrier - params.hover_cost) / c1 + float(centre @ centre)
+    return EnergyDisc(barrier=barrier, centre=centre, radius_sq=radius_sq)
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleEnergy:
+    """Battery, tank and docking state of one drone."""
+
+    energy: float            # E ∈ [0, 1]
+    water: float             # w ∈ [0, 1]
+    docked: bool
+
+
+def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: float,
+                in_charger: bool, params: EnergyParams) -> VehicleEnergy:
+    """Advance battery, tank and docking by ``dt`` (the vehicle's physics, not the controller's).
+
+    ``flow`` is the commanded flow rate; the tank cannot give more than it holds.
+    """
+    docked = state.docked or (in_charger and state.energy < params.dock_energy)
+    if docked:
+        energy = min(1.0, state.energy + params.charge_rate_ps * dt)
+        water = min(1.0, state.water + params.refill_rate_ps * dt)
+        if energy >= params.full_energy and (water >= 1.0 or params.refill_rate_ps == 0):
+            docked = False
+        return VehicleEnergy(energy, water, docked)
+    speed_sq = float(np.dot(velocity, velocity))
+    drain = (params.motion_cost * speed_sq + params.hover_cost) * dt
+    water = max(0.0, state.water - max(0.0, flow) * dt)
+    return VehicleEnergy(max(0.0, state.energy - drain), water, False)
+
+
+def inscribed_polygon(sides: int) -> tuple[np.ndarray, float]:
+    """Unit normals (sides, 2) and the factor cos(π/sides) of a regular polygon inscribed in a disc.
+
+    The disc |u − c| ≤ R is replaced by n_k·(u − c) ≤ R cos(π/sides), k = 1..sides: every u of
+    the polygon lies in the disc (a safe, inner approximation).
+    """
+    angles = 2.0 * math.pi * (np.arange(sides) + 0.5) / sides
+    return np.column_stack([np.cos(angles), np.sin(angles)]), math.cos(math.pi / sides)

@@ -1,0 +1,82 @@
+"""A drone's local temperature map: linearly decaying certainty, fusion, one-hop sharing (SPEC §2.9).
+
+Each cell keeps the last temperature known and the time it was measured. Certainty is derived
+from that time, C(t) = max(0, 1 − (t − stamp)/τ), which is exactly the linear decay
+C ← max(0, C − dt/τ) without touching every cell at every step: a step costs what the scans
+cost, whatever the size of the grid. With one τ for the team, "the more certain value wins"
+is "the newer value wins".
+
+Sharing is one hop: a drone shares only its own measurements (``own_scan``, the scan of this
+step); maps received from neighbours are fused but never forwarded. Over a link that stays up,
+sending each step's own scan delivers the same information as sending the whole own map, at a
+size bounded by the sensing disc.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fire_env.grid import Grid
+from fire_env.sensing import ThermalScan
+
+
+class LocalMap:
+    """Fused temperature map of one drone.
+
+    Parameters
+    ----------
+    grid : Grid
+    certainty_decay_s : float
+        τ [s]: a measurement's certainty falls linearly from 1 to 0 in this time.
+    """
+
+    def __init__(self, grid: Grid, certainty_decay_s: float) -> None:
+        if not (math.isfinite(certainty_decay_s) and certainty_decay_s > 0):
+            raise ValueError(f'certainty_decay_s must be > 0, got {certainty_decay_s!r}')
+        self.grid = grid
+        self.tau_s = certainty_decay_s
+        self.temperature = np.full(grid.shape, np.nan)
+        self.stamp = np.full(grid.shape, -np.inf)
+        self.own_scan: ThermalScan | None = None
+
+    def measure(self, scan: ThermalScan) -> int:
+        """Fuse the drone's own scan and keep it as what this drone shares. Returns cells used."""
+        used = self.fuse(scan)
+        self.own_scan = scan
+        return used
+
+    def fuse(self, scan: ThermalScan) -> int:
+        """Fuse a scan (own or a neighbour's): per cell the newer measurement wins.
+
+        Cells with non-finite temperatures, indices outside the grid, or a scan with
+        mismatched arrays or a non-finite stamp are ignored. Returns the number of cells taken.
+        """
+        rows = np.asarray(scan.rows)
+        cols = np.asarray(scan.cols)
+        values = np.asarray(scan.temperature_K, dtype=float)
+        if not (rows.shape == cols.shape == values.shape and rows.ndim == 1
+                and math.isfinite(scan.stamp_s)):
+            return 0
+        if rows.size and not (np.issubdtype(rows.dtype, np.integer)
+                              and np.issubdtype(cols.dtype, np.integer)):
+            return 0
+        ok = (np.isfinite(values) & (rows >= 0) & (rows < self.grid.ny)
+              & (cols >= 0) & (cols < self.grid.nx))
+        rows, cols, values = rows[ok], cols[ok], values[ok]
+        newer = self.stamp[rows, cols] < scan.stamp_s
+        rows, cols = rows[newer], cols[newer]
+        self.temperature[rows, cols] = values[newer]
+        self.stamp[rows, cols] = scan.stamp_s
+        return int(rows.size)
+
+    def certainty(self, time_s: float, rows: slice = slice(None),
+                  cols: slice = slice(None)) -> np.ndarray:
+        """C = max(0, 1 − (t − stamp)/τ) on the given part of the grid."""
+        age = time_s - self.stamp[rows, cols]
+        return np.clip(1.0 - age / self.tau_s, 0.0, 1.0)
+
+    def known_cells(self, time_s: float) -> int:
+        """How many cells have certainty > 0 now (a whole-grid count, for diagnostics)."""
+        return int(np.count_nonzero(self.stamp > time_s - self.tau_s))

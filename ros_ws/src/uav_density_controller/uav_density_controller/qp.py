@@ -1,0 +1,295 @@
+"""The quadratic program shared by the decentralized (n = 1) and centralized (n = N) controllers.
+
+Variables z = (u_1, f_1, …, u_n, f_n, s, σ_E,1..n, σ_S, σ_C)::
+
+    min  Σ_i |u_i|² + ζ f_i²  +  γ s  +  W_E Σ_i σ_E,i  +  W_S (σ_S + σ_C)
+    s.t. Σ_i a_i·u_i + b_i f_i − s        ≤ −α_v V − c            (CLF)
+         −Σ_i 2 g_i·u_i − σ_S             ≤ α_h h_s − 2 D_m Σ q_i − δ   (spatial safety)
+         n_k·u_i                          ≤ u_max cos(π/M)        (speed polygon, per drone)
+         n_k·u_i − σ_E,i                  ≤ n_k·u_c,i + R_i cos(π/M)    (energy polygon)
+         ∓u_i,x, ∓u_i,y                   ≤ geofence bounds       (stay inside Ω)
+         −d_k·(u_p − u_q) − σ_C           ≤ r_k                   (collision rows)
+         0 ≤ f_i ≤ f_max,i,   s ≥ 0,   0 ≤ σ ≤ σ_max
+
+The relaxation variables σ are held at 0 (σ_max = 0) unless the program is infeasible; then
+they are released in the documented priority order, each stage a re-solve of the same OSQP
+workspace with new bounds (SPEC §2.7): first the energy barrier gives way, then spatial safety
+and collision together. The CLF always has its slack s. The speed polygon and the flow bounds
+never give way, so the last stage is always feasible.
+
+OSQP is set up once with the sparsity of every row (coefficients that may be 0 are kept as
+explicit entries) and each step only updates the changing coefficients and bounds.
+
+Conditioning: every row is divided by the norm of its coefficients on (u, f), so that all rows
+and all relaxations are in velocity units; the CLF slack's weight is multiplied by the same
+factor, which leaves the optimum unchanged. Relaxations held at 0 carry no cost while held.
+Without this, ADMM needed thousands of iterations (or never converged) on steps where the CLF
+and the safety rows are nearly parallel; with it, about a hundred.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Sequence
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from uav_density_controller.energy import inscribed_polygon
+
+INF = np.inf
+STAGES = ('none', 'energy', 'safety')      # which relaxations are open, in order
+FAMILIES = ('clf', 'safety', 'speed', 'energy', 'geofence', 'collision')
+_OK = {'solved', 'solved inaccurate'}
+
+
+@dataclasses.dataclass(frozen=True)
+class QPSettings:
+    """Solver settings and the weights of the relaxations (fixed per controller instance)."""
+
+    flow_weight: float
+    clf_slack_weight: float
+    energy_slack_weight: float     # per m/s by which the energy polygon is widened
+    safety_slack_weight: float     # per m/s by which a safety or collision row is moved
+    polygon_sides: int
+    eps: float = 1e-4
+    max_iter: int = 4000
+
+
+@dataclasses.dataclass
+class QPData:
+    """One step's coefficients and bounds; arrays are per decision drone unless noted."""
+
+    clf_a: np.ndarray              # (n, 2)
+    clf_b: np.ndarray              # (n,)
+    clf_rhs: float                 # −α_v V − c (all constant terms)
+    safety_g: np.ndarray           # (n, 2): the row is −2 g_i·u_i ≤ safety_rhs
+    safety_rhs: float
+    speed_limit: float             # u_max
+    energy_centre: np.ndarray      # (n, 2)
+    energy_radius_sq: np.ndarray   # (n,); +inf drops the row (inside C)
+    geofence: np.ndarray           # (n, 4): bounds of (−u_x, +u_x, −u_y, +u_y)
+    collision_d: np.ndarray        # (K, 2): rows −d_k·(u_p − u_q) ≤ r_k
+    collision_rhs: np.ndarray      # (K,), +inf for unused rows
+    max_flow: np.ndarray           # (n,)
+
+
+@dataclasses.dataclass(frozen=True)
+class QPSolution:
+    velocity: np.ndarray           # (n, 2)
+    flow: np.ndarray               # (n,)
+    clf_slack: float
+    energy_relaxation: np.ndarray  # (n,)
+    safety_relaxation: float
+    collision_relaxation: float
+    stage: str                     # the last relaxation stage used ('none' when feasible)
+    status: str                    # OSQP's status of the accepted solve, or why none was
+    iterations: int
+    solve_time_s: float
+    active: tuple[str, ...]        # constraint families holding with equality
+
+
+class TeamQP:
+    """OSQP workspace for n decision drones and the given collision rows.
+
+    Parameters
+    ----------
+    n : int
+        Decision drones.
+    collision_pairs : sequence of (p, q)
+        Row k constrains u_p − u_q (q = None: u_p alone, the decentralized form).
+    settings : QPSettings
+    """
+
+    def __init__(self, n: int, collision_pairs: Sequence[tuple[int, int | None]],
+                 settings: QPSettings) -> None:
+        self.n = n
+        self.pairs = list(collision_pairs)
+        self.settings = settings
+        self.normals, self.cos_half = inscribed_polygon(settings.polygon_sides)
+        m = settings.polygon_sides
+        k = len(self.pairs)
+        # variable layout: u_i at 3i, 3i+1 and f_i at 3i+2, then the slacks
+        self.js = 3 * n
+        self.jE = 3 * n + 1
+        self.jS = 4 * n + 1
+        self.jC = 4 * n + 2
+        self.nv = 4 * n + 3
+        # row layout
+        self.r_clf, self.r_safe = 0, 1
+        self.r_speed = 2
+        self.r_energy = self.r_speed + n * m
+        self.r_fence = self.r_energy + n * m
+        self.r_coll = self.r_fence + 4 * n
+        self.r_bound = self.r_coll + k
+        bound_cols = [3 * i + 2 for i in range(n)] + [self.js] + \
+            [self.jE + i for i in range(n)] + [self.jS, self.jC]
+        self.nr = self.r_bound + len(bound_cols)
+
+        rows, cols, vals = [], [], []
+
+        def entry(r: int, c: int, v: float = 0.0) -> int:
+            rows.append(r)
+            cols.append(c)
+            vals.append(v)
+            return len(rows) - 1
+
+        # Entries whose values change every step, as index arrays into the entry list.
+        self._e_clf_u = np.array([[entry(0, 3 * i), entry(0, 3 * i + 1)] for i in range(n)])
+        self._e_clf_f = np.array([entry(0, 3 * i + 2) for i in range(n)])
+        entry(0, self.js, -1.0)
+        self._e_safe_u = np.array([[entry(1, 3 * i), entry(1, 3 * i + 1)] for i in range(n)])
+        entry(1, self.jS, -1.0)
+        for i in range(n):
+            for s in range(m):
+                nx, ny = self.normals[s]
+                r = self.r_speed + i * m + s
+                entry(r, 3 * i, nx)
+                entry(r, 3 * i + 1, ny)
+                r = self.r_energy + i * m + s
+                entry(r, 3 * i, nx)
+                entry(r, 3 * i + 1, ny)
+                entry(r, self.jE + i, -1.0)
+            for s, (axis, sign) in enumerate(((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0))):
+                entry(self.r_fence + 4 * i + s, 3 * i + axis, sign)
+        # Collision row r: −d_r/|d_r| on u_p and, for a pair, +d_r/|d_r| on u_q.
+        coll_p, coll_q, coll_q_rows = [], [], []
+        for r, (p, q) in enumerate(self.pairs):
+            coll_p.append([entry(self.r_coll + r, 3 * p), entry(self.r_coll + r, 3 * p + 1)])
+            if q is not None:
+                coll_q.append([entry(self.r_coll + r, 3 * q),
+                               entry(self.r_coll + r, 3 * q + 1)])
+                coll_q_rows.append(r)
+            entry(self.r_coll + r, self.jC, -1.0)
+        self._e_coll_p = np.array(coll_p, dtype=np.int64).reshape(-1, 2)
+        self._e_coll_q = np.array(coll_q, dtype=np.int64).reshape(-1, 2)
+        self._coll_q_rows = np.array(coll_q_rows, dtype=np.int64)
+        for r, c in enumerate(bound_cols):
+            entry(self.r_bound + r, c, 1.0)
+
+        # CSC with every entry kept (even zeros): remember where each entry lands.
+        order = sp.coo_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)),
+                              shape=(self.nr, self.nv)).tocsc()
+        self._perm = order.data.astype(np.int64) - 1
+        self._values = np.array(vals, dtype=float)
+        self._rows = np.array(rows, dtype=np.int64)
+        self._cols = np.array(cols, dtype=np.int64)
+        self._csc_index = (order.indices.copy(), order.indptr.copy())
+
+        p_diag = np.zeros(self.nv)
+        for i in range(n):
+            p_diag[3 * i] = p_diag[3 * i + 1] = 2.0
+            p_diag[3 * i + 2] = 2.0 * settings.flow_weight
+        self._q = np.zeros(self.nv)
+        self._q[self.js] = settings.clf_slack_weight
+        self._q[self.jE:self.jE + n] = settings.energy_slack_weight
+        self._q[self.jS] = self._q[self.jC] = settings.safety_slack_weight
+        self._lower = np.full(self.nr, -INF)
+        self._upper = np.full(self.nr, INF)
+        self._lower[self.r_bound:] = 0.0
+        # Row → constraint family, for reporting which constraints are active.
+        self._family = np.repeat(np.arange(len(FAMILIES)), [
+            1, 1, self.r_energy - self.r_speed, self.r_fence - self.r_energy,
+            self.r_coll - self.r_fence, self.r_bound - self.r_coll])
+        self._active_tol = 10.0 * settings.eps
+        self._solver = osqp.OSQP()
+        self._solver.setup(sp.diags(p_diag).tocsc(), self._q, self._matrix(), self._lower,
+                           self._upper, verbose=False, eps_abs=settings.eps,
+                           eps_rel=settings.eps, polish=True, max_iter=settings.max_iter,
+                           warm_starting=True)
+
+    def _matrix(self) -> sp.csc_matrix:
+        indices, indptr = self._csc_index
+        return sp.csc_matrix((self._values[self._perm], indices, indptr),
+                             shape=(self.nr, self.nv))
+
+    def _fill(self, data: QPData) -> None:
+        v, up = self._values, self._upper
+        n, m = self.n, self.settings.polygon_sides
+        clf_scale = _row_scale(np.concatenate([np.ravel(data.clf_a), np.ravel(data.clf_b)]))
+        safety_scale = _row_scale(2.0 * np.ravel(data.safety_g))
+        self._clf_scale = clf_scale
+        v[self._e_clf_u] = data.clf_a / clf_scale
+        v[self._e_clf_f] = data.clf_b / clf_scale
+        v[self._e_safe_u] = -2.0 * data.safety_g / safety_scale
+        up[self.r_clf] = data.clf_rhs / clf_scale
+        up[self.r_safe] = data.safety_rhs / safety_scale
+        if len(self.pairs):
+            used = np.isfinite(data.collision_rhs)
+            scale = np.hypot(data.collision_d[:, 0], data.collision_d[:, 1])
+            scale = np.where(used & (scale > 1e-9), scale, 1.0)
+            coef = np.where(used[:, None], -data.collision_d / scale[:, None], 0.0)
+            v[self._e_coll_p] = coef
+            v[self._e_coll_q] = -coef[self._coll_q_rows]
+            up[self.r_coll:self.r_bound] = np.where(used, data.collision_rhs / scale, INF)
+        up[self.r_speed:self.r_energy] = data.speed_limit * self.cos_half
+        radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
+        energy = data.energy_centre @ self.normals.T + (radius * self.cos_half)[:, None]
+        energy[np.isinf(data.energy_radius_sq)] = INF
+        up[self.r_energy:self.r_fence] = energy.ravel()
+        up[self.r_fence:self.r_coll] = np.ravel(data.geofence)
+        b = self.r_bound
+        up[b:b + n] = data.max_flow
+        up[b + n] = INF
+        self._q[self.js] = self.settings.clf_slack_weight * clf_scale
+
+    def _release(self, stage: str) -> None:
+        """Open the relaxations of ``stage`` (and the stages before it); pin the others at 0."""
+        n, b, q = self.n, self.r_bound + self.n + 1, self._q
+        energy_open = stage in ('energy', 'safety')
+        safety_open = stage == 'safety'
+        self._upper[b:b + n] = INF if energy_open else 0.0
+        self._upper[b + n:b + n + 2] = INF if safety_open else 0.0
+        q[self.jE:self.jE + n] = self.settings.energy_slack_weight if energy_open else 0.0
+        q[self.jS] = q[self.jC] = self.settings.safety_slack_weight if safety_open else 0.0
+
+    def solve(self, data: QPData, first_stage: str = 'none') -> QPSolution:
+        """Solve, relaxing in order from ``first_stage`` until a stage is feasible."""
+        started = time.perf_counter()
+        self._fill(data)
+        self._solver.update(Ax=self._values[self._perm])
+        iterations, status, result, stage = 0, 'not solved', None, first_stage
+        for stage in STAGES[STAGES.index(first_stage):]:
+            self._release(stage)
+            self._solver.update(q=self._q, l=self._lower, u=self._upper)
+            result = self._solver.solve()
+            iterations += result.info.iter
+            status = result.info.status
+            if status in _OK and np.all(np.isfinite(result.x)):
+                break
+        elapsed = time.perf_counter() - started
+        if status not in _OK or result is None or not np.all(np.isfinite(result.x)):
+            zero = np.zeros(self.n)
+            return QPSolution(np.zeros((self.n, 2)), zero, 0.0, zero, 0.0, 0.0, stage,
+                              f'failed: {status}', iterations, elapsed, ())
+        z = result.x
+        n = self.n
+        velocity = np.column_stack([z[0:3 * n:3], z[1:3 * n:3]])
+        flow = z[2:3 * n:3]
+        return QPSolution(
+            velocity=velocity, flow=flow, clf_slack=max(0.0, float(z[self.js])) * self._clf_scale,
+            energy_relaxation=np.maximum(z[self.jE:self.jE + n], 0.0),
+            safety_relaxation=max(0.0, float(z[self.jS])),
+            collision_relaxation=max(0.0, float(z[self.jC])),
+            stage=stage, status=status, iterations=iterations, solve_time_s=elapsed,
+            active=self._active(z))
+
+    def _active(self, z: np.ndarray) -> tuple[str, ...]:
+        """Constraint families whose rows hold with equality at z (within solver accuracy)."""
+        activity = np.bincount(self._rows, weights=self._values * z[self._cols],
+                               minlength=self.nr)
+        bounded = np.isfinite(self._upper[:self.r_bound])
+        slack = self._upper[:self.r_bound] - activity[:self.r_bound]
+        tight = bounded & (slack <= self._active_tol * (1.0 + np.abs(
+            np.where(bounded, self._upper[:self.r_bound], 0.0))))
+        hit = np.bincount(self._family[tight], minlength=len(FAMILIES))
+        return tuple(name for name, count in zip(FAMILIES, hit) if count)
+
+
+def _row_scale(coefficients: np.ndarray) -> float:
+    """Norm of a row's coefficients on (u, f); 1 for a row that is (numerically) empty."""
+    norm = float(np.linalg.norm(coefficients))
+    return norm if norm > 1e-9 else 1.0

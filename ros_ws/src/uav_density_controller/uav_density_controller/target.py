@@ -1,0 +1,27 @@
+"""The target density ρ_d built from a temperature map (SPEC §2.3, the paper's §4.2).
+
+    ρ_d = κ · clip((T − T_a) / (T_high − T_a), 0, 1) · (1 + β·1_D) · C
+
+The temperature above ambient, scaled so that the unsafe threshold maps to κ, boosted by
+(1 + β) inside the deployment band D, and weighted by the map's certainty C ∈ [0, 1]: a cell
+never measured, or measured too long ago, asks for no water (C = 0). The centralized
+controller sees the true field, C = 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fire_env.regions import RegionThresholds
+from uav_density_controller.params import ControllerParams
+
+
+def target_density(temperature: np.ndarray, certainty: np.ndarray | float,
+                   ambient_K: float, thresholds: RegionThresholds,
+                   params: ControllerParams) -> np.ndarray:
+    """ρ_d on the cells given (any shape); NaN temperatures count as unknown (0)."""
+    span = thresholds.unsafe_K - ambient_K
+    heat = np.clip((temperature - ambient_K) / span, 0.0, 1.0)
+    band = (temperature >= thresholds.deploy_low_K) & (temperature <= thresholds.unsafe_K)
+    rho = params.target_scale * heat * (1.0 + params.deploy_boost * band) * certainty
+    return np.nan_to_num(rho, nan=0.0)
