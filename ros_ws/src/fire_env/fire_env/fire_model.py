@@ -87,7 +87,7 @@ class FireParams:
     ignition_y_m: tuple[float, ...] = param((0.4, 0.0, -0.4), 'm', 'y of each ignition centre')
     ignition_radius_m: float = param(0.15, 'm', 'radius of each ignition disc')
     ignition_temperature_K: float = param(1200.0, 'K', 'temperature inside an ignition disc')
-    spray_sigma_m: float = param(0.15, 'm', 'spray kernel width σ_s')
+    spray_sigma_m: float = param(0.3, 'm', 'spray kernel width σ_s')
     spray_cooling_K: float = param(
         500.0, 'K', 'κ_w: cooling rate at the kernel centre per unit flow rate (K/s per 1/s)')
 

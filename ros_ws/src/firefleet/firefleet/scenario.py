@@ -8,6 +8,10 @@ Layout::
         grid:    {...}        # fire_env.grid.GridParams
         fire:    {...}        # fire_env.fire_model.FireParams
         regions: {...}        # fire_env.regions.RegionThresholds
+        controller: {...}     # uav_density_controller.params.ControllerParams
+        energy:  {...}        # uav_density_controller.params.EnergyParams
+        charger: {...}        # uav_density_controller.params.ChargerParams
+        sensing: {...}        # uav_density_controller.params.SensingParams
 
 Nested keys are what ``--params-file`` turns into dotted ROS parameter names
 (``fire.diffusivity_m2ps``). Loading validates everything once; every error names the
@@ -30,6 +34,8 @@ from fire_env.grid import Grid, GridParams
 from fire_env.params import (ParameterError, describe_section, param, require_positive,
                              require_range, section_from_mapping, section_to_mapping)
 from fire_env.regions import RegionThresholds
+from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
+                                           SensingParams)
 
 SCENARIO_DIR = Path(__file__).parent / 'scenarios'
 DEFAULT_SCENARIO = 'paper'
@@ -65,6 +71,10 @@ SECTIONS: dict[str, type] = {
     'grid': GridParams,
     'fire': FireParams,
     'regions': RegionThresholds,
+    'controller': ControllerParams,
+    'energy': EnergyParams,
+    'charger': ChargerParams,
+    'sensing': SensingParams,
 }
 
 
@@ -76,11 +86,18 @@ class Scenario:
     grid_params: GridParams
     fire: FireParams
     regions: RegionThresholds
+    controller: ControllerParams = ControllerParams()
+    energy: EnergyParams = EnergyParams()
+    charger: ChargerParams = ChargerParams()
+    sensing: SensingParams = SensingParams()
     source: str = ''          # file it came from ('' when built in code)
 
     def __post_init__(self) -> None:
         self.fire.check_within(self.grid)
         self.regions.check_above_ambient(self.fire.ambient_temperature_K)
+        if not self.grid.contains(*self.charger.center_m):
+            raise ParameterError(f'charger.center_m {self.charger.center_m} is outside the '
+                                 f'domain {self.grid.bounds}')
         if self.fire.wind_field_file:
             self.wind()   # load and check the file now, not mid-run
 
@@ -103,7 +120,8 @@ class Scenario:
 
     def sections(self) -> dict[str, Any]:
         return {'run': self.run, 'grid': self.grid_params, 'fire': self.fire,
-                'regions': self.regions}
+                'regions': self.regions, 'controller': self.controller, 'energy': self.energy,
+                'charger': self.charger, 'sensing': self.sensing}
 
     def to_document(self) -> dict[str, Any]:
         """The scenario as a YAML document in the ros__parameters layout (round-trips)."""
@@ -129,7 +147,9 @@ def scenario_from_parameters(params: Mapping[str, Any], source: str = '') -> Sce
     built = {name: section_from_mapping(cls, name, params.get(name))
              for name, cls in SECTIONS.items()}
     return Scenario(run=built['run'], grid_params=built['grid'], fire=built['fire'],
-                    regions=built['regions'], source=source)
+                    regions=built['regions'], controller=built['controller'],
+                    energy=built['energy'], charger=built['charger'],
+                    sensing=built['sensing'], source=source)
 
 
 def scenario_from_document(document: Any, source: str = '') -> Scenario:

@@ -44,10 +44,10 @@ class ControllerParams:
     max_speed_mps: float = param(0.5, 'm/s', 'u_max: speed limit')
     max_flow_ps: float = param(0.2, '1/s', 'f_max: largest flow rate (tank fraction per s)')
     alpha_clf: float = param(10.0, '1/s', 'α_v: CLF decay rate')
-    clf_slack_weight: float = param(100.0, '', 'γ: cost of the CLF slack')
-    flow_weight: float = param(20.0, '', 'ζ: cost of f² against |u|²')
+    clf_slack_weight: float = param(100.0, '1', 'γ: cost of the CLF slack')
+    flow_weight: float = param(20.0, '1', 'ζ: cost of f² against |u|²')
     target_scale: float = param(1.0, '1/m^2', 'κ: scale of the target density ρ_d')
-    deploy_boost: float = param(2.0, '', 'β: ρ_d is multiplied by (1 + β) inside D')
+    deploy_boost: float = param(2.0, '1', 'β: ρ_d is multiplied by (1 + β) inside D')
     alpha_safety: float = param(2.0, '1/s', 'α_h: spatial-safety CBF rate')
     safety_epsilon: float = param(0.01, '1/m^2', 'ε: density mass ∫_A ρ² tolerated in A')
     alpha_energy: float = param(0.5, '1/s', 'α_E: energy CBF rate')
@@ -57,11 +57,11 @@ class ControllerParams:
     alpha_geofence: float = param(1.0, '1/s', 'rate of the domain-keeping barrier')
     polygon_sides: int = param(16, '', 'sides of the polygons inscribed in the speed and '
                                        'energy discs')
-    window_sigmas: float = param(4.0, '', 'integrals over cells within this many σ of a drone')
+    window_sigmas: float = param(4.0, '1', 'integrals over cells within this many σ of a drone')
     max_neighbours: int = param(16, '', 'collision rows reserved per drone (decentralized)')
-    energy_slack_weight: float = param(1.0e3, '', 'cost of relaxing the energy CBF '
+    energy_slack_weight: float = param(1.0e3, '1', 'cost of relaxing the energy CBF '
                                                   '(when it must give way)')
-    safety_slack_weight: float = param(1.0e4, '', 'cost of relaxing spatial safety and '
+    safety_slack_weight: float = param(1.0e4, '1', 'cost of relaxing spatial safety and '
                                                   'collision (last to give way)')
 
     def __post_init__(self) -> None:
@@ -89,10 +89,10 @@ class EnergyParams:
 
     motion_cost: float = param(0.12, 's/m^2', 'c_1: battery per second per (m/s)² of speed')
     hover_cost: float = param(0.03, '1/s', 'c_2: battery per second of flight')
-    min_energy: float = param(0.1, '', 'E_min: battery that must be left on arrival at C')
-    dock_energy: float = param(0.8, '', 'a drone in C below this docks and charges')
-    full_energy: float = param(0.91, '', 'E_full: a docked drone leaves at this level')
-    initial_energy: float = param(0.65, '', 'E_0: battery at the start')
+    min_energy: float = param(0.1, '1', 'E_min: battery that must be left on arrival at C')
+    dock_energy: float = param(0.8, '1', 'a drone in C below this docks and charges')
+    full_energy: float = param(0.91, '1', 'E_full: a docked drone leaves at this level')
+    initial_energy: float = param(0.65, '1', 'E_0: battery at the start')
     charge_rate_ps: float = param(0.5, '1/s', 'Ė inside C while docked')
     refill_rate_ps: float = param(0.5, '1/s', 'tank refill rate while docked in C')
     return_speed_mps: float = param(0.4, 'm/s', 'v_r: speed of the energy estimate P to reach C')

@@ -198,7 +198,7 @@ class TeamQP:
         self._solver = osqp.OSQP()
         self._solver.setup(sp.diags(p_diag).tocsc(), self._q, self._matrix(), self._lower,
                            self._upper, verbose=False, eps_abs=settings.eps,
-                           eps_rel=settings.eps, polish=True, max_iter=settings.max_iter,
+                           eps_rel=settings.eps, polishing=True, max_iter=settings.max_iter,
                            warm_starting=True)
 
     def _matrix(self) -> sp.csc_matrix:
@@ -255,7 +255,7 @@ class TeamQP:
         for stage in STAGES[STAGES.index(first_stage):]:
             self._release(stage)
             self._solver.update(q=self._q, l=self._lower, u=self._upper)
-            result = self._solver.solve()
+            result = self._solver.solve(raise_error=False)
             iterations += result.info.iter
             status = result.info.status
             if status in _OK and np.all(np.isfinite(result.x)):

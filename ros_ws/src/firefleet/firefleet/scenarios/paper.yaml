@@ -28,7 +28,40 @@
       ignition_y_m: [0.4, 0.0, -0.4]
       ignition_radius_m: 0.15
       ignition_temperature_K: 1200.0
+      # Water: the spray kernel's width also sets how far a drone's water density reaches,
+      # i.e. how far the CLF draws a drone towards the fire (about 4 sqrt(sigma_s^2 + sigma_l^2)).
+      spray_sigma_m: 0.3
+      spray_cooling_K: 500.0
     regions:
       deploy_low_K: 330.0
       unsafe_K: 600.0
       ignite_K: 475.0
+    # Controller, battery, charger and sensing: starting points from the authors' earlier code
+    # (SPEC §3), scaled to the 4 m field.
+    controller:
+      sigma_localization_m: 0.15
+      motion_diffusion_m2ps: 0.001
+      max_speed_mps: 0.5
+      max_flow_ps: 0.2
+      alpha_clf: 10.0
+      clf_slack_weight: 100.0
+      flow_weight: 20.0
+      alpha_safety: 2.0
+      safety_epsilon: 0.01
+      alpha_energy: 0.5
+      collision_radius_m: 0.7
+    energy:
+      motion_cost: 0.12
+      hover_cost: 0.03
+      min_energy: 0.1
+      dock_energy: 0.8
+      full_energy: 0.91
+      initial_energy: 0.65
+      charge_rate_ps: 0.5
+      return_speed_mps: 0.4
+    charger:
+      center_m: [-1.2, -1.2]
+      radius_m: 0.5
+    sensing:
+      detection_radius_m: 1.1
+      certainty_decay_s: 5.0

@@ -1,0 +1,183 @@
+"""Every coefficient of the programs against finite differences and closed forms.
+
+The CLF and safety builders predict V̇ and ḣ_s as affine functions of (u_i, f_i) and of the
+motion diffusion D_m. Moving one drone by u·dt, changing its water by f·dt, or letting its
+density diffuse for dt (σ_l² → σ_l² + 2 D_m dt) must change V and h_s by the predicted amount,
+up to O(dt²); central differences cancel the second-order term, so the check holds to 0.1 %.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from fire_env.grid import Grid
+from uav_density_controller.coefficients import (clf_terms, safety_terms,
+                                                 spray_footprint_sigma)
+from uav_density_controller.densities import Region, SeparableGaussians, normalisation
+
+from controller_kit import ring_fire, unsafe_of
+from uav_density_controller.target import target_density
+
+SIGMA_L, SIGMA_S, D_M = 0.15, 0.15, 0.001
+DT = 1e-4
+REL = 1e-3
+
+
+@pytest.fixture(scope='module')
+def world(paper):
+    grid = Grid.square(4.0, 0.05)
+    temperature = ring_fire(grid)
+    target = target_density(temperature, 1.0, 300.0, paper.regions, paper.controller)
+    return grid, temperature, target, unsafe_of(paper, temperature)
+
+
+POSITIONS = np.array([[0.55, 0.1], [-0.2, 0.55], [0.42, 0.4]])   # near the band D
+WATER = np.array([0.8, 0.5, 1.0])
+
+
+def clf_value(grid, target, positions, water, sigma_l=SIGMA_L):
+    return clf_terms(Region.whole(grid), target, positions, water, sigma_l, SIGMA_S,
+                     D_M).value
+
+
+def safety_value(grid, unsafe, positions, sigma_l=SIGMA_L):
+    return safety_terms(Region.whole(grid), unsafe, positions, sigma_l, 0.01).value
+
+
+@pytest.mark.parametrize('drone', [0, 1, 2])
+@pytest.mark.parametrize('u', [(0.3, -0.2), (-0.1, 0.4)])
+def test_clf_velocity_coefficient_predicts_the_change_of_v(world, drone, u):
+    grid, _, target, _ = world
+    terms = clf_terms(Region.whole(grid), target, POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
+    ahead, behind = POSITIONS.copy(), POSITIONS.copy()
+    ahead[drone] += np.array(u) * DT
+    behind[drone] -= np.array(u) * DT
+    change = 0.5 * (clf_value(grid, target, ahead, WATER) - clf_value(grid, target, behind,
+                                                                       WATER))
+    predicted = terms.a[drone] @ np.array(u) * DT
+    assert change == pytest.approx(predicted, rel=REL)
+
+
+@pytest.mark.parametrize('drone', [0, 1, 2])
+def test_clf_flow_coefficient_predicts_the_change_of_v(world, drone):
+    grid, _, target, _ = world
+    terms = clf_terms(Region.whole(grid), target, POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
+    flow = 0.2
+    more, less = WATER.copy(), WATER.copy()
+    more[drone] += flow * DT           # ẇ_i = f_i inside the CLF (SPEC §2.3)
+    less[drone] -= flow * DT
+    change = 0.5 * (clf_value(grid, target, POSITIONS, more)
+                    - clf_value(grid, target, POSITIONS, less))
+    assert change == pytest.approx(terms.b[drone] * flow * DT, rel=REL)
+    assert terms.b[drone] < 0          # near the fire, delivering water lowers V
+
+
+def test_clf_diffusion_coefficient_predicts_the_spreading_of_the_densities(world):
+    """D_m Δρ_i spreads ρ_i like the heat kernel: σ_l² grows by 2 D_m dt."""
+    grid, _, target, _ = world
+    terms = clf_terms(Region.whole(grid), target, POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
+    dt = 0.01
+    wider = math.sqrt(SIGMA_L ** 2 + 2 * D_M * dt)
+    narrower = math.sqrt(SIGMA_L ** 2 - 2 * D_M * dt)
+    change = 0.5 * (clf_value(grid, target, POSITIONS, WATER, sigma_l=wider)
+                    - clf_value(grid, target, POSITIONS, WATER, sigma_l=narrower))
+    assert change == pytest.approx(np.sum(terms.c) * dt, rel=REL)
+
+
+@pytest.mark.parametrize('drone', [0, 1, 2])
+@pytest.mark.parametrize('u', [(0.3, -0.2), (-0.4, 0.1)])
+def test_safety_velocity_coefficient_predicts_the_change_of_h(world, drone, u):
+    grid, _, _, unsafe = world
+    terms = safety_terms(Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
+    ahead, behind = POSITIONS.copy(), POSITIONS.copy()
+    ahead[drone] += np.array(u) * DT
+    behind[drone] -= np.array(u) * DT
+    change = 0.5 * (safety_value(grid, unsafe, ahead) - safety_value(grid, unsafe, behind))
+    assert change == pytest.approx(2.0 * terms.g[drone] @ np.array(u) * DT, rel=REL)
+
+
+def test_safety_diffusion_coefficient_predicts_the_spreading(world):
+    grid, _, _, unsafe = world
+    terms = safety_terms(Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
+    dt = 0.01
+    wider = math.sqrt(SIGMA_L ** 2 + 2 * D_M * dt)
+    narrower = math.sqrt(SIGMA_L ** 2 - 2 * D_M * dt)
+    # ρ stays normalised while it spreads, exactly the Fokker–Planck diffusion term.
+    change = 0.5 * (safety_value(grid, unsafe, POSITIONS, sigma_l=wider)
+                    - safety_value(grid, unsafe, POSITIONS, sigma_l=narrower))
+    assert change == pytest.approx(-2.0 * D_M * np.sum(terms.q) * dt, rel=REL)
+
+
+def test_closed_form_derivatives_match_grid_differences():
+    """∇G and ΔG from the separable closed forms against central differences on a fine grid."""
+    grid = Grid.square(2.0, 0.005)
+    sigma, h = 0.15, grid.cell_m
+    g = SeparableGaussians(Region.whole(grid), np.array([[0.123, -0.07]]), sigma)
+    field = g.field(np.ones(1))
+    dx, dy = g.dx[0][None, :], g.dy[0][:, None]
+    c = (slice(1, -1), slice(1, -1))
+    grad_x = (field[1:-1, 2:] - field[1:-1, :-2]) / (2 * h)
+    grad_y = (field[2:, 1:-1] - field[:-2, 1:-1]) / (2 * h)
+    lap = (field[1:-1, 2:] + field[1:-1, :-2] + field[2:, 1:-1] + field[:-2, 1:-1]
+           - 4 * field[1:-1, 1:-1]) / h ** 2
+    closed_x = (-dx / sigma ** 2 * field)[c]
+    closed_y = (-dy / sigma ** 2 * field)[c]
+    closed_lap = (((dx ** 2 + dy ** 2) / sigma ** 4 - 2 / sigma ** 2) * field)[c]
+    # Second-order differences: errors ~ (h/σ)² ≈ 1e-3 of the peak.
+    for numeric, closed in ((grad_x, closed_x), (grad_y, closed_y), (lap, closed_lap)):
+        assert np.abs(numeric - closed).max() < 2e-3 * np.abs(closed).max()
+
+
+def test_moments_equal_direct_sums_of_the_closed_forms():
+    grid = Grid.square(3.0, 0.05)
+    region = Region.whole(grid)
+    rng = np.random.default_rng(3)
+    f = rng.normal(size=grid.shape)
+    centres = np.array([[0.2, 0.3], [-0.7, 0.4]])
+    sigma = 0.2
+    g = SeparableGaussians(region, centres, sigma)
+    m = g.moments(f)
+    x, y = np.meshgrid(region.x, region.y)
+    for j, (cx, cy) in enumerate(centres):
+        gj = np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * sigma ** 2))
+        area = grid.cell_area_m2
+        assert m.mass[j] == pytest.approx(np.sum(f * gj) * area, rel=1e-10)
+        assert m.grad_x[j] == pytest.approx(np.sum(f * -(x - cx) / sigma ** 2 * gj) * area,
+                                            rel=1e-10)
+        assert m.grad_y[j] == pytest.approx(np.sum(f * -(y - cy) / sigma ** 2 * gj) * area,
+                                            rel=1e-10)
+        lap = (((x - cx) ** 2 + (y - cy) ** 2) / sigma ** 4 - 2 / sigma ** 2) * gj
+        assert m.laplacian[j] == pytest.approx(np.sum(f * lap) * area, rel=1e-10)
+
+
+def test_densities_are_normalised_in_2d_and_phi_is_the_convolution():
+    grid = Grid.square(4.0, 0.02)
+    region = Region.whole(grid)
+    rho = normalisation(SIGMA_L) * SeparableGaussians(region, np.zeros((1, 2)),
+                                                      SIGMA_L).field(np.ones(1))
+    assert rho.sum() * grid.cell_area_m2 == pytest.approx(1.0, rel=1e-6)
+    # Φ = K * ρ by direct summation at a few points, against the closed form.
+    s = spray_footprint_sigma(SIGMA_L, SIGMA_S)
+    x, y = np.meshgrid(region.x, region.y)
+    for px, py in [(0.0, 0.0), (0.2, -0.1), (-0.31, 0.05)]:
+        kernel = np.exp(-((x - px) ** 2 + (y - py) ** 2) / (2 * SIGMA_S ** 2))
+        direct = np.sum(kernel * rho) * grid.cell_area_m2
+        closed = SIGMA_S ** 2 / s ** 2 * math.exp(-(px ** 2 + py ** 2) / (2 * s ** 2))
+        assert direct == pytest.approx(closed, rel=1e-6)
+
+
+def test_a_decentralized_window_gives_the_same_coefficients_as_the_whole_grid(world):
+    """Integrals over the box around the drones equal those over Ω (the cost saving is free)."""
+    grid, _, target, unsafe = world
+    whole = Region.whole(grid)
+    box = Region.around(grid, POSITIONS, 4.0 * spray_footprint_sigma(SIGMA_L, SIGMA_S))
+    assert box.shape[0] * box.shape[1] < grid.nx * grid.ny
+    a = safety_terms(whole, unsafe, POSITIONS, SIGMA_L, 0.01)
+    b = safety_terms(box, box.take(unsafe), POSITIONS, SIGMA_L, 0.01)
+    np.testing.assert_allclose(b.g, a.g, rtol=1e-6, atol=1e-9)
+    assert b.value == pytest.approx(a.value, abs=1e-9)
+    ca = clf_terms(whole, target, POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
+    cb = clf_terms(box, box.take(target), POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
+    np.testing.assert_allclose(cb.a, ca.a, rtol=1e-4, atol=1e-8)
+    np.testing.assert_allclose(cb.b, ca.b, rtol=1e-4, atol=1e-8)

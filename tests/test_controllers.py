@@ -1,0 +1,263 @@
+"""The controllers in closed loop (noise-free kinematics) and on bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fire_env.sensing import ThermalScan, scan_disc
+from uav_density_controller.coefficients import safety_terms
+from uav_density_controller.densities import Region
+from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
+from uav_density_controller.local_map import LocalMap
+
+from controller_kit import (AMBIENT, centralized, decentralized, known_map, ring_fire, state,
+                            unsafe_of)
+
+DT = 0.05
+
+
+def true_safety(paper, unsafe, positions):
+    return safety_terms(Region.whole(paper.grid), unsafe, np.atleast_2d(positions),
+                        paper.controller.sigma_localization_m,
+                        paper.controller.safety_epsilon).value
+
+
+def test_barrier_holds_for_1000_steps_and_the_drone_gets_as_close_as_it_allows(paper):
+    """A burning disc lies between the drone and the band D it is drawn to."""
+    temperature = ring_fire(paper.grid, centre=(0.3, 0.2))
+    unsafe = unsafe_of(paper, temperature)
+    ctl = decentralized(paper)
+    path = straight_path(paper.charger)
+    x = np.array([-1.0, 0.5])
+    h_min, speeds = math.inf, []
+    for k in range(1000):
+        t = k * DT
+        result = ctl.step(t, state(*x), [], known_map(paper, temperature, t), unsafe, path)
+        assert result.status == 'ok', result.reason
+        x = x + result.velocity_mps * DT
+        h_min = min(h_min, true_safety(paper, unsafe, x))
+        speeds.append(np.hypot(*result.velocity_mps))
+    assert h_min >= 0.0
+    # As close as the barrier allows: it ends with the barrier nearly active, near A's rim.
+    eps = paper.controller.safety_epsilon
+    assert true_safety(paper, unsafe, x) < 0.5 * eps
+    distance_to_core = np.hypot(x[0] - 0.3, x[1] - 0.2) - 0.4
+    assert 0.15 < distance_to_core < 0.45
+    assert max(speeds) <= paper.controller.max_speed_mps + 1e-12
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_worst_case_neighbour_term_covers_any_neighbour_motion(paper, seed):
+    """δ_i: whatever velocities |u_j| ≤ u_max the neighbours pick, α_h h_s,i + ḣ_s,i ≥ 0."""
+    rng = np.random.default_rng(seed)
+    temperature = ring_fire(paper.grid)
+    unsafe = unsafe_of(paper, temperature)
+    ctl = decentralized(paper)
+    p = paper.controller
+    own = state(0.72, 0.0)
+    neighbours = [state(0.9, 0.9), state(1.5, -0.5), state(0.2, -0.9)]     # all within d
+    result = ctl.step(0.0, own, neighbours, known_map(paper, temperature, 0.0), unsafe,
+                      straight_path(paper.charger))
+    assert result.status == 'ok' and result.neighbours == 3
+    positions = np.array([own.position_m] + [n.position_m for n in neighbours])
+    terms = safety_terms(Region.whole(paper.grid), unsafe, positions, p.sigma_localization_m,
+                         p.safety_epsilon)
+    assert 'safety' in result.active            # the situation is tight
+    for _ in range(200):
+        angles = rng.uniform(0, 2 * np.pi, 3)
+        speeds = p.max_speed_mps * np.sqrt(rng.uniform(0, 1, 3))
+        u = np.vstack([result.velocity_mps,
+                       np.column_stack([speeds * np.cos(angles), speeds * np.sin(angles)])])
+        h_dot = np.sum(2 * np.einsum('jk,jk->j', terms.g, u)
+                       - 2 * p.motion_diffusion_m2ps * terms.q)
+        assert p.alpha_safety * terms.value + h_dot >= -1e-6
+
+
+def test_energy_barrier_brings_a_low_drone_home_in_time_and_it_charges_to_full(paper):
+    """Far from C, drawn to a fire the other way, with little battery: it turns back in time."""
+    temperature = ring_fire(paper.grid, centre=(1.1, 1.1), core_m=0.25, band_m=0.3)
+    unsafe = unsafe_of(paper, temperature)
+    ctl = decentralized(paper)
+    path = straight_path(paper.charger)
+    x = np.array([0.4, 0.5])
+    vehicle = VehicleEnergy(energy=0.45, water=1.0, docked=False)
+    energy_log, docked_at, left_at = [], None, None
+    for k in range(1200):
+        t = k * DT
+        own = state(*x, water=vehicle.water, energy=vehicle.energy, docked=vehicle.docked)
+        result = ctl.step(t, own, [], known_map(paper, temperature, t), unsafe, path)
+        assert result.status in ('ok', 'docked'), result.reason
+        inside = paper.charger.contains(*x)
+        vehicle = step_energy(vehicle, result.velocity_mps, result.flow_ps, DT, inside,
+                              paper.energy)
+        x = x + result.velocity_mps * DT
+        energy_log.append(vehicle.energy)
+        if vehicle.docked and docked_at is None:
+            docked_at = k
+        if docked_at is not None and not vehicle.docked and left_at is None:
+            left_at = k
+            assert vehicle.energy >= paper.energy.full_energy
+    assert docked_at is not None, 'never reached the charger'
+    assert min(energy_log) >= paper.energy.min_energy
+    assert left_at is not None and left_at > docked_at
+
+
+@pytest.mark.parametrize('kind', ['decentralized', 'centralized'])
+def test_two_drones_sent_at_each_other_never_come_closer_than_the_radius(paper, kind):
+    # A hot spot below T_high between them (no A): both are drawn to the same place.
+    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
+    temperature = AMBIENT + 280.0 * np.exp(-(x ** 2 + y ** 2) / (2 * 0.3 ** 2))
+    unsafe = unsafe_of(paper, temperature)
+    assert not unsafe.any()
+    radius = paper.controller.collision_radius_m
+    path = straight_path(paper.charger)
+    a, b = np.array([-1.0, 0.05]), np.array([1.0, -0.05])
+    closest = math.inf
+    if kind == 'decentralized':
+        ca, cb = decentralized(paper), decentralized(paper)
+        va, vb = np.zeros(2), np.zeros(2)
+    else:
+        team = centralized(paper, 2)
+    for k in range(400):
+        t = k * DT
+        m = known_map(paper, temperature, t)
+        if kind == 'decentralized':
+            ra = ca.step(t, state(*a, velocity=va), [state(*b, velocity=vb)], m, unsafe, path)
+            rb = cb.step(t, state(*b, velocity=vb), [state(*a, velocity=va)], m, unsafe, path)
+            va, vb = ra.velocity_mps, rb.velocity_mps
+        else:
+            result = team.step(t, [state(*a), state(*b)], temperature, unsafe, [path, path])
+            va, vb = result.velocities
+        a, b = a + va * DT, b + vb * DT
+        closest = min(closest, float(np.hypot(*(a - b))))
+    assert closest >= radius - 1e-3
+    assert closest < radius + 0.1        # and they did come as close as allowed
+
+
+def test_a_drone_with_no_fire_in_view_and_no_neighbours_stays_put(paper):
+    ctl = decentralized(paper)
+    empty = LocalMap(paper.grid, paper.sensing.certainty_decay_s)
+    unsafe = np.zeros(paper.grid.shape, dtype=bool)
+    result = ctl.step(0.0, state(1.0, 1.0), [], empty, unsafe, straight_path(paper.charger))
+    assert result.status == 'ok'
+    assert np.all(result.velocity_mps == 0.0) and result.flow_ps == 0.0
+    assert 'no fire in view' in result.reason
+
+
+def test_certainty_decays_linearly_to_zero(paper):
+    m = LocalMap(paper.grid, 4.0)
+    m.measure(scan_disc(paper.grid, np.full(paper.grid.shape, 500.0), 0.0, 0.0, 0.5, 10.0))
+    row, col = paper.grid.index_of(0.0, 0.0)
+    for t, expected in [(10.0, 1.0), (11.0, 0.75), (12.0, 0.5), (13.0, 0.25), (14.0, 0.0),
+                        (20.0, 0.0)]:
+        assert m.certainty(t)[row, col] == pytest.approx(expected)
+    far = paper.grid.index_of(1.5, 1.5)
+    assert m.certainty(10.0)[far] == 0.0
+
+
+def test_maps_travel_one_hop_only(paper):
+    """A – B – C in a line, A and C out of range: A's measurements reach B, never C."""
+    grid, d = paper.grid, paper.sensing.detection_radius_m
+    temperature = ring_fire(grid, centre=(-1.5, 0.0), core_m=0.2, band_m=0.3)
+    positions = {'A': (-1.0, 0.0), 'B': (0.0, 0.0), 'C': (1.0, 0.0)}
+    maps = {k: LocalMap(grid, paper.sensing.certainty_decay_s) for k in positions}
+    for step in range(20):
+        t = step * DT
+        for name, (x, y) in positions.items():
+            maps[name].measure(scan_disc(grid, temperature, x, y, d, t))
+        for sender, (sx, sy) in positions.items():
+            for receiver, (rx, ry) in positions.items():
+                if receiver != sender and math.hypot(sx - rx, sy - ry) <= d:
+                    maps[receiver].fuse(maps[sender].own_scan)
+    seen_by_a_only = (np.isfinite(maps['A'].stamp) & ~np.isfinite(
+        LocalMap(grid, 1.0).stamp))
+    x_cells, _ = np.meshgrid(grid.x_centres, grid.y_centres)
+    a_only = seen_by_a_only & (x_cells < -1.05)          # beyond B's own sensing disc
+    assert a_only.any()
+    assert np.all(np.isfinite(maps['B'].stamp[a_only]))
+    assert not np.any(np.isfinite(maps['C'].stamp[a_only]))
+    hot = a_only & (temperature > 400)
+    assert np.all(maps['B'].temperature[hot] == temperature[hot])
+
+
+BAD_OWN = [
+    (state(math.nan, 0.0), 'not a finite'),
+    (state(5.0, 0.0), 'outside the domain'),
+    (state(0.0, 0.0, energy=math.nan), 'not finite'),
+]
+
+
+@pytest.mark.parametrize('own,reason', BAD_OWN, ids=[r for _, r in BAD_OWN])
+def test_bad_own_state_gives_the_safe_command(paper, own, reason):
+    temperature = ring_fire(paper.grid)
+    result = decentralized(paper).step(0.0, own, [], known_map(paper, temperature, 0.0),
+                                       unsafe_of(paper, temperature),
+                                       straight_path(paper.charger))
+    assert result.status == 'hover' and reason in result.reason
+    assert np.all(result.velocity_mps == 0.0) and result.flow_ps == 0.0
+
+
+@pytest.mark.parametrize('path,reason', [
+    (None, 'no path'), (np.zeros((0, 2)), 'non-empty'), (np.array([[math.nan, 0.0]]),
+                                                         'non-finite'),
+    (np.array([[1.0, 1.0]]), 'outside the charger'),
+])
+def test_bad_paths_give_the_safe_command(paper, path, reason):
+    temperature = ring_fire(paper.grid)
+    result = decentralized(paper).step(0.0, state(1.0, 1.0), [],
+                                       known_map(paper, temperature, 0.0),
+                                       unsafe_of(paper, temperature), path)
+    assert result.status == 'hover' and 'path' in result.reason and reason in result.reason
+    assert np.all(result.velocity_mps == 0.0) and result.flow_ps == 0.0
+
+
+def test_empty_tank_sprays_nothing_and_says_so(paper):
+    temperature = ring_fire(paper.grid)
+    result = decentralized(paper).step(0.0, state(0.8, 0.0, water=0.0), [],
+                                       known_map(paper, temperature, 0.0),
+                                       unsafe_of(paper, temperature),
+                                       straight_path(paper.charger))
+    assert result.flow_ps == 0.0 and 'tank empty' in result.reason
+    assert np.all(np.isfinite(result.velocity_mps))
+
+
+def test_nan_maps_and_bad_scans_are_ignored(paper):
+    m = LocalMap(paper.grid, paper.sensing.certainty_decay_s)
+    rows = np.array([10, 11, 12])
+    assert m.fuse(ThermalScan(0.0, rows, rows, np.full(3, math.nan))) == 0
+    assert m.fuse(ThermalScan(math.nan, rows, rows, np.full(3, 500.0))) == 0
+    assert m.fuse(ThermalScan(0.0, rows, rows[:2], np.full(3, 500.0))) == 0
+    assert m.fuse(ThermalScan(0.0, np.array([-1, 99, 5]), rows, np.full(3, 500.0))) == 1
+    result = decentralized(paper).step(0.0, state(-1.0, 1.0), [], m,
+                                       np.zeros(paper.grid.shape, dtype=bool),
+                                       straight_path(paper.charger))
+    assert np.all(np.isfinite(result.velocity_mps)) and math.isfinite(result.flow_ps)
+
+
+def test_a_malformed_unsafe_region_and_bad_neighbours(paper):
+    temperature = ring_fire(paper.grid)
+    m = known_map(paper, temperature, 0.0)
+    ctl = decentralized(paper)
+    result = ctl.step(0.0, state(1.0, 1.0), [], m, np.zeros((3, 3), dtype=bool),
+                      straight_path(paper.charger))
+    assert result.status == 'hover' and 'unsafe region' in result.reason
+    junk = [state(math.nan, 1.0), state(1.2, 1.1, water=math.nan),
+            state(1.1, 1.0, velocity=(math.inf, 0.0))]
+    result = ctl.step(0.0, state(1.0, 1.0), junk, m, unsafe_of(paper, temperature),
+                      straight_path(paper.charger))
+    assert result.status == 'ok' and result.neighbours == 0
+
+
+def test_centralized_team_with_one_broken_drone(paper):
+    temperature = ring_fire(paper.grid)
+    unsafe = unsafe_of(paper, temperature)
+    team = centralized(paper, 3)
+    path = straight_path(paper.charger)
+    result = team.step(0.0, [state(1.2, 0.0), state(math.nan, 0.0), state(-1.2, 0.3)],
+                       temperature, unsafe, [path, path, None])
+    assert result.drones[1].status == 'hover' and 'finite' in result.drones[1].reason
+    assert result.drones[2].status == 'hover' and 'path' in result.drones[2].reason
+    assert result.drones[0].status == 'ok'
+    assert np.hypot(*result.drones[0].velocity_mps) > 0.05     # the healthy one still works
+    assert np.all(result.velocities[1:] == 0.0)
