@@ -120,10 +120,25 @@ def test_infeasible_programs_relax_energy_first_then_safety():
     sol = qp.solve(far)
     assert sol.stage == 'energy' and sol.energy_relaxation[0] > 0.5
     assert sol.safety_relaxation == 0.0 and np.hypot(*sol.velocity[0]) <= U_MAX + 1e-6
-    # Safety demands u_x ≥ 1 m/s (row −0.2 u_x ≤ −0.2): beyond the speed limit, so it gives
-    # way as little as it can: full speed along +x (a vertex of the 16-gon lies on +x).
-    stuck = dict(base, safety_rhs=-0.2)
+    # Safety wants u_x ≥ 0.3 (−0.2 u_x ≤ −0.06) and a collision row wants u_x ≤ −0.3: only
+    # the last stage, where both may give way, is feasible.
+    conflict = dict(base, safety_rhs=-0.06, collision_d=np.array([[-1.0, 0.0]] + [[0, 0]] * 3),
+                    collision_rhs=np.array([-0.3] + [np.inf] * 3))
     sol = qp.solve(QPData(energy_centre=np.zeros((1, 2)), energy_radius_sq=np.array([1.0]),
-                          **stuck))
-    assert sol.stage == 'safety' and sol.safety_relaxation > 0.4
-    assert sol.velocity[0] == pytest.approx([U_MAX, 0.0], abs=1e-3)
+                          **conflict))
+    assert sol.stage == 'safety'
+    assert sol.safety_relaxation + sol.collision_relaxation == pytest.approx(0.6, abs=2e-3)
+
+
+def test_a_barrier_demanding_more_than_full_speed_goes_full_speed_and_says_so():
+    qp = TeamQP(1, [(0, None)] * ROWS, SETTINGS)
+    # Safety demands u_x ≥ 1 m/s (row −0.2 u_x ≤ −0.2): beyond the speed limit.
+    data = QPData(clf_a=np.zeros((1, 2)), clf_b=np.zeros(1), clf_rhs=math.inf,
+                  safety_g=np.array([[0.1, 0.0]]), safety_rhs=-0.2, speed_limit=U_MAX,
+                  energy_centre=np.zeros((1, 2)), energy_radius_sq=np.array([1.0]),
+                  geofence=np.ones((1, 4)), collision_d=np.zeros((ROWS, 2)),
+                  collision_rhs=np.full(ROWS, np.inf), max_flow=np.array([0.2]))
+    sol = qp.solve(data)
+    assert 'safety' in sol.clamped
+    # Full speed along the gradient: the 16-gon's inner radius, u_max cos(π/16).
+    assert sol.velocity[0] == pytest.approx([U_MAX * math.cos(math.pi / 16), 0.0], abs=1e-3)

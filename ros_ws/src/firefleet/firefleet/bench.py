@@ -122,3 +122,95 @@ def format_fire_table(result: dict[str, Any]) -> str:
                      f'{r["ms_per_step_median"]:>10.3f} {r["ms_per_step_p95"]:>9.3f} '
                      f'{r["ns_per_cell_substep"]:>8.1f} {r["realtime_factor"]:>10.1f}')
     return '\n'.join(lines)
+
+
+# -- controllers ------------------------------------------------------------------------------
+
+CONTROLLER_GRIDS = (40, 101, 1000)
+CENTRALIZED_SIZES = (2, 4, 6, 8, 10, 20, 50)
+# Five drones in a plus: the centre one has four neighbours within d = 1.1 m.
+PLUS_OFFSETS = np.array([(0.0, 0.0), (0.8, 0.0), (-0.8, 0.0), (0.0, 0.8), (0.0, -0.8)])
+PLUS_CENTRE = (-1.0, -0.9)   # by the charger, clear of the ignitions
+
+
+def same_cells_bigger_domain(base: Scenario, cells_per_side: int) -> Scenario:
+    """The base scenario on an n×n grid of the same cell size (the fire and charger unmoved)."""
+    if base.grid.nx == cells_per_side:
+        return base
+    grid = GridParams(side_m=cells_per_side * base.grid.cell_m, cell_m=base.grid.cell_m,
+                      center_x_m=base.grid_params.center_x_m,
+                      center_y_m=base.grid_params.center_y_m)
+    return dataclasses.replace(base, grid_params=grid, source='')
+
+
+def _summarise(times_s: list[float], results: list) -> dict[str, Any]:
+    ms = [t * 1e3 for t in times_s]
+    relaxed = sum(r.status == 'relaxed' for r in results)
+    failed = sum(r.status == 'hover' for r in results)
+    return {'steps_timed': len(ms), 'ms_median': statistics.median(ms),
+            'ms_p95': percentile(ms, 95), 'infeasible_share': relaxed / max(len(results), 1),
+            'hover_share': failed / max(len(results), 1)}
+
+
+def bench_decentralized(base: Scenario, cells: int, steps: int, seed: int = 0) -> dict[str, Any]:
+    """One drone's full step (map update, coefficients, solve) in a 5-drone closed loop."""
+    from firefleet.team import TeamRun
+    sc = same_cells_bigger_domain(base, cells)
+    run = TeamRun(sc, len(PLUS_OFFSETS), 'decentralized', seed=seed,
+                  start=np.array(PLUS_CENTRE) + PLUS_OFFSETS)
+    times, results, with_four = [], [], []
+    for _ in range(steps):
+        step_times = run.step()
+        times.extend(step_times)
+        results.extend(run.last)
+        with_four.extend(t for t, r in zip(step_times, run.last) if r.neighbours == 4)
+    row = {'program': 'decentralized', 'grid': f'{cells}x{cells}', 'drones': len(PLUS_OFFSETS),
+           **_summarise(times, results),
+           'mean_neighbours': float(np.mean([r.neighbours for r in results]))}
+    row['ms_median_with_4_neighbours'] = (statistics.median(with_four) * 1e3 if with_four
+                                          else None)
+    return row
+
+
+def bench_centralized(base: Scenario, cells: int, n: int, steps: int,
+                      seed: int = 0) -> dict[str, Any]:
+    """One team step of the centralized program for n drones (a lattice by the charger)."""
+    from firefleet.team import TeamRun
+    sc = same_cells_bigger_domain(base, cells)
+    run = TeamRun(sc, n, 'centralized', seed=seed)
+    times, results = [], []
+    for _ in range(steps):
+        times.extend(run.step())
+        results.extend(run.last)
+    return {'program': 'centralized', 'grid': f'{cells}x{cells}', 'drones': n,
+            **_summarise(times, results)}
+
+
+def bench_controller(base: Scenario, steps: int = 100,
+                     sizes: tuple[int, ...] = CENTRALIZED_SIZES,
+                     grids: tuple[int, ...] = CONTROLLER_GRIDS) -> dict[str, Any]:
+    """Decentralized per-drone step on every grid; centralized team step for each size on the
+    grids up to 101×101 (the centralized program integrates over the whole grid)."""
+    rows = [bench_decentralized(base, cells, steps) for cells in grids]
+    for cells in grids:
+        if cells <= 101:
+            rows.extend(bench_centralized(base, cells, n, steps) for n in sizes)
+    return {'benchmark': 'controller', 'dt_s': base.run.dt_s, 'steps_per_row': steps,
+            'machine': {'python': platform.python_version(), 'numpy': np.__version__,
+                        'processor': platform.machine()},
+            'rows': rows}
+
+
+def format_controller_table(result: dict[str, Any]) -> str:
+    lines = [f'controller step wall time, closed loop of {result["steps_per_row"]} steps of '
+             f'{result["dt_s"]} s from ignition (one core)',
+             f'{"program":>13} {"grid":>9} {"drones":>6} {"median ms":>9} {"p95 ms":>8} '
+             f'{"infeasible":>10} {"hover":>6} {"4-nbr median ms":>15}']
+    for r in result['rows']:
+        four = r.get('ms_median_with_4_neighbours')
+        four_text = '' if four is None else f'{four:.3f}'
+        lines.append(f'{r["program"]:>13} {r["grid"]:>9} {r["drones"]:>6d} '
+                     f'{r["ms_median"]:>9.3f} {r["ms_p95"]:>8.3f} '
+                     f'{100 * r["infeasible_share"]:>9.1f}% {100 * r["hover_share"]:>5.1f}% '
+                     f'{four_text:>15}')
+    return '\n'.join(lines)

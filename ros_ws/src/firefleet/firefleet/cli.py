@@ -133,8 +133,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                   sizes=args.sizes, simulated_s=args.simulated_s,
                                   sprays=args.sprays)
         table = bench.format_fire_table(result)
-    else:   # argparse restricts the choices
-        raise AssertionError(args.target)
+    else:   # argparse restricts the choices to fire and controller
+        result = bench.bench_controller(load_scenario(args.scenario, args.overrides),
+                                        steps=args.steps, sizes=args.team_sizes,
+                                        grids=args.grids)
+        table = bench.format_controller_table(result)
     if args.json is not None:
         _write_json(args.json, result)
     if args.json != '-':
@@ -166,12 +169,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser('bench', help='print performance figures')
-    p.add_argument('target', choices=('fire',), help='what to benchmark')
+    p.add_argument('target', choices=('fire', 'controller'), help='what to benchmark')
     _add_scenario(p)
     p.add_argument('--sizes', type=_size_list, default=bench.FIRE_GRID_SIZES, metavar='N,N,...',
                    help='grid sizes (cells per side) for the fire benchmark')
     p.add_argument('--simulated-s', type=_positive_float, default=5.0, metavar='S',
                    help='simulated seconds timed per grid (at least 20 steps)')
+    p.add_argument('--steps', type=int, default=100, metavar='N',
+                   help='closed-loop steps timed per controller row')
+    p.add_argument('--team-sizes', type=_size_list, default=bench.CENTRALIZED_SIZES,
+                   metavar='N,N,...', help='centralized team sizes')
+    p.add_argument('--grids', type=_size_list, default=bench.CONTROLLER_GRIDS,
+                   metavar='N,N,...', help='grid sizes (cells per side) for the controllers')
     p.add_argument('--sprays', type=int, default=bench.BENCH_SPRAYS, metavar='N',
                    help='drones spraying water in every step')
     _add_json(p)

@@ -190,9 +190,13 @@ class _Program:
         return self.p.max_flow_ps if water > 0.0 else 0.0
 
 
-def _relaxed(energy: float, safety: float, collision: float) -> tuple[str, ...]:
+def _relaxed(energy: float, safety: float, collision: float,
+             clamped: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The constraints that gave way: relaxed beyond the tolerance, or demanding more than
+    full speed."""
     return tuple(name for name, value in (('energy', energy), ('safety', safety),
-                                          ('collision', collision)) if value > RELAXATION_TOL)
+                                          ('collision', collision))
+                 if value > RELAXATION_TOL or name in clamped)
 
 
 class DecentralizedController(_Program):
@@ -294,7 +298,7 @@ class DecentralizedController(_Program):
         velocity, flow = self.finish(sol.velocity[0], float(sol.flow[0]),
                                      self.max_flow(water))
         relaxed = _relaxed(float(sol.energy_relaxation[0]), sol.safety_relaxation,
-                           sol.collision_relaxation)
+                           sol.collision_relaxation, sol.clamped)
         if relaxed:
             notes.append('gave way: ' + ', '.join(relaxed))
         return StepResult(
@@ -392,7 +396,7 @@ class CentralizedController(_Program):
         first = 'energy' if np.any(radii < 0) else 'none'
         sol = self.qp.solve(data, first_stage=first)
         relaxed = _relaxed(float(sol.energy_relaxation.max(initial=0.0)),
-                           sol.safety_relaxation, sol.collision_relaxation)
+                           sol.safety_relaxation, sol.collision_relaxation, sol.clamped)
         results = []
         for i, d in enumerate(drones):
             if reasons[i]:
@@ -404,7 +408,7 @@ class CentralizedController(_Program):
             else:
                 velocity, flow = self.finish(sol.velocity[i], float(sol.flow[i]), max_flow[i])
                 mine = _relaxed(float(sol.energy_relaxation[i]), sol.safety_relaxation,
-                                sol.collision_relaxation)
+                                sol.collision_relaxation, sol.clamped)
                 notes = (['tank empty'] if waters[i] <= 0 else []) + \
                     (['gave way: ' + ', '.join(mine)] if mine else [])
                 results.append(StepResult(

@@ -15,10 +15,15 @@ The relaxation variables σ are held at 0 (σ_max = 0) unless the program is inf
 they are released in the documented priority order, each stage a re-solve of the same OSQP
 workspace with new bounds (SPEC §2.7): first the energy barrier gives way, then spatial safety
 and collision together. The CLF always has its slack s. The speed polygon and the flow bounds
-never give way, so the last stage is always feasible.
+never give way, so the last stage is always feasible. Should ADMM stall (it can on degenerate
+steps, where rows are nearly parallel), the fully relaxed program goes to an interior-point
+solver (Clarabel) instead; only if that fails too does the caller get 'failed'.
 
 OSQP is set up once with the sparsity of every row (coefficients that may be 0 are kept as
 explicit entries) and each step only updates the changing coefficients and bounds.
+
+Tolerance: the hard rows (speed, energy, safety, collision) are tightened by 5 × the solver
+tolerance (5e-4 m/s), so an answer accurate only to that tolerance still meets them exactly.
 
 Conditioning: every row is divided by the norm of its coefficients on (u, f), so that all rows
 and all relaxations are in velocity units; the CLF slack's weight is multiplied by the same
@@ -34,6 +39,7 @@ import math
 import time
 from typing import Sequence
 
+import clarabel
 import numpy as np
 import osqp
 import scipy.sparse as sp
@@ -43,6 +49,9 @@ from uav_density_controller.energy import inscribed_polygon
 INF = np.inf
 STAGES = ('none', 'energy', 'safety')      # which relaxations are open, in order
 FAMILIES = ('clf', 'safety', 'speed', 'energy', 'geofence', 'collision')
+# A row whose coefficients on (u, f) are this small cannot be acted on by any input: it is
+# dropped (and reported by the caller) instead of being divided by ~0.
+NEGLIGIBLE_ROW = 1e-6
 _OK = {'solved', 'solved inaccurate'}
 
 
@@ -56,7 +65,7 @@ class QPSettings:
     safety_slack_weight: float     # per m/s by which a safety or collision row is moved
     polygon_sides: int
     eps: float = 1e-4
-    max_iter: int = 4000
+    max_iter: int = 1000
 
 
 @dataclasses.dataclass
@@ -86,6 +95,7 @@ class QPSolution:
     safety_relaxation: float
     collision_relaxation: float
     stage: str                     # the last relaxation stage used ('none' when feasible)
+    clamped: tuple[str, ...]       # barriers demanding more than full speed (gave way too)
     status: str                    # OSQP's status of the accepted solve, or why none was
     iterations: int
     solve_time_s: float
@@ -167,6 +177,8 @@ class TeamQP:
         self._e_coll_p = np.array(coll_p, dtype=np.int64).reshape(-1, 2)
         self._e_coll_q = np.array(coll_q, dtype=np.int64).reshape(-1, 2)
         self._coll_q_rows = np.array(coll_q_rows, dtype=np.int64)
+        # A pair row moves u_p − u_q, which can change twice as fast as one drone.
+        self._pair_reach = 2.0 if coll_q_rows else 1.0
         for r, c in enumerate(bound_cols):
             entry(self.r_bound + r, c, 1.0)
 
@@ -195,8 +207,12 @@ class TeamQP:
             1, 1, self.r_energy - self.r_speed, self.r_fence - self.r_energy,
             self.r_coll - self.r_fence, self.r_bound - self.r_coll])
         self._active_tol = 10.0 * settings.eps
+        # Hard rows are tightened by a few solver tolerances, so that an answer accurate only
+        # to OSQP's tolerance still meets the exact constraint.
+        self._margin = 5.0 * settings.eps
+        self._p = sp.diags(p_diag).tocsc()
         self._solver = osqp.OSQP()
-        self._solver.setup(sp.diags(p_diag).tocsc(), self._q, self._matrix(), self._lower,
+        self._solver.setup(self._p, self._q, self._matrix(), self._lower,
                            self._upper, verbose=False, eps_abs=settings.eps,
                            eps_rel=settings.eps, polishing=True, max_iter=settings.max_iter,
                            warm_starting=True)
@@ -211,30 +227,49 @@ class TeamQP:
         n, m = self.n, self.settings.polygon_sides
         clf_scale = _row_scale(np.concatenate([np.ravel(data.clf_a), np.ravel(data.clf_b)]))
         safety_scale = _row_scale(2.0 * np.ravel(data.safety_g))
-        self._clf_scale = clf_scale
-        v[self._e_clf_u] = data.clf_a / clf_scale
-        v[self._e_clf_f] = data.clf_b / clf_scale
-        v[self._e_safe_u] = -2.0 * data.safety_g / safety_scale
-        up[self.r_clf] = data.clf_rhs / clf_scale
-        up[self.r_safe] = data.safety_rhs / safety_scale
+        self.dropped = tuple(name for name, scale, rhs in (
+            ('clf', clf_scale, data.clf_rhs), ('safety', safety_scale, data.safety_rhs))
+            if scale == 0.0 and math.isfinite(rhs))
+        self._clf_scale = clf_scale or 1.0
+        v[self._e_clf_u] = data.clf_a / self._clf_scale
+        v[self._e_clf_f] = data.clf_b / self._clf_scale
+        v[self._e_safe_u] = -2.0 * data.safety_g / (safety_scale or 1.0)
+        # Normalised right-hand sides are kept O(u_max): a CLF demand beyond any reachable
+        # decrease only adds a constant to the slack (same optimum), and a barrier demand
+        # beyond full speed becomes "full speed along its gradient", reported as giving way.
+        # Huge values would otherwise loosen OSQP's relative tolerances.
+        reach = data.speed_limit * self.cos_half
+        margin = self._margin
+        clf_floor = -2.0 * max(data.speed_limit, float(np.max(data.max_flow))) - 1.0
+        up[self.r_clf] = max(data.clf_rhs / clf_scale, clf_floor) if clf_scale else INF
+        safety_rhs = data.safety_rhs / safety_scale if safety_scale else INF
+        barrier_floor = -reach * self._pair_reach
+        self.clamped = []
+        if safety_rhs < -reach:
+            self.clamped.append('safety')
+        up[self.r_safe] = max(safety_rhs, -reach) - margin
         if len(self.pairs):
-            used = np.isfinite(data.collision_rhs)
             scale = np.hypot(data.collision_d[:, 0], data.collision_d[:, 1])
-            scale = np.where(used & (scale > 1e-9), scale, 1.0)
+            used = np.isfinite(data.collision_rhs) & (scale > NEGLIGIBLE_ROW)
+            scale = np.where(used, scale, 1.0)
             coef = np.where(used[:, None], -data.collision_d / scale[:, None], 0.0)
             v[self._e_coll_p] = coef
             v[self._e_coll_q] = -coef[self._coll_q_rows]
-            up[self.r_coll:self.r_bound] = np.where(used, data.collision_rhs / scale, INF)
-        up[self.r_speed:self.r_energy] = data.speed_limit * self.cos_half
+            rhs = np.where(used, data.collision_rhs / scale, INF)
+            if np.any(rhs < barrier_floor):
+                self.clamped.append('collision')
+            up[self.r_coll:self.r_bound] = np.maximum(rhs, barrier_floor) - margin
+        up[self.r_speed:self.r_energy] = reach - margin
         radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
-        energy = data.energy_centre @ self.normals.T + (radius * self.cos_half)[:, None]
+        energy = (data.energy_centre @ self.normals.T + (radius * self.cos_half)[:, None]
+                  - margin)
         energy[np.isinf(data.energy_radius_sq)] = INF
         up[self.r_energy:self.r_fence] = energy.ravel()
         up[self.r_fence:self.r_coll] = np.ravel(data.geofence)
         b = self.r_bound
         up[b:b + n] = data.max_flow
         up[b + n] = INF
-        self._q[self.js] = self.settings.clf_slack_weight * clf_scale
+        self._q[self.js] = self.settings.clf_slack_weight * self._clf_scale
 
     def _release(self, stage: str) -> None:
         """Open the relaxations of ``stage`` (and the stages before it); pin the others at 0."""
@@ -247,11 +282,18 @@ class TeamQP:
         q[self.jS] = q[self.jC] = self.settings.safety_slack_weight if safety_open else 0.0
 
     def solve(self, data: QPData, first_stage: str = 'none') -> QPSolution:
-        """Solve, relaxing in order from ``first_stage`` until a stage is feasible."""
+        """Solve, relaxing in order from ``first_stage`` until a stage is feasible.
+
+        An energy disc that misses the speed disc rules out the first stage without asking the
+        solver, whose infeasibility detection is slow.
+        """
         started = time.perf_counter()
+        first_stage = STAGES[max(STAGES.index(first_stage),
+                                 STAGES.index(self._hopeless_up_to(data)))]
         self._fill(data)
         self._solver.update(Ax=self._values[self._perm])
         iterations, status, result, stage = 0, 'not solved', None, first_stage
+        z = None
         for stage in STAGES[STAGES.index(first_stage):]:
             self._release(stage)
             self._solver.update(q=self._q, l=self._lower, u=self._upper)
@@ -259,23 +301,58 @@ class TeamQP:
             iterations += result.info.iter
             status = result.info.status
             if status in _OK and np.all(np.isfinite(result.x)):
+                z = result.x
                 break
+        if z is None:
+            # ADMM can stall on degenerate steps; an interior-point solve of the same, fully
+            # relaxed program (always feasible) is slower but does not.
+            z, status = self._interior_point()
         elapsed = time.perf_counter() - started
-        if status not in _OK or result is None or not np.all(np.isfinite(result.x)):
+        if z is None:
             zero = np.zeros(self.n)
             return QPSolution(np.zeros((self.n, 2)), zero, 0.0, zero, 0.0, 0.0, stage,
-                              f'failed: {status}', iterations, elapsed, ())
-        z = result.x
+                              tuple(self.clamped), f'failed: {status}', iterations, elapsed, ())
         n = self.n
         velocity = np.column_stack([z[0:3 * n:3], z[1:3 * n:3]])
         flow = z[2:3 * n:3]
         return QPSolution(
-            velocity=velocity, flow=flow, clf_slack=max(0.0, float(z[self.js])) * self._clf_scale,
+            velocity=velocity, flow=flow,
+            clf_slack=max(0.0, float(np.sum(data.clf_a * velocity) + data.clf_b @ flow
+                                     - data.clf_rhs)),
             energy_relaxation=np.maximum(z[self.jE:self.jE + n], 0.0),
             safety_relaxation=max(0.0, float(z[self.jS])),
             collision_relaxation=max(0.0, float(z[self.jC])),
-            stage=stage, status=status, iterations=iterations, solve_time_s=elapsed,
-            active=self._active(z))
+            stage=stage, clamped=tuple(self.clamped), status=status, iterations=iterations,
+            solve_time_s=elapsed, active=self._active(z))
+
+    def _interior_point(self) -> tuple[np.ndarray | None, str]:
+        """Clarabel on the current data with every relaxation open; (z, status)."""
+        self._release('safety')
+        a = self._matrix()
+        lower, upper = self._lower, self._upper
+        up = np.isfinite(upper)
+        lo = np.isfinite(lower)
+        matrix = sp.vstack([a[up], -a[lo]]).tocsc()
+        bound = np.concatenate([upper[up], -lower[lo]])
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        solver = clarabel.DefaultSolver(self._p, self._q.copy(), matrix, bound,
+                                        [clarabel.NonnegativeConeT(matrix.shape[0])],
+                                        settings)
+        solution = solver.solve()
+        status = f'clarabel {solution.status}'
+        x = np.array(solution.x)
+        if str(solution.status) in ('Solved', 'AlmostSolved') and np.all(np.isfinite(x)):
+            return x, status
+        return None, status
+
+    def _hopeless_up_to(self, data: QPData) -> str:
+        """'energy' when some energy disc misses the speed disc (or is empty), else 'none'."""
+        reach = data.speed_limit * self.cos_half
+        radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
+        far = np.hypot(data.energy_centre[:, 0], data.energy_centre[:, 1]) - radius > reach
+        finite = np.isfinite(data.energy_radius_sq)
+        return 'energy' if np.any(finite & ((data.energy_radius_sq < 0) | far)) else 'none'
 
     def _active(self, z: np.ndarray) -> tuple[str, ...]:
         """Constraint families whose rows hold with equality at z (within solver accuracy)."""
@@ -290,6 +367,6 @@ class TeamQP:
 
 
 def _row_scale(coefficients: np.ndarray) -> float:
-    """Norm of a row's coefficients on (u, f); 1 for a row that is (numerically) empty."""
+    """Norm of a row's coefficients on (u, f), or 0 for a row no input can act on."""
     norm = float(np.linalg.norm(coefficients))
-    return norm if norm > 1e-9 else 1.0
+    return norm if norm > NEGLIGIBLE_ROW else 0.0

@@ -1,0 +1,156 @@
+"""A drone team in the loop with the fire: the paper's Algorithm 1, in process, no DDS.
+
+Per step t_k (SPEC §2.10):
+
+1. each drone's position is measured, x̂_i ~ N(x_i, σ_meas² I);
+2. each drone senses the cells within d of its TRUE position and fuses its neighbours' own
+   scans (one hop, neighbours by measured distance ≤ d);
+3. the controllers compute (u_i, f_i) from what each is allowed to know;
+4. x_i ← x_i + u_i dt + √(2 D_m dt) ξ; battery, tank and docking advance;
+5. the fire advances with the water landing at the true positions.
+
+The decentralized controllers see only their own map, their neighbours' broadcasts and the
+broadcast unsafe region; the centralized one sees the true field.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Sequence
+
+import numpy as np
+
+from fire_env.fire_model import FireField
+from fire_env.grid import Grid
+from fire_env.regions import unsafe_region
+from fire_env.sensing import scan_disc
+from firefleet.scenario import Scenario
+from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
+                                                DroneState, StepResult)
+from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
+from uav_density_controller.local_map import LocalMap
+
+MODES = ('decentralized', 'centralized')
+
+
+def lattice_positions(n: int, grid: Grid, start: Sequence[float], spacing_m: float,
+                      margin_m: float, avoid: np.ndarray | None = None) -> np.ndarray:
+    """``n`` points of a square lattice inside Ω (``margin_m`` from the walls), nearest ``start``.
+
+    Cells flagged in ``avoid`` (e.g. the unsafe region at t = 0) are skipped. The spacing
+    shrinks by 10 % at a time until n points fit.
+    """
+    x_min, x_max, y_min, y_max = grid.bounds
+    while True:
+        xs = np.arange(x_min + margin_m, x_max - margin_m + 1e-9, spacing_m)
+        ys = np.arange(y_min + margin_m, y_max - margin_m + 1e-9, spacing_m)
+        points = np.array([(x, y) for y in ys for x in xs]).reshape(-1, 2)
+        if avoid is not None and len(points):
+            cells = [grid.index_of(x, y) for x, y in points]
+            points = points[[not avoid[r, c] for r, c in cells]]
+        if len(points) >= n:
+            order = np.argsort(np.hypot(points[:, 0] - start[0], points[:, 1] - start[1]),
+                               kind='stable')
+            return points[order[:n]]
+        spacing_m *= 0.9
+
+
+class TeamRun:
+    """One run of a team of ``n`` drones under ``mode`` on ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    n : int
+        Team size.
+    mode : str
+        'decentralized' or 'centralized'.
+    seed : int
+        Seeds the localisation and motion noise.
+    start : ndarray (n, 2), optional
+        True initial positions (default: a lattice next to the charger).
+    """
+
+    def __init__(self, scenario: Scenario, n: int, mode: str, seed: int = 0,
+                 start: np.ndarray | None = None, energy: Sequence[float] | None = None) -> None:
+        if mode not in MODES:
+            raise ValueError(f'mode {mode!r} is not one of {", ".join(MODES)}')
+        if n < 1:
+            raise ValueError(f'a team needs at least one drone, got {n}')
+        self.scenario = sc = scenario
+        self.grid = sc.grid
+        self.mode = mode
+        self.n = n
+        self.rng = np.random.default_rng(seed)
+        self.fire = FireField(self.grid, sc.fire, sc.wind())
+        self.time_s = 0.0
+        args = (self.grid, sc.regions, sc.fire.ambient_temperature_K, sc.fire.spray_sigma_m,
+                sc.controller, sc.energy, sc.charger, sc.sensing)
+        if mode == 'decentralized':
+            self.controllers = [DecentralizedController(*args) for _ in range(n)]
+            self.maps = [LocalMap(self.grid, sc.sensing.certainty_decay_s) for _ in range(n)]
+        else:
+            self.team = CentralizedController(n, *args)
+        unsafe0 = unsafe_region(self.fire.temperature, sc.regions)
+        self.position = (np.array(start, dtype=float).reshape(n, 2) if start is not None else
+                         lattice_positions(n, self.grid, sc.charger.center_m,
+                                           sc.controller.collision_radius_m + 0.1,
+                                           sc.controller.geofence_margin_m + 0.1, unsafe0))
+        e0 = [sc.energy.initial_energy] * n if energy is None else list(energy)
+        self.vehicles = [VehicleEnergy(float(e), 1.0, False) for e in e0]
+        self.velocity = np.zeros((n, 2))
+        self.paths = [straight_path(sc.charger) for _ in range(n)]
+        self.noise_m = sc.controller.sigma_localization_m
+        self.diffusion = sc.controller.motion_diffusion_m2ps
+        self.last: list[StepResult] = []
+
+    def measure(self) -> np.ndarray:
+        """x̂_i ~ N(x_i, σ² I), clipped into the domain as a real localiser would report it."""
+        noisy = self.position + self.rng.normal(scale=self.noise_m, size=self.position.shape)
+        x_min, x_max, y_min, y_max = self.grid.bounds
+        return np.column_stack([np.clip(noisy[:, 0], x_min, x_max),
+                                np.clip(noisy[:, 1], y_min, y_max)])
+
+    def step(self) -> list[float]:
+        """Advance one control step; returns each controller call's wall time [s]."""
+        sc, dt, t = self.scenario, self.scenario.run.dt_s, self.time_s
+        temperature = self.fire.temperature
+        unsafe = unsafe_region(temperature, sc.regions)
+        measured = self.measure()
+        states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked)
+                  for i, v in enumerate(self.vehicles)]
+        times = []
+        if self.mode == 'decentralized':
+            d = sc.sensing.detection_radius_m
+            for i, m in enumerate(self.maps):
+                m.measure(scan_disc(self.grid, temperature, *self.position[i], d, t))
+            results = []
+            for i, ctl in enumerate(self.controllers):
+                started = time.perf_counter()
+                near = [j for j in range(self.n) if j != i
+                        and math.hypot(*(measured[j] - measured[i])) <= d]
+                for j in near:
+                    self.maps[i].fuse(self.maps[j].own_scan)
+                results.append(ctl.step(t, states[i], [states[j] for j in near],
+                                        self.maps[i], unsafe, self.paths[i]))
+                times.append(time.perf_counter() - started)
+        else:
+            started = time.perf_counter()
+            team = self.team.step(t, states, temperature, unsafe, self.paths)
+            times.append(time.perf_counter() - started)
+            results = list(team.drones)
+        self.last = results
+        velocity = np.array([r.velocity_mps for r in results])
+        # The tank gives at most what it holds.
+        flows = np.array([min(r.flow_ps, v.water / dt) for r, v in zip(results, self.vehicles)])
+        sprays = np.column_stack([self.position, flows])
+        self.vehicles = [step_energy(v, velocity[i], flows[i], dt,
+                                     sc.charger.contains(*self.position[i]), sc.energy)
+                         for i, v in enumerate(self.vehicles)]
+        noise = self.rng.normal(size=self.position.shape) * math.sqrt(2 * self.diffusion * dt)
+        self.position = self.position + velocity * dt + noise
+        self.velocity = velocity
+        self.fire.advance(dt, sprays)
+        self.time_s = self.fire.time_s
+        return times
