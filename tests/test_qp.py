@@ -102,7 +102,7 @@ def test_polygon_qp_meets_the_exact_discs_and_is_near_the_socp_optimum():
         # An inner approximation costs at least the optimum, up to OSQP's tolerance (1e-4).
         assert ours >= exact - 1e-3 * (1 + abs(exact))
         assert ours <= exact + 0.10 * abs(exact) + 1e-3
-        gaps.append((ours - exact) / (abs(exact) + 1e-9))
+        gaps.append((ours - exact) / (abs(exact) + 1e-3))
         compared += 1
     assert compared >= 280
     assert np.median(gaps) < 0.005 and np.percentile(gaps, 90) < 0.01

@@ -145,11 +145,14 @@ def same_cells_bigger_domain(base: Scenario, cells_per_side: int) -> Scenario:
 
 def _summarise(times_s: list[float], results: list) -> dict[str, Any]:
     ms = [t * 1e3 for t in times_s]
+    count = max(len(results), 1)
     relaxed = sum(r.status == 'relaxed' for r in results)
     failed = sum(r.status == 'hover' for r in results)
+    solved = [r for r in results if r.solver]
     return {'steps_timed': len(ms), 'ms_median': statistics.median(ms),
-            'ms_p95': percentile(ms, 95), 'infeasible_share': relaxed / max(len(results), 1),
-            'hover_share': failed / max(len(results), 1)}
+            'ms_p95': percentile(ms, 95), 'infeasible_share': relaxed / count,
+            'hover_share': failed / count,
+            'osqp_share': sum(r.solver == 'osqp' for r in solved) / max(len(solved), 1)}
 
 
 def bench_decentralized(base: Scenario, cells: int, steps: int, seed: int = 0) -> dict[str, Any]:
@@ -205,12 +208,12 @@ def format_controller_table(result: dict[str, Any]) -> str:
     lines = [f'controller step wall time, closed loop of {result["steps_per_row"]} steps of '
              f'{result["dt_s"]} s from ignition (one core)',
              f'{"program":>13} {"grid":>9} {"drones":>6} {"median ms":>9} {"p95 ms":>8} '
-             f'{"infeasible":>10} {"hover":>6} {"4-nbr median ms":>15}']
+             f'{"infeasible":>10} {"hover":>6} {"by OSQP":>7} {"4-nbr median ms":>15}']
     for r in result['rows']:
         four = r.get('ms_median_with_4_neighbours')
         four_text = '' if four is None else f'{four:.3f}'
         lines.append(f'{r["program"]:>13} {r["grid"]:>9} {r["drones"]:>6d} '
                      f'{r["ms_median"]:>9.3f} {r["ms_p95"]:>8.3f} '
                      f'{100 * r["infeasible_share"]:>9.1f}% {100 * r["hover_share"]:>5.1f}% '
-                     f'{four_text:>15}')
+                     f'{100 * r["osqp_share"]:>6.1f}% {four_text:>15}')
     return '\n'.join(lines)

@@ -39,6 +39,10 @@ from uav_density_controller.target import target_density
 
 # A relaxation larger than this counts as "the constraint gave way".
 RELAXATION_TOL = 1e-6
+# Interior-point answers approach bounds to ~1e-9, not exactly: commands below these are
+# zero (far below any autopilot's or pump's resolution).
+VELOCITY_DEADBAND_MPS = 1e-6
+FLOW_DEADBAND_PS = 1e-4
 # Where a drone with an unusable position is parked for the team's integrals: so far away that
 # its Gaussian is exactly 0 on the grid, yet finite.
 _FAR_AWAY = np.array([1e6, 1e6])
@@ -86,6 +90,7 @@ class StepResult:
     solve_time_s: float = 0.0
     iterations: int = 0
     neighbours: int = 0
+    solver: str = ''                 # 'osqp' or 'clarabel' (the one whose answer was used)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,7 +135,7 @@ class _Program:
             flow_weight=controller.flow_weight, clf_slack_weight=controller.clf_slack_weight,
             energy_slack_weight=controller.energy_slack_weight,
             safety_slack_weight=controller.safety_slack_weight,
-            polygon_sides=controller.polygon_sides)
+            polygon_sides=controller.polygon_sides, solver=controller.qp_solver)
         footprint = max(spray_footprint_sigma(controller.sigma_localization_m, spray_sigma_m),
                         controller.sigma_localization_m)
         self.reach_m = controller.window_sigmas * footprint
@@ -183,7 +188,11 @@ class _Program:
         speed = float(np.hypot(*velocity))
         if speed > self.p.max_speed_mps:
             velocity = velocity * (self.p.max_speed_mps / speed)
+        elif speed < VELOCITY_DEADBAND_MPS:
+            velocity = np.zeros(2)
         flow = float(min(max(flow if math.isfinite(flow) else 0.0, 0.0), max_flow))
+        if flow < FLOW_DEADBAND_PS:
+            flow = 0.0
         return velocity, flow
 
     def max_flow(self, water: float) -> float:
@@ -291,7 +300,7 @@ class DecentralizedController(_Program):
         first = 'energy' if radius_sq < 0 else 'none'
         sol = self.qp.solve(data, first_stage=first)
         if sol.status.startswith('failed'):
-            return hover(f'solver {sol.status}', clf_value=clf.value,
+            return hover(f'solver {sol.status}', solver='', clf_value=clf.value,
                          safety_value=safety.value, energy_value=h_energy,
                          solve_time_s=sol.solve_time_s, iterations=sol.iterations,
                          neighbours=len(team) - 1)
@@ -306,7 +315,7 @@ class DecentralizedController(_Program):
             reason='; '.join(notes), relaxed=relaxed, active=sol.active,
             clf_value=clf.value, clf_slack=sol.clf_slack, safety_value=safety.value,
             energy_value=h_energy, solve_time_s=sol.solve_time_s, iterations=sol.iterations,
-            neighbours=len(team) - 1)
+            neighbours=len(team) - 1, solver=sol.status.split(':')[0])
 
     def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> list[DroneState]:
         """N_i: teammates with finite data within the detection radius, nearest first."""
@@ -416,5 +425,6 @@ class CentralizedController(_Program):
                     reason='; '.join(notes), relaxed=mine, active=sol.active,
                     clf_value=clf.value, clf_slack=sol.clf_slack, safety_value=safety.value,
                     energy_value=float(h_energy[i]), solve_time_s=sol.solve_time_s,
-                    iterations=sol.iterations, neighbours=n - 1))
+                    iterations=sol.iterations, neighbours=n - 1,
+                    solver=sol.status.split(':')[0]))
         return TeamResult(tuple(results), clf.value, safety.value, relaxed, sol.solve_time_s)

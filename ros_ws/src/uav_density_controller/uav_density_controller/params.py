@@ -35,6 +35,9 @@ from fire_env.params import (ParameterError, param, require_length, require_non_
                              require_positive, require_range)
 
 
+QP_SOLVERS = ('clarabel', 'osqp')
+
+
 @dataclasses.dataclass(frozen=True)
 class ControllerParams:
     """Scenario section ``controller``: the density model and the gains of the programs."""
@@ -58,7 +61,9 @@ class ControllerParams:
     polygon_sides: int = param(16, '', 'sides of the polygons inscribed in the speed and '
                                        'energy discs')
     window_sigmas: float = param(4.0, '1', 'integrals over cells within this many σ of a drone')
-    max_neighbours: int = param(16, '', 'collision rows reserved per drone (decentralized)')
+    max_neighbours: int = param(8, '', 'collision rows reserved per drone (decentralized)')
+    qp_solver: str = param('clarabel', '', 'QP solver: clarabel (interior point) or osqp '
+                                           '(ADMM); docs/controller.md compares them')
     energy_slack_weight: float = param(1.0e3, '1', 'cost of relaxing the energy CBF '
                                                   '(when it must give way)')
     safety_slack_weight: float = param(1.0e4, '1', 'cost of relaxing spatial safety and '
@@ -76,6 +81,9 @@ class ControllerParams:
             require_non_negative(s + name, getattr(self, name))
         if self.polygon_sides < 4:
             raise ParameterError(f'{s}polygon_sides must be >= 4, got {self.polygon_sides}')
+        if self.qp_solver not in QP_SOLVERS:
+            raise ParameterError(f'{s}qp_solver must be one of {", ".join(QP_SOLVERS)}, got '
+                                 f'{self.qp_solver!r}')
         if self.max_neighbours < 0:
             raise ParameterError(f'{s}max_neighbours must be >= 0, got {self.max_neighbours}')
         if self.window_sigmas < 3.0:

@@ -15,9 +15,19 @@ The relaxation variables σ are held at 0 (σ_max = 0) unless the program is inf
 they are released in the documented priority order, each stage a re-solve of the same OSQP
 workspace with new bounds (SPEC §2.7): first the energy barrier gives way, then spatial safety
 and collision together. The CLF always has its slack s. The speed polygon and the flow bounds
-never give way, so the last stage is always feasible. Should ADMM stall (it can on degenerate
-steps, where rows are nearly parallel), the fully relaxed program goes to an interior-point
-solver (Clarabel) instead; only if that fails too does the caller get 'failed'.
+never give way, so the last stage is always feasible.
+
+Solvers, both set up once on the fixed sparsity and only updated each step:
+
+* ``clarabel`` (default): an interior-point method; about 17 iterations on every step,
+  whatever the conditioning.
+* ``osqp``: ADMM, warm-started from the previous step. Fast when it converges, but on this
+  program it often does not within a useful budget: the CLF's linear slack cost makes the
+  program LP-like and the CLF, safety and collision rows are often nearly parallel
+  (``firefleet bench controller`` prints both, and docs/controller.md has the figures).
+  Should every OSQP stage fail, the step is solved by Clarabel as a safety net.
+
+Only if Clarabel fails too is the step 'failed'.
 
 OSQP is set up once with the sparsity of every row (coefficients that may be 0 are kept as
 explicit entries) and each step only updates the changing coefficients and bounds.
@@ -52,7 +62,6 @@ FAMILIES = ('clf', 'safety', 'speed', 'energy', 'geofence', 'collision')
 # A row whose coefficients on (u, f) are this small cannot be acted on by any input: it is
 # dropped (and reported by the caller) instead of being divided by ~0.
 NEGLIGIBLE_ROW = 1e-6
-_OK = {'solved', 'solved inaccurate'}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,8 +73,9 @@ class QPSettings:
     energy_slack_weight: float     # per m/s by which the energy polygon is widened
     safety_slack_weight: float     # per m/s by which a safety or collision row is moved
     polygon_sides: int
-    eps: float = 1e-4
-    max_iter: int = 1000
+    solver: str = 'clarabel'       # 'clarabel' or 'osqp'
+    eps: float = 1e-4              # OSQP's tolerances
+    max_iter: int = 4000
 
 
 @dataclasses.dataclass
@@ -96,7 +106,7 @@ class QPSolution:
     collision_relaxation: float
     stage: str                     # the last relaxation stage used ('none' when feasible)
     clamped: tuple[str, ...]       # barriers demanding more than full speed (gave way too)
-    status: str                    # OSQP's status of the accepted solve, or why none was
+    status: str                    # '<solver>: <status>' of the accepted solve, or why none was
     iterations: int
     solve_time_s: float
     active: tuple[str, ...]        # constraint families holding with equality
@@ -211,6 +221,8 @@ class TeamQP:
         # to OSQP's tolerance still meets the exact constraint.
         self._margin = 5.0 * settings.eps
         self._p = sp.diags(p_diag).tocsc()
+        self._interior = _InteriorPoint(self._p, self._rows, self._cols, self._values,
+                                        self._lower, self.nr, self.nv)
         self._solver = osqp.OSQP()
         self._solver.setup(self._p, self._q, self._matrix(), self._lower,
                            self._upper, verbose=False, eps_abs=settings.eps,
@@ -292,21 +304,26 @@ class TeamQP:
                                  STAGES.index(self._hopeless_up_to(data)))]
         self._fill(data)
         self._solver.update(Ax=self._values[self._perm])
-        iterations, status, result, stage = 0, 'not solved', None, first_stage
-        z = None
-        for stage in STAGES[STAGES.index(first_stage):]:
-            self._release(stage)
-            self._solver.update(q=self._q, l=self._lower, u=self._upper)
-            result = self._solver.solve(raise_error=False)
-            iterations += result.info.iter
-            status = result.info.status
-            if status in _OK and np.all(np.isfinite(result.x)):
-                z = result.x
-                break
+        iterations, status, z, stage = 0, 'not solved', None, first_stage
+        if self.settings.solver == 'osqp':
+            for stage in STAGES[STAGES.index(first_stage):]:
+                self._release(stage)
+                self._solver.update(q=self._q, l=self._lower, u=self._upper)
+                result = self._solver.solve(raise_error=False)
+                iterations += result.info.iter
+                status = f'osqp: {result.info.status}'
+                if result.info.status == 'solved' and np.all(np.isfinite(result.x)):
+                    z = result.x
+                    break
+            first_stage = 'safety'    # what is left for the safety net below
         if z is None:
-            # ADMM can stall on degenerate steps; an interior-point solve of the same, fully
-            # relaxed program (always feasible) is slower but does not.
-            z, status = self._interior_point()
+            for stage in STAGES[STAGES.index(first_stage):]:
+                self._release(stage)
+                z, status, count = self._interior.solve(self._values, self._q, self._lower,
+                                                        self._upper)
+                iterations += count
+                if z is not None:
+                    break
         elapsed = time.perf_counter() - started
         if z is None:
             zero = np.zeros(self.n)
@@ -324,27 +341,6 @@ class TeamQP:
             collision_relaxation=max(0.0, float(z[self.jC])),
             stage=stage, clamped=tuple(self.clamped), status=status, iterations=iterations,
             solve_time_s=elapsed, active=self._active(z))
-
-    def _interior_point(self) -> tuple[np.ndarray | None, str]:
-        """Clarabel on the current data with every relaxation open; (z, status)."""
-        self._release('safety')
-        a = self._matrix()
-        lower, upper = self._lower, self._upper
-        up = np.isfinite(upper)
-        lo = np.isfinite(lower)
-        matrix = sp.vstack([a[up], -a[lo]]).tocsc()
-        bound = np.concatenate([upper[up], -lower[lo]])
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        solver = clarabel.DefaultSolver(self._p, self._q.copy(), matrix, bound,
-                                        [clarabel.NonnegativeConeT(matrix.shape[0])],
-                                        settings)
-        solution = solver.solve()
-        status = f'clarabel {solution.status}'
-        x = np.array(solution.x)
-        if str(solution.status) in ('Solved', 'AlmostSolved') and np.all(np.isfinite(x)):
-            return x, status
-        return None, status
 
     def _hopeless_up_to(self, data: QPData) -> str:
         """'energy' when some energy disc misses the speed disc (or is empty), else 'none'."""
@@ -370,3 +366,52 @@ def _row_scale(coefficients: np.ndarray) -> float:
     """Norm of a row's coefficients on (u, f), or 0 for a row no input can act on."""
     norm = float(np.linalg.norm(coefficients))
     return norm if norm > NEGLIGIBLE_ROW else 0.0
+
+
+class _InteriorPoint:
+    """A persistent Clarabel workspace for the same program, l ≤ A z ≤ u written as cones.
+
+    Rows become A z ≤ u (an infinite u becomes ``_OPEN``, far beyond any normalised row) and,
+    where l is finite, −A z ≤ −l; the sparsity never changes, so each solve only updates
+    the data.
+    """
+
+    _OPEN = 1e3   # normalised rows are in m/s: this bound never binds
+
+    def __init__(self, p: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray,
+                 values: np.ndarray, lower: np.ndarray, nr: int, nv: int) -> None:
+        self._lower_rows = np.flatnonzero(np.isfinite(lower))
+        doubled = np.isin(rows, self._lower_rows)
+        self._select = np.concatenate([np.arange(len(rows)), np.flatnonzero(doubled)])
+        self._sign = np.concatenate([np.ones(len(rows)), -np.ones(int(doubled.sum()))])
+        extra_rows = nr + np.searchsorted(self._lower_rows, rows[doubled])
+        all_rows = np.concatenate([rows, extra_rows])
+        all_cols = np.concatenate([cols, cols[doubled]])
+        shape = (nr + len(self._lower_rows), nv)
+        order = sp.coo_matrix((np.arange(1, len(all_rows) + 1, dtype=float),
+                               (all_rows, all_cols)), shape=shape).tocsc()
+        self._perm = order.data.astype(np.int64) - 1
+        matrix = sp.csc_matrix((self._data(values), order.indices, order.indptr), shape=shape)
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False          # both needed for in-place data updates
+        settings.input_sparse_dropzeros = False
+        settings.max_iter = 100
+        self._solver = clarabel.DefaultSolver(p, np.zeros(nv), matrix,
+                                              np.full(shape[0], self._OPEN),
+                                              [clarabel.NonnegativeConeT(shape[0])], settings)
+
+    def _data(self, values: np.ndarray) -> np.ndarray:
+        return (values[self._select] * self._sign)[self._perm]
+
+    def solve(self, values: np.ndarray, q: np.ndarray, lower: np.ndarray,
+              upper: np.ndarray) -> tuple[np.ndarray | None, str, int]:
+        """(z or None, status, iterations) for the program with these data."""
+        bound = np.concatenate([np.minimum(upper, self._OPEN), -lower[self._lower_rows]])
+        self._solver.update(q=q.copy(), b=bound, A=self._data(values))
+        solution = self._solver.solve()
+        x = np.array(solution.x)
+        status = f'clarabel: {solution.status}'
+        if str(solution.status) in ('Solved', 'AlmostSolved') and np.all(np.isfinite(x)):
+            return x, status, solution.iterations
+        return None, status, solution.iterations
