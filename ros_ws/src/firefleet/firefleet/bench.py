@@ -155,6 +155,11 @@ def _summarise(times_s: list[float], results: list) -> dict[str, Any]:
             'osqp_share': sum(r.solver == 'osqp' for r in solved) / max(len(solved), 1)}
 
 
+def with_solver(scenario: Scenario, solver: str) -> Scenario:
+    return dataclasses.replace(scenario, controller=dataclasses.replace(scenario.controller,
+                                                                        qp_solver=solver))
+
+
 def bench_decentralized(base: Scenario, cells: int, steps: int, seed: int = 0) -> dict[str, Any]:
     """One drone's full step (map update, coefficients, solve) in a 5-drone closed loop."""
     from firefleet.team import TeamRun
@@ -167,7 +172,8 @@ def bench_decentralized(base: Scenario, cells: int, steps: int, seed: int = 0) -
         times.extend(step_times)
         results.extend(run.last)
         with_four.extend(t for t, r in zip(step_times, run.last) if r.neighbours == 4)
-    row = {'program': 'decentralized', 'grid': f'{cells}x{cells}', 'drones': len(PLUS_OFFSETS),
+    row = {'program': 'decentralized', 'solver': sc.controller.qp_solver,
+           'grid': f'{cells}x{cells}', 'drones': len(PLUS_OFFSETS),
            **_summarise(times, results),
            'mean_neighbours': float(np.mean([r.neighbours for r in results]))}
     row['ms_median_with_4_neighbours'] = (statistics.median(with_four) * 1e3 if with_four
@@ -185,19 +191,25 @@ def bench_centralized(base: Scenario, cells: int, n: int, steps: int,
     for _ in range(steps):
         times.extend(run.step())
         results.extend(run.last)
-    return {'program': 'centralized', 'grid': f'{cells}x{cells}', 'drones': n,
+    return {'program': 'centralized', 'solver': sc.controller.qp_solver,
+            'grid': f'{cells}x{cells}', 'drones': n,
             **_summarise(times, results)}
 
 
-def bench_controller(base: Scenario, steps: int = 100,
+def bench_controller(base: Scenario, steps: int = 200,
                      sizes: tuple[int, ...] = CENTRALIZED_SIZES,
-                     grids: tuple[int, ...] = CONTROLLER_GRIDS) -> dict[str, Any]:
+                     grids: tuple[int, ...] = CONTROLLER_GRIDS,
+                     solvers: tuple[str, ...] = ('clarabel', 'osqp')) -> dict[str, Any]:
     """Decentralized per-drone step on every grid; centralized team step for each size on the
-    grids up to 101×101 (the centralized program integrates over the whole grid)."""
-    rows = [bench_decentralized(base, cells, steps) for cells in grids]
-    for cells in grids:
-        if cells <= 101:
-            rows.extend(bench_centralized(base, cells, n, steps) for n in sizes)
+    grids up to 101×101 (the centralized program integrates over the whole grid); each with
+    every solver, in the same run."""
+    rows = []
+    for solver in solvers:
+        sc = with_solver(base, solver)
+        rows.extend(bench_decentralized(sc, cells, steps) for cells in grids)
+        for cells in grids:
+            if cells <= 101:
+                rows.extend(bench_centralized(sc, cells, n, steps) for n in sizes)
     return {'benchmark': 'controller', 'dt_s': base.run.dt_s, 'steps_per_row': steps,
             'machine': {'python': platform.python_version(), 'numpy': np.__version__,
                         'processor': platform.machine()},
@@ -207,12 +219,13 @@ def bench_controller(base: Scenario, steps: int = 100,
 def format_controller_table(result: dict[str, Any]) -> str:
     lines = [f'controller step wall time, closed loop of {result["steps_per_row"]} steps of '
              f'{result["dt_s"]} s from ignition (one core)',
-             f'{"program":>13} {"grid":>9} {"drones":>6} {"median ms":>9} {"p95 ms":>8} '
+             f'{"program":>13} {"solver":>8} {"grid":>9} {"drones":>6} {"median ms":>9} '
+             f'{"p95 ms":>8} '
              f'{"infeasible":>10} {"hover":>6} {"by OSQP":>7} {"4-nbr median ms":>15}']
     for r in result['rows']:
         four = r.get('ms_median_with_4_neighbours')
         four_text = '' if four is None else f'{four:.3f}'
-        lines.append(f'{r["program"]:>13} {r["grid"]:>9} {r["drones"]:>6d} '
+        lines.append(f'{r["program"]:>13} {r["solver"]:>8} {r["grid"]:>9} {r["drones"]:>6d} '
                      f'{r["ms_median"]:>9.3f} {r["ms_p95"]:>8.3f} '
                      f'{100 * r["infeasible_share"]:>9.1f}% {100 * r["hover_share"]:>5.1f}% '
                      f'{100 * r["osqp_share"]:>6.1f}% {four_text:>15}')

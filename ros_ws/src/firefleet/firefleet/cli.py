@@ -17,6 +17,7 @@ from fire_env.params import ParameterError
 from firefleet import bench
 from firefleet.scenario import DEFAULT_SCENARIO, dump_scenario, load_scenario
 from firefleet.simulate import CONTROLLERS, simulate
+from uav_density_controller.params import QP_SOLVERS
 
 
 def _write_json(target: str, payload: Any) -> None:
@@ -136,7 +137,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     else:   # argparse restricts the choices to fire and controller
         result = bench.bench_controller(load_scenario(args.scenario, args.overrides),
                                         steps=args.steps, sizes=args.team_sizes,
-                                        grids=args.grids)
+                                        grids=args.grids, solvers=tuple(args.solvers))
         table = bench.format_controller_table(result)
     if args.json is not None:
         _write_json(args.json, result)
@@ -175,7 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='grid sizes (cells per side) for the fire benchmark')
     p.add_argument('--simulated-s', type=_positive_float, default=5.0, metavar='S',
                    help='simulated seconds timed per grid (at least 20 steps)')
-    p.add_argument('--steps', type=int, default=100, metavar='N',
+    p.add_argument('--solvers', nargs='+', choices=QP_SOLVERS, default=list(QP_SOLVERS),
+                   help='QP solvers to compare (controller benchmark)')
+    p.add_argument('--steps', type=int, default=200, metavar='N',
                    help='closed-loop steps timed per controller row')
     p.add_argument('--team-sizes', type=_size_list, default=bench.CENTRALIZED_SIZES,
                    metavar='N,N,...', help='centralized team sizes')
