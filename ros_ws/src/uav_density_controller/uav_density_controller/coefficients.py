@@ -97,17 +97,16 @@ def worst_case_neighbour_term(safety: SafetyTerms, neighbours: np.ndarray, max_s
     ``neighbours`` selects the rows of ``safety`` that are neighbours (not decision drones).
     """
     g = safety.g[neighbours]
-    q = safety.q[neighbours]
-    return float(np.sum(2.0 * max_speed * np.linalg.norm(g, axis=1)
-                        + 2.0 * motion_diffusion_m2ps * q))
+    return float(2.0 * max_speed * np.hypot(g[:, 0], g[:, 1]).sum()
+                 + 2.0 * motion_diffusion_m2ps * safety.q[neighbours].sum())
 
 
 def collision_gradient(x_i: np.ndarray, x_j: np.ndarray) -> np.ndarray:
-    """∇_{x_i} h_ij = 2 (x_i − x_j)."""
+    """∇_{x_i} h_ij = 2 (x_i − x_j); ``x_j`` may be one point (2,) or several (k, 2)."""
     return 2.0 * (np.asarray(x_i, dtype=float) - np.asarray(x_j, dtype=float))
 
 
-def collision_value(x_i: np.ndarray, x_j: np.ndarray, radius_m: float) -> float:
-    """h_ij = |x_i − x_j|² − d_c²."""
+def collision_value(x_i: np.ndarray, x_j: np.ndarray, radius_m: float) -> np.ndarray | float:
+    """h_ij = |x_i − x_j|² − d_c², for one x_j (2,) or several (k, 2)."""
     d = np.asarray(x_i, dtype=float) - np.asarray(x_j, dtype=float)
-    return float(d @ d - radius_m * radius_m)
+    return np.sum(d * d, axis=-1) - radius_m * radius_m

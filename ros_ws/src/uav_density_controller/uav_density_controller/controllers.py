@@ -142,11 +142,14 @@ class _Program:
 
     def position_problem(self, state: DroneState) -> str:
         """Why a drone's own state cannot be used ('' when it can)."""
-        x = np.asarray(state.position_m, dtype=float)
-        if x.shape != (2,) or not np.all(np.isfinite(x)):
+        try:
+            x, y = (float(v) for v in state.position_m)
+        except (TypeError, ValueError):
             return f'position {state.position_m!r} is not a finite (x, y)'
-        if not self.grid.contains(*x):
-            return f'position ({x[0]:.3f}, {x[1]:.3f}) is outside the domain'
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return f'position {state.position_m!r} is not a finite (x, y)'
+        if not self.grid.contains(x, y):
+            return f'position ({x:.3f}, {y:.3f}) is outside the domain'
         if not (math.isfinite(state.water) and math.isfinite(state.energy)):
             return f'water {state.water!r} or battery {state.energy!r} is not finite'
         return ''
@@ -282,11 +285,11 @@ class DecentralizedController(_Program):
         rows = p.max_neighbours
         coll_d = np.zeros((rows, 2))
         coll_rhs = np.full(rows, math.inf)
-        for k, other in enumerate(team[1:rows + 1]):
-            coll_d[k] = collision_gradient(x, other.position_m)
-            # Reciprocal: each drone of the pair takes half of the decrease allowed.
-            coll_rhs[k] = 0.5 * p.alpha_collision * collision_value(
-                x, other.position_m, p.collision_radius_m)
+        near = positions[1:rows + 1]
+        coll_d[:len(near)] = collision_gradient(x, near)
+        # Reciprocal: each drone of the pair takes half of the decrease allowed.
+        coll_rhs[:len(near)] = 0.5 * p.alpha_collision * collision_value(
+            x, near, p.collision_radius_m)
         data = QPData(
             clf_a=clf_a, clf_b=clf_b, clf_rhs=clf_rhs,
             safety_g=safety.g[:1],
@@ -319,18 +322,25 @@ class DecentralizedController(_Program):
 
     def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> list[DroneState]:
         """N_i: teammates with finite data within the detection radius, nearest first."""
-        found = []
-        for other in others:
-            pos = np.asarray(other.position_m, dtype=float)
-            vel = np.asarray(other.velocity_mps, dtype=float)
-            if (pos.shape != (2,) or vel.shape != (2,) or not np.all(np.isfinite(pos))
-                    or not np.all(np.isfinite(vel)) or not math.isfinite(other.water)):
-                continue
-            distance = float(np.hypot(*(pos - x)))
-            if distance <= self.sensing.detection_radius_m:
-                found.append((distance, other))
-        found.sort(key=lambda item: item[0])
-        return [other for _, other in found]
+        if not others:
+            return []
+        try:
+            data = np.array([(*o.position_m, *o.velocity_mps, o.water) for o in others],
+                            dtype=float)
+        except (TypeError, ValueError):      # a malformed entry: check them one by one
+            return self._neighbours_of(x, [o for o in others if _well_formed(o)])
+        distance = np.hypot(data[:, 0] - x[0], data[:, 1] - x[1])
+        keep = np.isfinite(data).all(axis=1) & (distance <= self.sensing.detection_radius_m)
+        order = np.flatnonzero(keep)[np.argsort(distance[keep], kind='stable')]
+        return [others[k] for k in order]
+
+
+def _well_formed(state: DroneState) -> bool:
+    try:
+        return (np.shape(state.position_m) == (2,) and np.shape(state.velocity_mps) == (2,)
+                and isinstance(float(state.water), float))
+    except (TypeError, ValueError):
+        return False
 
 
 class CentralizedController(_Program):

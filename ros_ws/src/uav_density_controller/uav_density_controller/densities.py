@@ -9,8 +9,8 @@ G_j is separable, G_j = g_y ⊗ g_x, and so are its derivatives,
 
     ∂_x G_j = −(dx/σ²) G_j,   ΔG_j = ((dx² + dy²)/σ⁴ − 2/σ²) G_j,
 
-so all four integrals for all drones come from one matrix product of F with the stacked x
-factors, followed by contractions with the y factors: O(region × drones), no per-drone loop.
+so all four integrals for all drones come from one product Y F Xᵀ of F with the stacked y and
+x factors: O(region × drones), no per-drone loop.
 
 Regions are rectangular parts of the grid (``Region``): a decentralized controller uses the box
 around itself and its neighbours, so its cost does not depend on the size of the grid; the
@@ -104,15 +104,17 @@ class SeparableGaussians:
         """The integrals of ``f`` (shape (R, C)) against each G_j and its derivatives."""
         n = len(self.gx)
         s2 = self.sigma * self.sigma
-        factors = np.concatenate([self.gx, self.dx * self.gx, self.dx * self.dx * self.gx])
-        m = f @ factors.T                                   # (R, 3n)
-        m0, m1, m2 = m[:, :n].T, m[:, n:2 * n].T, m[:, 2 * n:].T   # each (n, R)
+        # One product for every drone and every factor: rows of y factors times f times the
+        # columns of x factors; the integrals are the diagonals of its (n × n) blocks.
+        y_factors = np.concatenate([self.gy, self.dy * self.gy, self.dy * self.dy * self.gy])
+        x_factors = np.concatenate([self.gx, self.dx * self.gx, self.dx * self.dx * self.gx])
+        blocks = y_factors @ f @ x_factors.T                 # (3n, 3n)
+        j = np.arange(n)
+        plain = blocks[j, j]                                 # ∫ f G
+        x_weighted = blocks[j, n + j]                        # ∫ f dx G
+        y_weighted = blocks[n + j, j]                        # ∫ f dy G
+        square = blocks[j, 2 * n + j] + blocks[2 * n + j, j]   # ∫ f (dx² + dy²) G
         area = self.region.cell_area_m2
-        plain = np.einsum('jr,jr->j', self.gy, m0)          # ∫ f G
-        x_weighted = np.einsum('jr,jr->j', self.gy, m1)     # ∫ f dx G
-        y_weighted = np.einsum('jr,jr->j', self.dy * self.gy, m0)
-        square = (np.einsum('jr,jr->j', self.gy, m2)
-                  + np.einsum('jr,jr->j', self.dy * self.dy * self.gy, m0))
         return Moments(mass=plain * area,
                        grad_x=-x_weighted * (area / s2),
                        grad_y=-y_weighted * (area / s2),

@@ -64,26 +64,30 @@ def path_energy(position: np.ndarray, waypoints: np.ndarray, charger: ChargerPar
     if path.ndim != 2 or path.shape[1] != 2 or len(path) == 0:
         raise PathError(f'path must be a non-empty (k, 2) array of waypoints, got shape '
                         f'{path.shape}')
-    if not np.all(np.isfinite(path)):
+    if not np.isfinite(path).all():
         raise PathError('path has non-finite waypoints')
-    if not charger.contains(*path[-1]):
-        raise PathError(f'path ends at {tuple(path[-1])}, outside the charger')
-    rest = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
-    offset = np.asarray(position, dtype=float) - path[0]
-    distance = float(np.hypot(*offset))
-    length = distance + rest
+    end_x, end_y = float(path[-1, 0]), float(path[-1, 1])
+    if not charger.contains(end_x, end_y):
+        raise PathError(f'path ends at ({end_x}, {end_y}), outside the charger')
+    steps = np.diff(path, axis=0)
+    rest = float(np.hypot(steps[:, 0], steps[:, 1]).sum()) if len(steps) else 0.0
+    px, py = float(position[0]), float(position[1])
+    ox, oy = px - float(path[0, 0]), py - float(path[0, 1])
+    distance = math.hypot(ox, oy)
     e_m = params.energy_per_metre
     if distance > _REACHED_M:
-        direction = offset / distance
-    elif len(path) > 1 and rest > 0:
+        direction = np.array([ox / distance, oy / distance])
+    elif rest > 0:
         # On the first waypoint: moving along the next segment shortens L.
-        step = path[1] - path[0]
-        direction = -step / np.hypot(*step)
+        sx, sy = steps[0]
+        norm = math.hypot(sx, sy)
+        direction = np.array([-sx / norm, -sy / norm]) if norm > 0 else np.zeros(2)
     else:
-        if not charger.contains(*position):
+        if not charger.contains(px, py):
             raise PathError('path has length 0 but the drone is outside the charger')
         direction = np.zeros(2)
-    return PathEnergy(energy=e_m * length, gradient=e_m * direction, length_m=length)
+    return PathEnergy(energy=e_m * (distance + rest), gradient=e_m * direction,
+                      length_m=distance + rest)
 
 
 def energy_disc(energy: float, path: PathEnergy, params: EnergyParams,

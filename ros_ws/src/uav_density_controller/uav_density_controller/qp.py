@@ -1,6 +1,7 @@
 """The quadratic program shared by the decentralized (n = 1) and centralized (n = N) controllers.
 
-Variables z = (u_1, f_1, …, u_n, f_n, s, σ_E,1..n, σ_S, σ_C)::
+Variables z = (u_1, f_1, …, u_n, f_n, s, σ_E,1..n, σ_S, σ_C); written for the OSQP backend,
+whose discs are inscribed polygons (the Clarabel backend keeps the exact discs as cones)::
 
     min  Σ_i |u_i|² + ζ f_i²  +  γ s  +  W_E Σ_i σ_E,i  +  W_S (σ_S + σ_C)
     s.t. Σ_i a_i·u_i + b_i f_i − s        ≤ −α_v V − c            (CLF)
@@ -19,13 +20,15 @@ never give way, so the last stage is always feasible.
 
 Solvers, both set up once on the fixed sparsity and only updated each step:
 
-* ``clarabel`` (default): an interior-point method; about 17 iterations on every step,
-  whatever the conditioning.
+* ``clarabel`` (default): an interior-point method with the speed and energy discs exact,
+  as second-order cones |u_i| ≤ u_max and |u_i − u_c,i| ≤ R_i + σ_E,i; about 11–17 iterations
+  on every step, whatever the conditioning.
 * ``osqp``: ADMM, warm-started from the previous step. Fast when it converges, but on this
   program it often does not within a useful budget: the CLF's linear slack cost makes the
   program LP-like and the CLF, safety and collision rows are often nearly parallel
-  (``firefleet bench controller`` prints both, and docs/controller.md has the figures).
-  Should every OSQP stage fail, the step is solved by Clarabel as a safety net.
+  (``firefleet bench controller`` prints both, and docs/controller.md has the figures). Its
+  discs are inscribed regular M-gons, a safe inner approximation. Should every OSQP stage
+  fail, the step is solved by Clarabel as a safety net.
 
 Only if Clarabel fails too is the step 'failed'.
 
@@ -221,8 +224,7 @@ class TeamQP:
         # to OSQP's tolerance still meets the exact constraint.
         self._margin = 5.0 * settings.eps
         self._p = sp.diags(p_diag).tocsc()
-        self._interior = _InteriorPoint(self._p, self._rows, self._cols, self._values,
-                                        self._lower, self.nr, self.nv)
+        self._interior = _InteriorPoint(self)
         self._solver = osqp.OSQP()
         self._solver.setup(self._p, self._q, self._matrix(), self._lower,
                            self._upper, verbose=False, eps_abs=settings.eps,
@@ -271,12 +273,13 @@ class TeamQP:
             if np.any(rhs < barrier_floor):
                 self.clamped.append('collision')
             up[self.r_coll:self.r_bound] = np.maximum(rhs, barrier_floor) - margin
-        up[self.r_speed:self.r_energy] = reach - margin
-        radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
-        energy = (data.energy_centre @ self.normals.T + (radius * self.cos_half)[:, None]
-                  - margin)
-        energy[np.isinf(data.energy_radius_sq)] = INF
-        up[self.r_energy:self.r_fence] = energy.ravel()
+        if self.settings.solver == 'osqp':     # the polygons (Clarabel has exact discs)
+            up[self.r_speed:self.r_energy] = reach - margin
+            radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
+            energy = (data.energy_centre @ self.normals.T + (radius * self.cos_half)[:, None]
+                      - margin)
+            energy[np.isinf(data.energy_radius_sq)] = INF
+            up[self.r_energy:self.r_fence] = energy.ravel()
         up[self.r_fence:self.r_coll] = np.ravel(data.geofence)
         b = self.r_bound
         up[b:b + n] = data.max_flow
@@ -303,9 +306,9 @@ class TeamQP:
         first_stage = STAGES[max(STAGES.index(first_stage),
                                  STAGES.index(self._hopeless_up_to(data)))]
         self._fill(data)
-        self._solver.update(Ax=self._values[self._perm])
         iterations, status, z, stage = 0, 'not solved', None, first_stage
         if self.settings.solver == 'osqp':
+            self._solver.update(Ax=self._values[self._perm])
             for stage in STAGES[STAGES.index(first_stage):]:
                 self._release(stage)
                 self._solver.update(q=self._q, l=self._lower, u=self._upper)
@@ -319,8 +322,7 @@ class TeamQP:
         if z is None:
             for stage in STAGES[STAGES.index(first_stage):]:
                 self._release(stage)
-                z, status, count = self._interior.solve(self._values, self._q, self._lower,
-                                                        self._upper)
+                z, status, count = self._interior.solve(data)
                 iterations += count
                 if z is not None:
                     break
@@ -340,7 +342,7 @@ class TeamQP:
             safety_relaxation=max(0.0, float(z[self.jS])),
             collision_relaxation=max(0.0, float(z[self.jC])),
             stage=stage, clamped=tuple(self.clamped), status=status, iterations=iterations,
-            solve_time_s=elapsed, active=self._active(z))
+            solve_time_s=elapsed, active=self._active(z, data))
 
     def _hopeless_up_to(self, data: QPData) -> str:
         """'energy' when some energy disc misses the speed disc (or is empty), else 'none'."""
@@ -350,16 +352,32 @@ class TeamQP:
         finite = np.isfinite(data.energy_radius_sq)
         return 'energy' if np.any(finite & ((data.energy_radius_sq < 0) | far)) else 'none'
 
-    def _active(self, z: np.ndarray) -> tuple[str, ...]:
-        """Constraint families whose rows hold with equality at z (within solver accuracy)."""
+    def _active(self, z: np.ndarray, data: QPData) -> tuple[str, ...]:
+        """Constraint families holding with equality at z (within solver accuracy).
+
+        Linear rows are judged by their slack; the discs by geometry, so that the polygon
+        (OSQP) and the exact-disc (Clarabel) answers are judged alike: on a disc when within
+        the polygon's ring, |u − c| ≥ R cos(π/M).
+        """
         activity = np.bincount(self._rows, weights=self._values * z[self._cols],
                                minlength=self.nr)
-        bounded = np.isfinite(self._upper[:self.r_bound])
+        linear = np.ones(self.r_bound, dtype=bool)
+        linear[self.r_speed:self.r_fence] = False
+        bounded = np.isfinite(self._upper[:self.r_bound]) & linear
         slack = self._upper[:self.r_bound] - activity[:self.r_bound]
         tight = bounded & (slack <= self._active_tol * (1.0 + np.abs(
             np.where(bounded, self._upper[:self.r_bound], 0.0))))
-        hit = np.bincount(self._family[tight], minlength=len(FAMILIES))
-        return tuple(name for name, count in zip(FAMILIES, hit) if count)
+        hit = np.bincount(self._family[tight], minlength=len(FAMILIES)).astype(bool)
+        u = np.column_stack([z[0:3 * self.n:3], z[1:3 * self.n:3]])
+        ring = self.cos_half - 10 * self._active_tol
+        hit[FAMILIES.index('speed')] = bool(np.any(
+            np.hypot(u[:, 0], u[:, 1]) >= data.speed_limit * ring))
+        finite = np.isfinite(data.energy_radius_sq)
+        off = u - data.energy_centre
+        radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
+        hit[FAMILIES.index('energy')] = bool(np.any(
+            finite & (np.hypot(off[:, 0], off[:, 1]) >= radius * ring)))
+        return tuple(name for name, on in zip(FAMILIES, hit) if on)
 
 
 def _row_scale(coefficients: np.ndarray) -> float:
@@ -369,46 +387,80 @@ def _row_scale(coefficients: np.ndarray) -> float:
 
 
 class _InteriorPoint:
-    """A persistent Clarabel workspace for the same program, l ≤ A z ≤ u written as cones.
+    """A persistent Clarabel workspace for the program with the EXACT discs (second-order cones).
 
-    Rows become A z ≤ u (an infinite u becomes ``_OPEN``, far beyond any normalised row) and,
-    where l is finite, −A z ≤ −l; the sparsity never changes, so each solve only updates
-    the data.
+    The linear rows (all but the polygons) become A z ≤ u (an infinite u becomes ``_OPEN``, far
+    beyond any normalised row) and, where l is finite, −A z ≤ −l. Each drone's speed disc
+    |u_i| ≤ u_max and energy disc |u_i − u_c| ≤ R + σ_E are second-order cones. The sparsity
+    never changes, so each solve only updates the data.
     """
 
     _OPEN = 1e3   # normalised rows are in m/s: this bound never binds
 
-    def __init__(self, p: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray,
-                 values: np.ndarray, lower: np.ndarray, nr: int, nv: int) -> None:
-        self._lower_rows = np.flatnonzero(np.isfinite(lower))
-        doubled = np.isin(rows, self._lower_rows)
-        self._select = np.concatenate([np.arange(len(rows)), np.flatnonzero(doubled)])
-        self._sign = np.concatenate([np.ones(len(rows)), -np.ones(int(doubled.sum()))])
-        extra_rows = nr + np.searchsorted(self._lower_rows, rows[doubled])
-        all_rows = np.concatenate([rows, extra_rows])
-        all_cols = np.concatenate([cols, cols[doubled]])
-        shape = (nr + len(self._lower_rows), nv)
-        order = sp.coo_matrix((np.arange(1, len(all_rows) + 1, dtype=float),
-                               (all_rows, all_cols)), shape=shape).tocsc()
+    def __init__(self, qp: TeamQP) -> None:
+        self.qp = qp
+        linear = (qp._rows < qp.r_speed) | (qp._rows >= qp.r_fence)
+        self._linear_rows = np.array([r for r in range(qp.nr)
+                                      if not qp.r_speed <= r < qp.r_fence])
+        self._lower_rows = np.flatnonzero(np.isfinite(qp._lower))
+        # Entries of the linear rows, then their negated copies for the lower bounds.
+        row_of = np.full(qp.nr, -1)
+        row_of[self._linear_rows] = np.arange(len(self._linear_rows))
+        upper_entries = np.flatnonzero(linear)
+        lower_entries = np.flatnonzero(np.isin(qp._rows, self._lower_rows))
+        n_lin = len(self._linear_rows)
+        lower_row_of = {r: n_lin + k for k, r in enumerate(self._lower_rows)}
+        rows = list(row_of[qp._rows[upper_entries]]) + \
+            [lower_row_of[r] for r in qp._rows[lower_entries]]
+        cols = list(qp._cols[upper_entries]) + list(qp._cols[lower_entries])
+        self._select = np.concatenate([upper_entries, lower_entries])
+        self._sign = np.concatenate([np.ones(len(upper_entries)), -np.ones(len(lower_entries))])
+        n_nonneg = n_lin + len(self._lower_rows)
+        # Cones, per drone: (u_max, u_x, u_y) and (R + σ_E, u_x − c_x, u_y − c_y).
+        cone_values = []
+        for i in range(qp.n):
+            base = n_nonneg + 6 * i
+            for r, c in ((base + 1, 3 * i), (base + 2, 3 * i + 1), (base + 3, qp.jE + i),
+                         (base + 4, 3 * i), (base + 5, 3 * i + 1)):
+                rows.append(r)
+                cols.append(c)
+                cone_values.append(-1.0)
+        self._cone_values = np.array(cone_values)
+        self._n_nonneg = n_nonneg
+        shape = (n_nonneg + 6 * qp.n, qp.nv)
+        order = sp.coo_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)),
+                              shape=shape).tocsc()
         self._perm = order.data.astype(np.int64) - 1
-        matrix = sp.csc_matrix((self._data(values), order.indices, order.indptr), shape=shape)
+        matrix = sp.csc_matrix((self._data(qp._values), order.indices, order.indptr),
+                               shape=shape)
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         settings.presolve_enable = False          # both needed for in-place data updates
         settings.input_sparse_dropzeros = False
         settings.max_iter = 100
-        self._solver = clarabel.DefaultSolver(p, np.zeros(nv), matrix,
-                                              np.full(shape[0], self._OPEN),
-                                              [clarabel.NonnegativeConeT(shape[0])], settings)
+        cones = [clarabel.NonnegativeConeT(n_nonneg)] + \
+            [clarabel.SecondOrderConeT(3) for _ in range(2 * qp.n)]
+        self._solver = clarabel.DefaultSolver(qp._p, np.zeros(qp.nv), matrix,
+                                              np.full(shape[0], self._OPEN), cones, settings)
+        self._bound = np.zeros(shape[0])
 
     def _data(self, values: np.ndarray) -> np.ndarray:
-        return (values[self._select] * self._sign)[self._perm]
+        linear = values[self._select] * self._sign
+        return np.concatenate([linear, self._cone_values])[self._perm]
 
-    def solve(self, values: np.ndarray, q: np.ndarray, lower: np.ndarray,
-              upper: np.ndarray) -> tuple[np.ndarray | None, str, int]:
-        """(z or None, status, iterations) for the program with these data."""
-        bound = np.concatenate([np.minimum(upper, self._OPEN), -lower[self._lower_rows]])
-        self._solver.update(q=q.copy(), b=bound, A=self._data(values))
+    def solve(self, data: QPData) -> tuple[np.ndarray | None, str, int]:
+        """(z or None, status, iterations) for the current rows and this step's discs."""
+        qp, b, m = self.qp, self._bound, self._n_nonneg
+        b[:len(self._linear_rows)] = np.minimum(qp._upper[self._linear_rows], self._OPEN)
+        b[len(self._linear_rows):m] = -qp._lower[self._lower_rows]
+        cones = b[m:].reshape(-1, 6)
+        cones[:, 0] = data.speed_limit
+        cones[:, 1:3] = 0.0
+        inside = np.isinf(data.energy_radius_sq)
+        cones[:, 3] = np.where(inside, self._OPEN,
+                               np.sqrt(np.maximum(data.energy_radius_sq, 0.0)))
+        cones[:, 4:6] = np.where(inside[:, None], 0.0, -data.energy_centre)
+        self._solver.update(q=qp._q.copy(), b=b, A=self._data(qp._values))
         solution = self._solver.solve()
         x = np.array(solution.x)
         status = f'clarabel: {solution.status}'

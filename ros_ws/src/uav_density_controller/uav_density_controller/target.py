@@ -24,4 +24,6 @@ def target_density(temperature: np.ndarray, certainty: np.ndarray | float,
     heat = np.clip((temperature - ambient_K) / span, 0.0, 1.0)
     band = (temperature >= thresholds.deploy_low_K) & (temperature <= thresholds.unsafe_K)
     rho = params.target_scale * heat * (1.0 + params.deploy_boost * band) * certainty
-    return np.nan_to_num(rho, nan=0.0)
+    if not np.isfinite(rho).all():
+        rho = np.nan_to_num(rho, nan=0.0, posinf=0.0, neginf=0.0)
+    return rho
