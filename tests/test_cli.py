@@ -82,3 +82,16 @@ def test_a_bad_scenario_file_is_reported_by_parameter_name(tmp_path):
     result = firefleet('simulate', '--scenario', str(bad), check=False)
     assert result.returncode == 2
     assert 'fire.diffusivity_m2ps must be >= 0' in result.stderr
+
+
+def test_bench_controller_prints_and_writes_both_solvers(tmp_path):
+    out = tmp_path / 'controller.json'
+    printed = firefleet('bench', 'controller', '--steps', '5', '--grids', '40',
+                        '--team-sizes', '2', '--json', str(out)).stdout
+    rows = json.loads(out.read_text())['rows']
+    assert {(r['program'], r['solver']) for r in rows} == {
+        ('decentralized', 'clarabel'), ('centralized', 'clarabel'),
+        ('decentralized', 'osqp'), ('centralized', 'osqp')}
+    for r in rows:
+        assert r['ms_median'] > 0 and 0.0 <= r['infeasible_share'] <= 1.0
+        assert f'{r["ms_median"]:.3f}' in printed

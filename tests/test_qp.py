@@ -1,14 +1,16 @@
-"""The polygon QP (OSQP) against the exact second-order-cone program (Clarabel).
+"""Both QP backends against an independent exact second-order-cone program (Clarabel).
 
-Replacing the speed disc |u| ≤ u_max and the energy disc |u − u_c| ≤ R by inscribed 16-gons is
-a safe inner approximation: the OSQP answer must satisfy the exact discs, and its cost may
-exceed the exact optimum only by what the polygons cut off. Over 300 random instances of the
+OSQP's backend replaces the speed disc |u| ≤ u_max and the energy disc |u − u_c| ≤ R by
+inscribed 16-gons, a safe inner approximation: its answer must satisfy the exact discs, and its
+cost may exceed the exact optimum only by what the polygons cut off. The Clarabel backend keeps
+the discs exact and must reach the optimum itself. Over 300 random instances of the
 decentralized program (16-gons): no answer leaves a disc; the cost gap to Clarabel's optimum is
 at most 10 %, its median below 0.5 % and its 90th percentile below 1 % (measured: 0.0 %,
 0.26 %, worst 7.4 %: the worst cases are optima on a disc's rim between two polygon vertices,
 where the CLF slack is the whole cost).
 """
 
+import dataclasses
 import math
 
 import clarabel
@@ -19,7 +21,8 @@ import scipy.sparse as sp
 from uav_density_controller.qp import QPData, QPSettings, TeamQP
 
 SETTINGS = QPSettings(flow_weight=20.0, clf_slack_weight=100.0, energy_slack_weight=1e3,
-                      safety_slack_weight=1e4, polygon_sides=16)
+                      safety_slack_weight=1e4, polygon_sides=16, solver='osqp')
+EXACT = dataclasses.replace(SETTINGS, solver='clarabel')
 U_MAX = 0.5
 ROWS = 4
 
@@ -83,6 +86,20 @@ def exact_socp(data):
     return x[:2], float(x[2])
 
 
+def test_clarabel_backend_reaches_the_exact_optimum():
+    rng = np.random.default_rng(11)
+    qp = TeamQP(1, [(0, None)] * ROWS, EXACT)
+    for _ in range(200):
+        data = random_instance(rng)
+        sol = qp.solve(data)
+        assert sol.stage == 'none' and sol.status == 'clarabel: Solved'
+        u_star, f_star = exact_socp(data)
+        u, f = sol.velocity[0], float(sol.flow[0])
+        assert cost(data, u, f) == pytest.approx(cost(data, u_star, f_star), rel=2e-3,
+                                                  abs=2e-3)
+        assert np.hypot(*u) <= U_MAX + 1e-7
+
+
 def test_polygon_qp_meets_the_exact_discs_and_is_near_the_socp_optimum():
     rng = np.random.default_rng(7)
     qp = TeamQP(1, [(0, None)] * ROWS, SETTINGS)
@@ -90,8 +107,8 @@ def test_polygon_qp_meets_the_exact_discs_and_is_near_the_socp_optimum():
     for _ in range(300):
         data = random_instance(rng)
         sol = qp.solve(data)
-        if sol.stage != 'none':
-            continue            # the polygon cut off every feasible u: relaxed, not compared
+        if sol.stage != 'none' or not sol.status.startswith('osqp'):
+            continue            # relaxed, or left to the safety net: not a polygon answer
         u, f = sol.velocity[0], float(sol.flow[0])
         # The exact discs hold (the polygons are inside them).
         assert np.hypot(*u) <= U_MAX + 1e-6
@@ -108,8 +125,9 @@ def test_polygon_qp_meets_the_exact_discs_and_is_near_the_socp_optimum():
     assert np.median(gaps) < 0.005 and np.percentile(gaps, 90) < 0.01
 
 
-def test_infeasible_programs_relax_energy_first_then_safety():
-    qp = TeamQP(1, [(0, None)] * ROWS, SETTINGS)
+@pytest.mark.parametrize('settings', [SETTINGS, EXACT], ids=['osqp', 'clarabel'])
+def test_infeasible_programs_relax_energy_first_then_safety(settings):
+    qp = TeamQP(1, [(0, None)] * ROWS, settings)
     base = dict(clf_a=np.zeros((1, 2)), clf_b=np.zeros(1), clf_rhs=math.inf,
                 safety_g=np.array([[0.1, 0.0]]), safety_rhs=0.0, speed_limit=U_MAX,
                 geofence=np.ones((1, 4)), collision_d=np.zeros((ROWS, 2)),
@@ -130,8 +148,9 @@ def test_infeasible_programs_relax_energy_first_then_safety():
     assert sol.safety_relaxation + sol.collision_relaxation == pytest.approx(0.6, abs=2e-3)
 
 
-def test_a_barrier_demanding_more_than_full_speed_goes_full_speed_and_says_so():
-    qp = TeamQP(1, [(0, None)] * ROWS, SETTINGS)
+@pytest.mark.parametrize('settings', [SETTINGS, EXACT], ids=['osqp', 'clarabel'])
+def test_a_barrier_demanding_more_than_full_speed_goes_full_speed_and_says_so(settings):
+    qp = TeamQP(1, [(0, None)] * ROWS, settings)
     # Safety demands u_x ≥ 1 m/s (row −0.2 u_x ≤ −0.2): beyond the speed limit.
     data = QPData(clf_a=np.zeros((1, 2)), clf_b=np.zeros(1), clf_rhs=math.inf,
                   safety_g=np.array([[0.1, 0.0]]), safety_rhs=-0.2, speed_limit=U_MAX,

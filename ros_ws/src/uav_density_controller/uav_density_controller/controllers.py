@@ -266,7 +266,7 @@ class DecentralizedController(_Program):
         p = self.p
         clf = clf_terms(region, target, positions, waters, p.sigma_localization_m,
                         self.spray_sigma_m, p.motion_diffusion_m2ps)
-        if not np.any(target > 0):
+        if not target.max(initial=0.0) > 0.0:
             # Nothing to do here (the paper's R3): no attraction, no spray; barriers still hold.
             notes.append('no fire in view')
             clf_a, clf_b, clf_rhs = np.zeros((1, 2)), np.zeros(1), math.inf

@@ -35,7 +35,7 @@ Only if Clarabel fails too is the step 'failed'.
 OSQP is set up once with the sparsity of every row (coefficients that may be 0 are kept as
 explicit entries) and each step only updates the changing coefficients and bounds.
 
-Tolerance: the hard rows (speed, energy, safety, collision) are tightened by 5 × the solver
+Tolerance: with OSQP the hard rows (speed, energy, safety, collision) are tightened by 5 × its
 tolerance (5e-4 m/s), so an answer accurate only to that tolerance still meets them exactly.
 
 Conditioning: every row is divided by the norm of its coefficients on (u, f), so that all rows
@@ -220,9 +220,10 @@ class TeamQP:
             1, 1, self.r_energy - self.r_speed, self.r_fence - self.r_energy,
             self.r_coll - self.r_fence, self.r_bound - self.r_coll])
         self._active_tol = 10.0 * settings.eps
-        # Hard rows are tightened by a few solver tolerances, so that an answer accurate only
-        # to OSQP's tolerance still meets the exact constraint.
-        self._margin = 5.0 * settings.eps
+        # OSQP's hard rows are tightened by a few of its tolerances, so that an answer
+        # accurate only to that tolerance still meets the exact constraint (Clarabel solves
+        # to 1e-8 and needs none).
+        self._margin = 5.0 * settings.eps if settings.solver == 'osqp' else 0.0
         self._p = sp.diags(p_diag).tocsc()
         self._interior = _InteriorPoint(self)
         self._solver = osqp.OSQP()
@@ -438,6 +439,11 @@ class _InteriorPoint:
         settings.presolve_enable = False          # both needed for in-place data updates
         settings.input_sparse_dropzeros = False
         settings.max_iter = 100
+        # The rows are normalised already, and the program is tiny: equilibration and
+        # iterative refinement only cost time here (measured: 165 → 74 µs per solve, with
+        # the same answers to the tests' tolerances).
+        settings.equilibrate_enable = False
+        settings.iterative_refinement_enable = False
         cones = [clarabel.NonnegativeConeT(n_nonneg)] + \
             [clarabel.SecondOrderConeT(3) for _ in range(2 * qp.n)]
         self._solver = clarabel.DefaultSolver(qp._p, np.zeros(qp.nv), matrix,
