@@ -10,6 +10,8 @@
   <exec_depend>fire_env</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <!-- osqp and clarabel (QP solvers) have no rosdep keys: they come from PyPI, pinned in the
+       repository's requirements.txt. -->
 
   <test_depend>python3-pytest</test_depend>
 

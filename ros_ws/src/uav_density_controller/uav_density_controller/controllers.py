@@ -201,6 +201,18 @@ class _Program:
     def max_flow(self, water: float) -> float:
         return self.p.max_flow_ps if water > 0.0 else 0.0
 
+    def homing_velocity(self, state: DroneState, path: np.ndarray | None,
+                        water: float) -> np.ndarray | None:
+        """v_r along the path home for a drone with an empty tank outside C, else None."""
+        if water > 0.0 or path is None or self.charger.contains(*state.position_m):
+            return None
+        home = path_energy(np.asarray(state.position_m, dtype=float), path, self.charger,
+                           self.energy)
+        norm = float(np.hypot(*home.gradient))
+        if norm == 0.0:
+            return None
+        return -home.gradient / norm * self.energy.return_speed_mps
+
 
 def _relaxed(energy: float, safety: float, collision: float,
              clamped: tuple[str, ...] = ()) -> tuple[str, ...]:
@@ -266,7 +278,12 @@ class DecentralizedController(_Program):
         p = self.p
         clf = clf_terms(region, target, positions, waters, p.sigma_localization_m,
                         self.spray_sigma_m, p.motion_diffusion_m2ps)
-        if not target.max(initial=0.0) > 0.0:
+        home = self.homing_velocity(own, path, water)
+        if home is not None:
+            # An empty tank is of no use at the fire: fly home along the path to refill.
+            notes.append('tank empty: returning to refill')
+            clf_a, clf_b, clf_rhs = np.zeros((1, 2)), np.zeros(1), math.inf
+        elif not target.max(initial=0.0) > 0.0:
             # Nothing to do here (the paper's R3): no attraction, no spray; barriers still hold.
             notes.append('no fire in view')
             clf_a, clf_b, clf_rhs = np.zeros((1, 2)), np.zeros(1), math.inf
@@ -279,9 +296,6 @@ class DecentralizedController(_Program):
                               p.safety_epsilon)
         delta = worst_case_neighbour_term(safety, np.arange(1, len(team)), p.max_speed_mps,
                                           p.motion_diffusion_m2ps)
-        if water <= 0.0:
-            notes.append('tank empty')
-
         rows = p.max_neighbours
         coll_d = np.zeros((rows, 2))
         coll_rhs = np.full(rows, math.inf)
@@ -299,7 +313,8 @@ class DecentralizedController(_Program):
             energy_centre=centre[None, :], energy_radius_sq=np.array([radius_sq]),
             geofence=self.geofence_row(x)[None, :],
             collision_d=coll_d, collision_rhs=coll_rhs,
-            max_flow=np.array([self.max_flow(water)]))
+            max_flow=np.array([self.max_flow(water)]),
+            preferred=None if home is None else home[None, :])
         first = 'energy' if radius_sq < 0 else 'none'
         sol = self.qp.solve(data, first_stage=first)
         if sol.status.startswith('failed'):
@@ -403,6 +418,12 @@ class CentralizedController(_Program):
             coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j],
                                                               p.collision_radius_m)
         max_flow = np.array([0.0 if h else self.max_flow(w) for h, w in zip(held, waters)])
+        preferred = np.zeros((n, 2))
+        homing = [False] * n
+        for i, (d, path) in enumerate(zip(drones, paths)):
+            home = None if held[i] else self.homing_velocity(d, path, waters[i])
+            if home is not None:
+                preferred[i], homing[i] = home, True
         # A held drone's speed is pinned to 0 through its geofence rows (both signs ≤ 0).
         data = QPData(
             clf_a=clf.a, clf_b=clf.b, clf_rhs=-p.alpha_clf * clf.value - float(np.sum(clf.c)),
@@ -411,7 +432,8 @@ class CentralizedController(_Program):
             - 2.0 * p.motion_diffusion_m2ps * float(np.sum(safety.q)),
             speed_limit=p.max_speed_mps, energy_centre=centres,
             energy_radius_sq=np.where(np.asarray(held), math.inf, radii), geofence=fences,
-            collision_d=coll_d, collision_rhs=coll_rhs, max_flow=max_flow)
+            collision_d=coll_d, collision_rhs=coll_rhs, max_flow=max_flow,
+            preferred=preferred)
         first = 'energy' if np.any(radii < 0) else 'none'
         sol = self.qp.solve(data, first_stage=first)
         relaxed = _relaxed(float(sol.energy_relaxation.max(initial=0.0)),
@@ -428,7 +450,7 @@ class CentralizedController(_Program):
                 velocity, flow = self.finish(sol.velocity[i], float(sol.flow[i]), max_flow[i])
                 mine = _relaxed(float(sol.energy_relaxation[i]), sol.safety_relaxation,
                                 sol.collision_relaxation, sol.clamped)
-                notes = (['tank empty'] if waters[i] <= 0 else []) + \
+                notes = (['tank empty: returning to refill'] if homing[i] else []) + \
                     (['gave way: ' + ', '.join(mine)] if mine else [])
                 results.append(StepResult(
                     velocity_mps=velocity, flow_ps=flow, status='relaxed' if mine else 'ok',

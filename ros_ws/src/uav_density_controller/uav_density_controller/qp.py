@@ -3,7 +3,7 @@
 Variables z = (u_1, f_1, …, u_n, f_n, s, σ_E,1..n, σ_S, σ_C); written for the OSQP backend,
 whose discs are inscribed polygons (the Clarabel backend keeps the exact discs as cones)::
 
-    min  Σ_i |u_i|² + ζ f_i²  +  γ s  +  W_E Σ_i σ_E,i  +  W_S (σ_S + σ_C)
+    min  Σ_i |u_i − u_i°|² + ζ f_i²  +  γ s  +  W_E Σ_i σ_E,i  +  W_S (σ_S + σ_C)
     s.t. Σ_i a_i·u_i + b_i f_i − s        ≤ −α_v V − c            (CLF)
          −Σ_i 2 g_i·u_i − σ_S             ≤ α_h h_s − 2 D_m Σ q_i − δ   (spatial safety)
          n_k·u_i                          ≤ u_max cos(π/M)        (speed polygon, per drone)
@@ -11,6 +11,8 @@ whose discs are inscribed polygons (the Clarabel backend keeps the exact discs a
          ∓u_i,x, ∓u_i,y                   ≤ geofence bounds       (stay inside Ω)
          −d_k·(u_p − u_q) − σ_C           ≤ r_k                   (collision rows)
          0 ≤ f_i ≤ f_max,i,   s ≥ 0,   0 ≤ σ ≤ σ_max
+
+u_i° is a preferred velocity, 0 except for a drone flying home to refill its tank.
 
 The relaxation variables σ are held at 0 (σ_max = 0) unless the program is infeasible; then
 they are released in the documented priority order, each stage a re-solve of the same OSQP
@@ -97,6 +99,7 @@ class QPData:
     collision_d: np.ndarray        # (K, 2): rows −d_k·(u_p − u_q) ≤ r_k
     collision_rhs: np.ndarray      # (K,), +inf for unused rows
     max_flow: np.ndarray           # (n,)
+    preferred: np.ndarray | None = None   # (n, 2): u_i° of the cost |u_i − u_i°|² (None: 0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -286,6 +289,10 @@ class TeamQP:
         up[b:b + n] = data.max_flow
         up[b + n] = INF
         self._q[self.js] = self.settings.clf_slack_weight * self._clf_scale
+        # |u − u°|² = |u|² − 2 u°·u + const
+        preferred = np.zeros((n, 2)) if data.preferred is None else data.preferred
+        self._q[0:3 * n:3] = -2.0 * preferred[:, 0]
+        self._q[1:3 * n:3] = -2.0 * preferred[:, 1]
 
     def _release(self, stage: str) -> None:
         """Open the relaxations of ``stage`` (and the stages before it); pin the others at 0."""
