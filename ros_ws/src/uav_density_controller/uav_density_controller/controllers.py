@@ -226,7 +226,7 @@ def _relaxed(energy: float, safety: float, collision: float,
 class DecentralizedController(_Program):
     """The decentralized program of one drone (the paper's eq. (9), SPEC §2.7).
 
-    One instance per drone; its OSQP workspace is set up once and updated every step.
+    One instance per drone; its solver workspace is set up once and updated every step.
     """
 
     def __init__(self, *args, **kwargs) -> None:

@@ -65,7 +65,7 @@ INF = np.inf
 STAGES = ('none', 'energy', 'safety')      # which relaxations are open, in order
 FAMILIES = ('clf', 'safety', 'speed', 'energy', 'geofence', 'collision')
 # A row whose coefficients on (u, f) are this small cannot be acted on by any input: it is
-# dropped (and reported by the caller) instead of being divided by ~0.
+# dropped (its bound opened) instead of being divided by ~0.
 NEGLIGIBLE_ROW = 1e-6
 
 
@@ -245,9 +245,6 @@ class TeamQP:
         n, m = self.n, self.settings.polygon_sides
         clf_scale = _row_scale(np.concatenate([np.ravel(data.clf_a), np.ravel(data.clf_b)]))
         safety_scale = _row_scale(2.0 * np.ravel(data.safety_g))
-        self.dropped = tuple(name for name, scale, rhs in (
-            ('clf', clf_scale, data.clf_rhs), ('safety', safety_scale, data.safety_rhs))
-            if scale == 0.0 and math.isfinite(rhs))
         self._clf_scale = clf_scale or 1.0
         v[self._e_clf_u] = data.clf_a / self._clf_scale
         v[self._e_clf_f] = data.clf_b / self._clf_scale
