@@ -261,3 +261,45 @@ def test_centralized_team_with_one_broken_drone(paper):
     assert result.drones[0].status == 'ok'
     assert np.hypot(*result.drones[0].velocity_mps) > 0.05     # the healthy one still works
     assert np.all(result.velocities[1:] == 0.0)
+
+
+def test_a_drone_with_an_empty_tank_flies_home_to_refill(paper):
+    temperature = ring_fire(paper.grid)
+    result = decentralized(paper).step(0.0, state(1.0, 0.9, water=0.0), [],
+                                       known_map(paper, temperature, 0.0),
+                                       unsafe_of(paper, temperature),
+                                       straight_path(paper.charger))
+    home = np.array(paper.charger.center_m) - np.array([1.0, 0.9])
+    direction = result.velocity_mps / np.hypot(*result.velocity_mps)
+    assert direction @ (home / np.hypot(*home)) > 0.99
+    assert np.hypot(*result.velocity_mps) == pytest.approx(paper.energy.return_speed_mps,
+                                                           rel=0.02)
+    assert result.flow_ps == 0.0 and 'returning to refill' in result.reason
+
+
+def test_a_docked_neighbour_is_no_obstacle(paper):
+    """Docked drones have landed on their pads; one in the air does not avoid them."""
+    ctl = decentralized(paper)
+    empty = LocalMap(paper.grid, paper.sensing.certainty_decay_s)
+    unsafe = np.zeros(paper.grid.shape, dtype=bool)
+    path = straight_path(paper.charger)
+    own = state(-1.0, -1.0)
+    flying = ctl.step(0.0, own, [state(-1.3, -1.2)], empty, unsafe, path)
+    landed = ctl.step(0.0, own, [state(-1.3, -1.2, docked=True)], empty, unsafe, path)
+    assert 'collision' in flying.active and np.hypot(*flying.velocity_mps) > 0.05
+    assert 'collision' not in landed.active and np.all(landed.velocity_mps == 0.0)
+
+
+def test_docking_hysteresis_and_idle_landing(paper):
+    e = paper.energy
+    low = VehicleEnergy(energy=0.3, water=0.2, docked=False)
+    moving, still = np.array([0.2, 0.0]), np.zeros(2)
+    assert step_energy(low, moving, 0.0, DT, True, e).docked          # low in C: docks
+    assert not step_energy(low, moving, 0.0, DT, False, e).docked     # outside C: flies
+    busy = VehicleEnergy(energy=0.85, water=1.0, docked=False)
+    assert not step_energy(busy, moving, 0.0, DT, True, e).docked     # passing through C
+    assert step_energy(busy, still, 0.0, DT, True, e).docked          # idle in C: lands
+    v = VehicleEnergy(energy=0.3, water=0.0, docked=True)
+    while v.docked:                                                   # charges and refills
+        v = step_energy(v, still, 0.0, DT, True, e)
+    assert v.energy >= e.full_energy and v.water == 1.0

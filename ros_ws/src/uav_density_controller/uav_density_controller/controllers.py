@@ -63,7 +63,8 @@ class DroneState:
     velocity_mps : ndarray, shape (2,)
         Last commanded velocity [m/s; map frame] (the neighbours' motion prediction).
     docked : bool
-        Charging in C: the drone holds still until full.
+        Landed on a charging pad in C: it holds still until full, and is no collision
+        obstacle to the drones in the air.
     """
 
     position_m: np.ndarray
@@ -299,7 +300,9 @@ class DecentralizedController(_Program):
         rows = p.max_neighbours
         coll_d = np.zeros((rows, 2))
         coll_rhs = np.full(rows, math.inf)
-        near = positions[1:rows + 1]
+        # A docked neighbour has landed on its charging pad: no obstacle to a drone in the air.
+        near = np.array([d.position_m for d in team[1:] if not d.docked],
+                        dtype=float).reshape(-1, 2)[:rows]
         coll_d[:len(near)] = collision_gradient(x, near)
         # Reciprocal: each drone of the pair takes half of the decrease allowed.
         coll_rhs[:len(near)] = 0.5 * p.alpha_collision * collision_value(
@@ -412,7 +415,8 @@ class CentralizedController(_Program):
         coll_d = np.zeros((len(self.pairs), 2))
         coll_rhs = np.full(len(self.pairs), math.inf)
         for k, (i, j) in enumerate(self.pairs):
-            if reasons[i] or reasons[j]:
+            # Docked drones have landed on their pads: no obstacle to drones in the air.
+            if reasons[i] or reasons[j] or drones[i].docked or drones[j].docked:
                 continue
             coll_d[k] = collision_gradient(positions[i], positions[j])
             coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j],

@@ -10,8 +10,8 @@ SPEC §2.5::
           i.e. the disc |u − u_c|² ≤ R²,  u_c = −∇P/(2 c_1),  R² = (α_E h_E − c_2)/c_1 + |u_c|²
 
 Flying home along the path at v_r keeps h_E constant, so the disc is non-empty whenever
-h_E ≥ 0. Docking (hysteresis): a drone in C below ``dock_energy`` docks and stays, charging and
-refilling its tank, until E ≥ E_full and the tank is full.
+h_E ≥ 0. Docking (hysteresis): a drone in C below ``dock_energy``, or idle there, docks (lands
+on a pad) and stays, charging and refilling its tank, until E ≥ E_full and the tank is full.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from uav_density_controller.params import ChargerParams, EnergyParams
 
 # Below this distance to the first waypoint the path's own direction gives ∇P.
 _REACHED_M = 1e-6
+# A drone in C commanded slower than this is idle there, and lands.
+_IDLE_SPEED_MPS = 0.01
 
 
 class PathError(ValueError):
@@ -115,14 +117,17 @@ def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: flo
 
     ``flow`` is the commanded flow rate; the tank cannot give more than it holds.
     """
-    docked = state.docked or (in_charger and state.energy < params.dock_energy)
+    speed_sq = float(np.dot(velocity, velocity))
+    # A drone in C docks (lands on its pad) when it is low, or when it has nothing to do
+    # there: hovering still over the pads it would only block the drones coming to charge.
+    idle = speed_sq < _IDLE_SPEED_MPS ** 2
+    docked = state.docked or (in_charger and (state.energy < params.dock_energy or idle))
     if docked:
         energy = min(1.0, state.energy + params.charge_rate_ps * dt)
         water = min(1.0, state.water + params.refill_rate_ps * dt)
         if energy >= params.full_energy and (water >= 1.0 or params.refill_rate_ps == 0):
             docked = False
         return VehicleEnergy(energy, water, docked)
-    speed_sq = float(np.dot(velocity, velocity))
     drain = (params.motion_cost * speed_sq + params.hover_cost) * dt
     water = max(0.0, state.water - max(0.0, flow) * dt)
     return VehicleEnergy(max(0.0, state.energy - drain), water, False)
