@@ -168,15 +168,16 @@ def bench_decentralized(base: Scenario, cells: int, steps: int, seed: int = 0) -
     sc = same_cells_bigger_domain(base, cells)
     run = TeamRun(sc, len(PLUS_OFFSETS), 'decentralized', seed=seed,
                   start=np.array(PLUS_CENTRE) + PLUS_OFFSETS)
-    times, results, with_four = [], [], []
+    times, results, with_four, battery = [], [], [], []
     for _ in range(steps):
         step_times = run.step()
         times.extend(step_times)
         results.extend(run.last)
         with_four.extend(t for t, r in zip(step_times, run.last) if r.neighbours == 4)
+        battery.append(min(v.energy for v in run.vehicles))
     row = {'program': 'decentralized', 'solver': sc.controller.qp_solver,
            'grid': f'{cells}x{cells}', 'drones': len(PLUS_OFFSETS),
-           **_summarise(times, results),
+           **_summarise(times, results), 'min_battery': min(battery),
            'mean_neighbours': float(np.mean([r.neighbours for r in results]))}
     row['ms_median_with_4_neighbours'] = (statistics.median(with_four) * 1e3 if with_four
                                           else None)
@@ -189,13 +190,14 @@ def bench_centralized(base: Scenario, cells: int, n: int, steps: int,
     from firefleet.team import TeamRun
     sc = same_cells_bigger_domain(base, cells)
     run = TeamRun(sc, n, 'centralized', seed=seed)
-    times, results = [], []
+    times, results, battery = [], [], []
     for _ in range(steps):
         times.extend(run.step())
         results.extend(run.last)
+        battery.append(min(v.energy for v in run.vehicles))
     return {'program': 'centralized', 'solver': sc.controller.qp_solver,
             'grid': f'{cells}x{cells}', 'drones': n,
-            **_summarise(times, results)}
+            **_summarise(times, results), 'min_battery': min(battery)}
 
 
 def bench_controller(base: Scenario, steps: int = 200,
@@ -223,9 +225,10 @@ def format_controller_table(result: dict[str, Any]) -> str:
              f'{result["dt_s"]} s from ignition (one core)',
              f'{"program":>13} {"solver":>8} {"grid":>9} {"drones":>6} {"median ms":>9} '
              f'{"p95 ms":>8} '
-             f'{"infeasible":>10} {"E/S/C %":>9} {"hover":>6} {"by OSQP":>7} '
+             f'{"infeasible":>10} {"E/S/C %":>9} {"hover":>6} {"by OSQP":>7} {"min E":>6} '
              f'{"4-nbr median ms":>15}',
-             '(infeasible: steps where a constraint gave way; E/S/C: energy, safety, collision)']
+             '(infeasible: steps where a constraint gave way; E/S/C: energy, safety, collision; '
+             'min E: lowest true battery of the team)']
     for r in result['rows']:
         four = r.get('ms_median_with_4_neighbours')
         four_text = '' if four is None else f'{four:.3f}'
@@ -233,7 +236,7 @@ def format_controller_table(result: dict[str, Any]) -> str:
                      f'{r["ms_median"]:>9.3f} {r["ms_p95"]:>8.3f} '
                      f'{100 * r["infeasible_share"]:>9.1f}% {_gave_way(r):>9} '
                      f'{100 * r["hover_share"]:>5.1f}% '
-                     f'{100 * r["osqp_share"]:>6.1f}% {four_text:>15}')
+                     f'{100 * r["osqp_share"]:>6.1f}% {r["min_battery"]:>6.3f} {four_text:>15}')
     return '\n'.join(lines)
 
 
