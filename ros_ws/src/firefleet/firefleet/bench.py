@@ -153,6 +153,7 @@ def _summarise(times_s: list[float], results: list) -> dict[str, Any]:
             'ms_p95': percentile(ms, 95), 'infeasible_share': relaxed / count,
             'hover_share': failed / count,
             'osqp_share': sum(r.solver == 'osqp' for r in solved) / max(len(solved), 1),
+            'iterations_median': statistics.median([r.iterations for r in solved] or [0]),
             'gave_way_share': {name: sum(name in r.relaxed for r in results) / count
                                for name in ('energy', 'safety', 'collision')}}
 
@@ -225,15 +226,16 @@ def format_controller_table(result: dict[str, Any]) -> str:
              f'{result["dt_s"]} s from ignition (one core)',
              f'{"program":>13} {"solver":>8} {"grid":>9} {"drones":>6} {"median ms":>9} '
              f'{"p95 ms":>8} '
-             f'{"infeasible":>10} {"E/S/C %":>9} {"hover":>6} {"by OSQP":>7} {"min E":>6} '
+             f'{"iters":>5} {"infeasible":>10} {"E/S/C %":>9} {"hover":>6} {"by OSQP":>7} '
+             f'{"min E":>6} '
              f'{"4-nbr median ms":>15}',
-             '(infeasible: steps where a constraint gave way; E/S/C: energy, safety, collision; '
-             'min E: lowest true battery of the team)']
+             '(iters: median solver iterations per step; infeasible: steps where a constraint '
+             'gave way; E/S/C: energy, safety, collision; min E: lowest true battery)']
     for r in result['rows']:
         four = r.get('ms_median_with_4_neighbours')
         four_text = '' if four is None else f'{four:.3f}'
         lines.append(f'{r["program"]:>13} {r["solver"]:>8} {r["grid"]:>9} {r["drones"]:>6d} '
-                     f'{r["ms_median"]:>9.3f} {r["ms_p95"]:>8.3f} '
+                     f'{r["ms_median"]:>9.3f} {r["ms_p95"]:>8.3f} {r["iterations_median"]:>5.0f} '
                      f'{100 * r["infeasible_share"]:>9.1f}% {_gave_way(r):>9} '
                      f'{100 * r["hover_share"]:>5.1f}% '
                      f'{100 * r["osqp_share"]:>6.1f}% {r["min_battery"]:>6.3f} {four_text:>15}')
