@@ -15,7 +15,7 @@ whose discs are inscribed polygons (the Clarabel backend keeps the exact discs a
 u_i° is a preferred velocity, 0 except for a drone flying home to refill its tank.
 
 The relaxation variables σ are held at 0 (σ_max = 0) unless the program is infeasible; then
-they are released in the documented priority order, each stage a re-solve of the same OSQP
+they are released in the documented priority order, each stage a re-solve of the same solver
 workspace with new bounds (SPEC §2.7): first the energy barrier gives way, then spatial safety
 and collision together. The CLF always has its slack s. The speed polygon and the flow bounds
 never give way, so the last stage is always feasible.
@@ -23,8 +23,8 @@ never give way, so the last stage is always feasible.
 Solvers, both set up once on the fixed sparsity and only updated each step:
 
 * ``clarabel`` (default): an interior-point method with the speed and energy discs exact,
-  as second-order cones |u_i| ≤ u_max and |u_i − u_c,i| ≤ R_i + σ_E,i; about 11–17 iterations
-  on every step, whatever the conditioning.
+  as second-order cones |u_i| ≤ u_max and |u_i − u_c,i| ≤ R_i + σ_E,i; its iteration count
+  hardly depends on the conditioning.
 * ``osqp``: ADMM, warm-started from the previous step. Fast when it converges, but on this
   program it often does not within a useful budget: the CLF's linear slack cost makes the
   program LP-like and the CLF, safety and collision rows are often nearly parallel
@@ -229,11 +229,12 @@ class TeamQP:
         self._margin = 5.0 * settings.eps if settings.solver == 'osqp' else 0.0
         self._p = sp.diags(p_diag).tocsc()
         self._interior = _InteriorPoint(self)
-        self._solver = osqp.OSQP()
-        self._solver.setup(self._p, self._q, self._matrix(), self._lower,
-                           self._upper, verbose=False, eps_abs=settings.eps,
-                           eps_rel=settings.eps, polishing=True, max_iter=settings.max_iter,
-                           warm_starting=True)
+        if settings.solver == 'osqp':
+            self._solver = osqp.OSQP()
+            self._solver.setup(self._p, self._q, self._matrix(), self._lower,
+                               self._upper, verbose=False, eps_abs=settings.eps,
+                               eps_rel=settings.eps, polishing=True,
+                               max_iter=settings.max_iter, warm_starting=True)
 
     def _matrix(self) -> sp.csc_matrix:
         indices, indptr = self._csc_index
@@ -444,8 +445,8 @@ class _InteriorPoint:
         settings.input_sparse_dropzeros = False
         settings.max_iter = 100
         # The rows are normalised already, and the program is tiny: equilibration and
-        # iterative refinement only cost time here (measured: 165 → 74 µs per solve, with
-        # the same answers to the tests' tolerances).
+        # iterative refinement only cost time here (they doubled the solve time in our
+        # measurements, for the same answers to the tests' tolerances).
         settings.equilibrate_enable = False
         settings.iterative_refinement_enable = False
         cones = [clarabel.NonnegativeConeT(n_nonneg)] + \
