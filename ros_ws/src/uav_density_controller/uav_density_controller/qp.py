@@ -223,6 +223,8 @@ class TeamQP:
             1, 1, self.r_energy - self.r_speed, self.r_fence - self.r_energy,
             self.r_coll - self.r_fence, self.r_bound - self.r_coll])
         self._active_tol = 10.0 * settings.eps
+        self._linear_row = np.ones(self.r_bound, dtype=bool)   # the polygons are judged apart
+        self._linear_row[self.r_speed:self.r_fence] = False
         # OSQP's hard rows are tightened by a few of its tolerances, so that an answer
         # accurate only to that tolerance still meets the exact constraint (Clarabel solves
         # to 1e-8 and needs none).
@@ -366,13 +368,11 @@ class TeamQP:
         the polygon's ring, |u − c| ≥ R cos(π/M).
         """
         activity = np.bincount(self._rows, weights=self._values * z[self._cols],
-                               minlength=self.nr)
-        linear = np.ones(self.r_bound, dtype=bool)
-        linear[self.r_speed:self.r_fence] = False
-        bounded = np.isfinite(self._upper[:self.r_bound]) & linear
-        slack = self._upper[:self.r_bound] - activity[:self.r_bound]
-        tight = bounded & (slack <= self._active_tol * (1.0 + np.abs(
-            np.where(bounded, self._upper[:self.r_bound], 0.0))))
+                               minlength=self.nr)[:self.r_bound]
+        upper = self._upper[:self.r_bound]
+        bounded = np.isfinite(upper) & self._linear_row
+        slack = np.where(bounded, upper - activity, INF)
+        tight = slack <= self._active_tol * (1.0 + np.abs(np.where(bounded, upper, 0.0)))
         hit = np.bincount(self._family[tight], minlength=len(FAMILIES)).astype(bool)
         u = np.column_stack([z[0:3 * self.n:3], z[1:3 * self.n:3]])
         ring = self.cos_half - 10 * self._active_tol
