@@ -17,6 +17,14 @@ from controller_kit import (AMBIENT, centralized, decentralized, known_map, ring
 DT = 0.05
 
 
+def step_by_a_ring_fire(paper, own, path='straight'):
+    """One decentralized step of ``own`` next to the ring fire, with the whole map known."""
+    temperature = ring_fire(paper.grid)
+    path = straight_path(paper.charger) if isinstance(path, str) else path
+    return decentralized(paper).step(0.0, own, [], known_map(paper, temperature, 0.0),
+                                     unsafe_of(paper, temperature), path)
+
+
 def true_safety(paper, unsafe, positions):
     return safety_terms(Region.whole(paper.grid), unsafe, np.atleast_2d(positions),
                         paper.controller.sigma_localization_m,
@@ -190,10 +198,7 @@ BAD_OWN = [
 
 @pytest.mark.parametrize('own,reason', BAD_OWN, ids=[r for _, r in BAD_OWN])
 def test_bad_own_state_gives_the_safe_command(paper, own, reason):
-    temperature = ring_fire(paper.grid)
-    result = decentralized(paper).step(0.0, own, [], known_map(paper, temperature, 0.0),
-                                       unsafe_of(paper, temperature),
-                                       straight_path(paper.charger))
+    result = step_by_a_ring_fire(paper, own)
     assert result.status == 'hover' and reason in result.reason
     assert np.all(result.velocity_mps == 0.0) and result.flow_ps == 0.0
 
@@ -204,20 +209,13 @@ def test_bad_own_state_gives_the_safe_command(paper, own, reason):
     (np.array([[1.0, 1.0]]), 'outside the charger'),
 ])
 def test_bad_paths_give_the_safe_command(paper, path, reason):
-    temperature = ring_fire(paper.grid)
-    result = decentralized(paper).step(0.0, state(1.0, 1.0), [],
-                                       known_map(paper, temperature, 0.0),
-                                       unsafe_of(paper, temperature), path)
+    result = step_by_a_ring_fire(paper, state(1.0, 1.0), path)
     assert result.status == 'hover' and 'path' in result.reason and reason in result.reason
     assert np.all(result.velocity_mps == 0.0) and result.flow_ps == 0.0
 
 
 def test_empty_tank_sprays_nothing_and_says_so(paper):
-    temperature = ring_fire(paper.grid)
-    result = decentralized(paper).step(0.0, state(0.8, 0.0, water=0.0), [],
-                                       known_map(paper, temperature, 0.0),
-                                       unsafe_of(paper, temperature),
-                                       straight_path(paper.charger))
+    result = step_by_a_ring_fire(paper, state(0.8, 0.0, water=0.0))
     assert result.flow_ps == 0.0 and 'tank empty' in result.reason
     assert np.all(np.isfinite(result.velocity_mps))
 
@@ -264,11 +262,7 @@ def test_centralized_team_with_one_broken_drone(paper):
 
 
 def test_a_drone_with_an_empty_tank_flies_home_to_refill(paper):
-    temperature = ring_fire(paper.grid)
-    result = decentralized(paper).step(0.0, state(1.0, 0.9, water=0.0), [],
-                                       known_map(paper, temperature, 0.0),
-                                       unsafe_of(paper, temperature),
-                                       straight_path(paper.charger))
+    result = step_by_a_ring_fire(paper, state(1.0, 0.9, water=0.0))
     home = np.array(paper.charger.center_m) - np.array([1.0, 0.9])
     direction = result.velocity_mps / np.hypot(*result.velocity_mps)
     assert direction @ (home / np.hypot(*home)) > 0.99
