@@ -8,6 +8,9 @@
   <license>Apache-2.0</license>
 
   <exec_depend>fire_env</exec_depend>
+  <exec_depend>uav_density_controller</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <!-- ompl (2.x, nanobind) comes from PyPI, pinned in the repository's requirements.txt. -->
   <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -9,6 +9,7 @@
 
   <exec_depend>fire_env</exec_depend>
   <exec_depend>uav_density_controller</exec_depend>
+  <exec_depend>charger_planner</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -12,6 +12,7 @@ Layout::
         energy:  {...}        # uav_density_controller.params.EnergyParams
         charger: {...}        # uav_density_controller.params.ChargerParams
         sensing: {...}        # uav_density_controller.params.SensingParams
+        planner: {...}        # charger_planner.planner.PlannerParams
 
 Nested keys are what ``--params-file`` turns into dotted ROS parameter names
 (``fire.diffusivity_m2ps``). Loading validates everything once; every error names the
@@ -33,6 +34,7 @@ from fire_env.fire_model import FireParams, WindField
 from fire_env.grid import Grid, GridParams
 from fire_env.params import (ParameterError, describe_section, param, require_positive,
                              require_range, section_from_mapping, section_to_mapping)
+from charger_planner.planner import PlannerParams
 from fire_env.regions import RegionThresholds
 from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
                                            SensingParams)
@@ -75,6 +77,7 @@ SECTIONS: dict[str, type] = {
     'energy': EnergyParams,
     'charger': ChargerParams,
     'sensing': SensingParams,
+    'planner': PlannerParams,
 }
 
 
@@ -90,11 +93,15 @@ class Scenario:
     energy: EnergyParams = EnergyParams()
     charger: ChargerParams = ChargerParams()
     sensing: SensingParams = SensingParams()
+    planner: PlannerParams = PlannerParams()
     source: str = ''          # file it came from ('' when built in code)
 
     def __post_init__(self) -> None:
         self.fire.check_within(self.grid)
         self.regions.check_above_ambient(self.fire.ambient_temperature_K)
+        if self.planner.goal_margin_m >= self.charger.radius_m:
+            raise ParameterError(f'planner.goal_margin_m ({self.planner.goal_margin_m}) must be '
+                                 f'below charger.radius_m ({self.charger.radius_m})')
         if not self.grid.contains(*self.charger.center_m):
             raise ParameterError(f'charger.center_m {self.charger.center_m} is outside the '
                                  f'domain {self.grid.bounds}')
@@ -121,7 +128,7 @@ class Scenario:
     def sections(self) -> dict[str, Any]:
         return {'run': self.run, 'grid': self.grid_params, 'fire': self.fire,
                 'regions': self.regions, 'controller': self.controller, 'energy': self.energy,
-                'charger': self.charger, 'sensing': self.sensing}
+                'charger': self.charger, 'sensing': self.sensing, 'planner': self.planner}
 
     def to_document(self) -> dict[str, Any]:
         """The scenario as a YAML document in the ros__parameters layout (round-trips)."""
@@ -149,7 +156,7 @@ def scenario_from_parameters(params: Mapping[str, Any], source: str = '') -> Sce
     return Scenario(run=built['run'], grid_params=built['grid'], fire=built['fire'],
                     regions=built['regions'], controller=built['controller'],
                     energy=built['energy'], charger=built['charger'],
-                    sensing=built['sensing'], source=source)
+                    sensing=built['sensing'], planner=built['planner'], source=source)
 
 
 def scenario_from_document(document: Any, source: str = '') -> Scenario:

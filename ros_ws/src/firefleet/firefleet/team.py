@@ -25,6 +25,7 @@ from fire_env.fire_model import FireField
 from fire_env.grid import Grid
 from fire_env.regions import unsafe_region
 from fire_env.sensing import scan_disc
+from charger_planner.planner import ChargerPlanner
 from firefleet.scenario import Scenario
 from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
                                                 DroneState, StepResult)
@@ -101,6 +102,11 @@ class TeamRun:
         self.vehicles = [VehicleEnergy(float(e), 1.0, False) for e in e0]
         self.velocity = np.zeros((n, 2))
         self.paths = [straight_path(sc.charger) for _ in range(n)]
+        self.planners = [ChargerPlanner(self.grid, sc.charger, sc.planner,
+                                        sc.controller.sigma_localization_m,
+                                        sc.controller.safety_epsilon, seed)
+                         for _ in range(n)]
+        self.plan_times: list[float] = []
         self.noise_m = sc.controller.sigma_localization_m
         self.diffusion = sc.controller.motion_diffusion_m2ps
         self.last: list[StepResult] = []
@@ -112,6 +118,21 @@ class TeamRun:
         return np.column_stack([np.clip(noisy[:, 0], x_min, x_max),
                                 np.clip(noisy[:, 1], y_min, y_max)])
 
+    def plan(self, time_s: float, measured: np.ndarray, unsafe: np.ndarray) -> None:
+        """Keep each drone's path to C (its neighbours, within d, frozen where they are).
+
+        Until a drone's first plan succeeds it uses the straight segment to C's centre.
+        """
+        d = self.scenario.sensing.detection_radius_m
+        for i, planner in enumerate(self.planners):
+            near = [j for j in range(self.n) if j != i
+                    and math.hypot(*(measured[j] - measured[i])) <= d]
+            result = planner.update(time_s, measured[i], unsafe, measured[near])
+            if result is not None:
+                self.plan_times.append(result.plan_time_s)
+            if planner.path is not None:
+                self.paths[i] = planner.path
+
     def step(self) -> list[float]:
         """Advance one control step; returns each controller call's wall time [s]."""
         sc, dt, t = self.scenario, self.scenario.run.dt_s, self.time_s
@@ -120,6 +141,7 @@ class TeamRun:
         measured = self.measure()
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked)
                   for i, v in enumerate(self.vehicles)]
+        self.plan(t, measured, unsafe)
         times = []
         if self.mode == 'decentralized':
             d = sc.sensing.detection_radius_m

@@ -103,7 +103,7 @@ class EnergyParams:
     initial_energy: float = param(0.65, '1', 'E_0: battery at the start')
     charge_rate_ps: float = param(0.5, '1/s', 'Ė inside C while docked')
     refill_rate_ps: float = param(0.5, '1/s', 'tank refill rate while docked in C')
-    return_speed_mps: float = param(0.4, 'm/s', 'v_r: speed of the energy estimate P to reach C')
+    return_speed_mps: float = param(0.3, 'm/s', 'v_r: speed of the energy estimate P to reach C')
 
     def __post_init__(self) -> None:
         s = 'energy.'

@@ -58,10 +58,18 @@
       full_energy: 0.91
       initial_energy: 0.65
       charge_rate_ps: 0.5
-      return_speed_mps: 0.4
+      return_speed_mps: 0.3
     charger:
       center_m: [-1.2, -1.2]
       radius_m: 0.5
     sensing:
       detection_radius_m: 1.1
       certainty_decay_s: 5.0
+    planner:
+      max_plan_time_s: 0.02
+      check_resolution_m: 0.025
+      goal_margin_m: 0.1
+      replan_period_s: 2.0
+      deviation_tolerance_m: 0.3
+      corridor_m: 0.4
+      reached_m: 0.15

@@ -1,0 +1,303 @@
+"""Safe paths to the charging region C: OMPL RRT-Connect over the spatial-safety barrier field.
+
+A state x is valid when it lies in the domain and the drone's spatial-safety barrier, with its
+neighbours frozen where they are, would hold there (SPEC §2.8)::
+
+    h(x) = ε − ∫_A (ρ_x + ρ_N)² dr ≥ 0,     ρ_x = N(x, σ_l² I)
+
+Every term is a Gaussian convolution of a field on the grid, so h is computed for all x at
+once with ``scipy.ndimage.gaussian_filter``:
+
+    ∫_A ρ_x²       = (1/(4πσ²)) · (G_{σ/√2} * 1_A)(x)
+    2∫_A ρ_x ρ_N   = 2 (G_σ * (1_A ρ_N))(x)
+    ∫_A ρ_N²       = a constant
+
+The barrier inflates A by exactly the margin the drone's density spread needs. Edges are
+checked at a resolution finer than the grid (``check_resolution_m``), on h resampled to
+that resolution. The goal is the disc C itself (a goal region, ``goal_margin_m`` inside
+its rim), the path is shortened by OMPL's simplifier, and handed on as waypoints after the
+start.
+
+OMPL objects are created per plan and released before returning: a long-lived nanobind object
+would be reported as leaked at interpreter exit. OMPL seeds its random numbers once per process
+(``ompl.util.RNG.setSeed`` before the first plan); the planner does so from its seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Sequence
+
+import numpy as np
+from scipy import ndimage
+
+from fire_env.grid import Grid
+from fire_env.params import ParameterError, param, require_positive
+from uav_density_controller.params import ChargerParams
+
+_SEEDED: list[int] = []
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerParams:
+    """Scenario section ``planner``."""
+
+    max_plan_time_s: float = param(0.02, 's', 'planning time budget per plan')
+    check_resolution_m: float = param(0.025, 'm', 'edges are checked every this many metres')
+    goal_margin_m: float = param(0.1, 'm', 'paths end at least this far inside C')
+    replan_period_s: float = param(2.0, 's', 'replan at least this often')
+    deviation_tolerance_m: float = param(0.3, 'm', 'replan when the drone strays this far')
+    corridor_m: float = param(0.4, 'm', 'A changing within this distance of the path replans')
+    reached_m: float = param(0.15, 'm', 'a waypoint this close is reached and dropped')
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            require_positive(f'planner.{f.name}', getattr(self, f.name))
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanResult:
+    """What one planning request gave: status, the path (waypoints after the start) and why."""
+
+    status: str                      # 'ok', 'no_path', 'start_unsafe', 'outside_domain',
+    #                                  'bad_unsafe'
+    path: np.ndarray | None          # (k, 2) waypoints, the last inside C; None unless 'ok'
+    reason: str
+    plan_time_s: float
+    field: BarrierField | None = dataclasses.field(default=None, repr=False)
+
+
+class BarrierField:
+    """h(x) of the drone's spatial-safety barrier on the grid, and a fine validity mask."""
+
+    def __init__(self, grid: Grid, unsafe: np.ndarray, neighbours: np.ndarray,
+                 sigma_m: float, epsilon: float, resolution_m: float) -> None:
+        self.grid = grid
+        a = np.asarray(unsafe, dtype=float)
+        d = grid.cell_m
+        own = ndimage.gaussian_filter(a, sigma_m / (math.sqrt(2.0) * d), mode='constant',
+                                      truncate=5.0) / (4.0 * math.pi * sigma_m ** 2)
+        h = epsilon - own
+        neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
+        if len(neighbours):
+            x, y = np.meshgrid(grid.x_centres, grid.y_centres)
+            rho_n = np.zeros(grid.shape)
+            for nx, ny in neighbours:
+                rho_n += np.exp(-((x - nx) ** 2 + (y - ny) ** 2) / (2 * sigma_m ** 2))
+            rho_n /= 2.0 * math.pi * sigma_m ** 2
+            in_a = a * rho_n
+            cross = 2.0 * ndimage.gaussian_filter(in_a, sigma_m / d, mode='constant',
+                                                  truncate=5.0)
+            h = h - cross - float(np.sum(in_a * rho_n)) * grid.cell_area_m2
+        self.h = h
+        # Fine mask: bilinear resampling of h, at most 1024 cells a side.
+        self.factor = int(max(1, min(math.ceil(d / resolution_m), 1024 // max(grid.shape))))
+        fine = ndimage.zoom(h, self.factor, order=1, mode='nearest', grid_mode=True)
+        self.fine_cell = d / self.factor
+        self.safe = fine >= 0.0
+        # Planning uses the safe cells whose 8 neighbours are safe too: an edge checked every
+        # fine cell then never passes through an unsafe one between two checks.
+        self.valid = ndimage.binary_erosion(self.safe, np.ones((3, 3), dtype=bool),
+                                            border_value=1)
+
+    def _cell(self, x: float, y: float) -> tuple[int, int] | None:
+        x_min, x_max, y_min, y_max = self.grid.bounds
+        if not (x_min <= x <= x_max and y_min <= y <= y_max):
+            return None
+        col = min(int((x - x_min) / self.fine_cell), self.valid.shape[1] - 1)
+        row = min(int((y - y_min) / self.fine_cell), self.valid.shape[0] - 1)
+        return row, col
+
+    def is_valid(self, x: float, y: float) -> bool:
+        """Valid for planning: in Ω and a margin of one fine cell inside the safe set."""
+        cell = self._cell(x, y)
+        return cell is not None and bool(self.valid[cell])
+
+    def is_safe(self, x: float, y: float) -> bool:
+        """In Ω and the barrier holds there (h ≥ 0, resampled)."""
+        cell = self._cell(x, y)
+        return cell is not None and bool(self.safe[cell])
+
+
+def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
+                    charger: ChargerParams, params: PlannerParams, sigma_m: float,
+                    epsilon: float, neighbours: np.ndarray | None = None) -> PlanResult:
+    """One RRT-Connect plan from ``start`` to C; never raises for bad input."""
+    from ompl import base as ob, geometric as og
+
+    started = time.perf_counter()
+
+    field = None
+
+    def result(status: str, reason: str, path: np.ndarray | None = None) -> PlanResult:
+        return PlanResult(status, path, reason, time.perf_counter() - started, field)
+
+    unsafe = np.asarray(unsafe)
+    if unsafe.shape != grid.shape:
+        return result('bad_unsafe', f'unsafe region has shape {unsafe.shape}, expected '
+                                    f'{grid.shape}')
+    try:
+        sx, sy = (float(v) for v in start)
+    except (TypeError, ValueError):
+        return result('outside_domain', f'start {start!r} is not a point')
+    if not grid.contains(sx, sy):
+        return result('outside_domain', f'start ({sx}, {sy}) is outside the domain')
+    neighbours = np.empty((0, 2)) if neighbours is None else np.asarray(neighbours, float)
+    neighbours = neighbours.reshape(-1, 2)[np.isfinite(neighbours).reshape(-1, 2).all(axis=1)]
+    field = BarrierField(grid, unsafe.astype(bool), neighbours, sigma_m, epsilon,
+                         params.check_resolution_m)
+    if not field.is_valid(sx, sy):
+        return result('start_unsafe', 'the start breaks the spatial-safety barrier')
+    cx, cy = charger.center_m
+    goal_radius = max(charger.radius_m - params.goal_margin_m, 1e-3)
+    if charger.contains(sx, sy) and math.hypot(sx - cx, sy - cy) <= goal_radius:
+        return result('ok', 'already in the charger', np.array([[sx, sy]]))
+
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    x_min, x_max, y_min, y_max = grid.bounds
+    bounds.setLow(0, x_min)
+    bounds.setHigh(0, x_max)
+    bounds.setLow(1, y_min)
+    bounds.setHigh(1, y_max)
+    space.setBounds(bounds)
+    setup = og.SimpleSetup(space)
+    setup.setStateValidityChecker(lambda s: field.is_valid(s[0], s[1]))
+    info = setup.getSpaceInformation()
+    # Check edges at least every fine cell (the validity margin is one fine cell).
+    step = min(params.check_resolution_m, field.fine_cell)
+    info.setStateValidityCheckingResolution(step / space.getMaximumExtent())
+    a = space.allocState()
+    a[0], a[1] = sx, sy
+    b = space.allocState()
+    b[0], b[1] = cx, cy
+    setup.setStartAndGoalStates(a, b, goal_radius)
+    setup.setPlanner(og.RRTConnect(info))
+    solved = setup.solve(params.max_plan_time_s)
+    path = None
+    if solved and setup.haveExactSolutionPath():
+        setup.simplifySolution(params.max_plan_time_s)
+        states = setup.getSolutionPath()
+        path = np.array([(states.getState(i)[0], states.getState(i)[1])
+                         for i in range(states.getStateCount())])
+    del a, b, setup, space, bounds, info
+    if path is None:
+        return result('no_path', 'no safe path to the charger found in '
+                                 f'{params.max_plan_time_s} s')
+    return result('ok', '', path[1:] if len(path) > 1 else path)
+
+
+def seed_ompl(seed: int) -> None:
+    """Seed OMPL's process-wide random numbers, once (it ignores later seeds)."""
+    from ompl import util as ou
+    if not _SEEDED:
+        ou.setLogLevel(ou.LOG_ERROR)
+        ou.RNG.setSeed(int(seed) + 1)     # OMPL refuses 0
+        _SEEDED.append(int(seed))
+
+
+class ChargerPlanner:
+    """Keeps one drone's path to C: plans, follows, and replans when the policy says so.
+
+    Replans when there is no path yet, every ``replan_period_s``, and — at most every quarter
+    period — when the drone strays more than ``deviation_tolerance_m`` from its path or A
+    changed within ``corridor_m`` of it. A failed plan keeps the last valid path and says why.
+    """
+
+    def __init__(self, grid: Grid, charger: ChargerParams, params: PlannerParams,
+                 sigma_m: float, epsilon: float, seed: int = 0) -> None:
+        if params.goal_margin_m >= charger.radius_m:
+            raise ParameterError(f'planner.goal_margin_m ({params.goal_margin_m}) must be '
+                                 f'below charger.radius_m ({charger.radius_m})')
+        seed_ompl(seed)
+        self.grid, self.charger, self.params = grid, charger, params
+        self.sigma_m, self.epsilon = sigma_m, epsilon
+        self.path: np.ndarray | None = None
+        self.last: PlanResult | None = None
+        self._planned_at = -math.inf
+        self._unsafe_then: np.ndarray | None = None
+
+    def update(self, time_s: float, position: Sequence[float], unsafe: np.ndarray,
+               neighbours: np.ndarray | None = None) -> PlanResult | None:
+        """Replan if needed (returns that plan's result), then drop reached waypoints."""
+        x = np.asarray(position, dtype=float)
+        result = None
+        if self._needs_plan(time_s, x, unsafe):
+            result = plan_to_charger(self.grid, x, unsafe, self.charger, self.params,
+                                     self.sigma_m, self.epsilon, neighbours)
+            self.last = result
+            self._planned_at = time_s
+            if result.status == 'ok':
+                # RRT paths differ from plan to plan: a longer one would make the energy
+                # needed jump. Keep the current path while it is still safe and shorter.
+                if not (self.path is not None and result.field is not None
+                        and path_is_safe(result.field, x, self.path)
+                        and path_length(x, self.path) <= path_length(x, result.path)):
+                    self.path = result.path
+                self._unsafe_then = np.asarray(unsafe, dtype=bool).copy()
+        self._drop_reached(x)
+        return result
+
+    def _needs_plan(self, time_s: float, x: np.ndarray, unsafe: np.ndarray) -> bool:
+        since = time_s - self._planned_at
+        if self.path is None:
+            # Without a path, retry often, but not every step (a plan may take its budget).
+            return since >= 0.25 * self.params.replan_period_s
+        if since >= self.params.replan_period_s:
+            return True
+        if since < 0.25 * self.params.replan_period_s:
+            return False      # the triggers below fire often under noise: not every step
+        if distance_to_polyline(x, self.path) > self.params.deviation_tolerance_m:
+            return True
+        unsafe = np.asarray(unsafe)
+        if self._unsafe_then is None or unsafe.shape != self._unsafe_then.shape:
+            return True
+        changed = unsafe.astype(bool) != self._unsafe_then
+        if not changed.any():
+            return False
+        rows, cols = np.nonzero(changed)
+        cells = np.column_stack([self.grid.x_centres[cols], self.grid.y_centres[rows]])
+        near = distances_to_polyline(cells, np.vstack([x, self.path]))
+        return bool(near.min() <= self.params.corridor_m)
+
+    def _drop_reached(self, x: np.ndarray) -> None:
+        while self.path is not None and len(self.path) > 1 and \
+                math.hypot(*(self.path[0] - x)) <= self.params.reached_m:
+            self.path = self.path[1:]
+
+
+def path_length(start: np.ndarray, path: np.ndarray) -> float:
+    """Length of the polyline from ``start`` through the waypoints."""
+    line = np.vstack([start, path])
+    return float(np.hypot(*np.diff(line, axis=0).T).sum())
+
+
+def path_is_safe(field: BarrierField, start: np.ndarray, path: np.ndarray) -> bool:
+    """Every point of the polyline, sampled every fine cell, is valid for planning."""
+    line = np.vstack([start, path])
+    for a, b in zip(line[:-1], line[1:]):
+        n = max(2, int(math.ceil(np.hypot(*(b - a)) / field.fine_cell)) + 1)
+        if not all(field.is_valid(x, y) for x, y in np.linspace(a, b, n)):
+            return False
+    return True
+
+
+def distances_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Distance from each of ``points`` (m, 2) to a polyline (k, 2), shape (m,)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    line = np.asarray(polyline, dtype=float).reshape(-1, 2)
+    if len(line) == 1:
+        return np.hypot(*(p - line[0]).T)
+    a, ab = line[:-1], np.diff(line, axis=0)                  # segments (k−1, 2)
+    rel = p[:, None, :] - a[None, :, :]                       # (m, k−1, 2)
+    t = np.clip(np.einsum('mkj,kj->mk', rel, ab) /
+                np.maximum(np.einsum('kj,kj->k', ab, ab), 1e-12), 0.0, 1.0)
+    gap = rel - t[..., None] * ab[None, :, :]
+    return np.hypot(gap[..., 0], gap[..., 1]).min(axis=1)
+
+
+def distance_to_polyline(point: np.ndarray, polyline: np.ndarray) -> float:
+    """Distance from one point to a polyline (k, 2)."""
+    return float(distances_to_polyline(point, polyline)[0])

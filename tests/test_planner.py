@@ -1,0 +1,158 @@
+"""The charger planner: safe, complete paths to C, and the controller flying them home."""
+
+import math
+
+import numpy as np
+import pytest
+
+from charger_planner.planner import (BarrierField, ChargerPlanner, PlannerParams,
+                                     distances_to_polyline, plan_to_charger)
+from fire_env.fire_model import FireField
+from fire_env.regions import unsafe_region
+from uav_density_controller.energy import VehicleEnergy, path_energy, step_energy
+from uav_density_controller.local_map import LocalMap
+
+from controller_kit import decentralized, state
+
+SIGMA, EPS = 0.15, 0.01
+
+
+def plan(paper, start, unsafe, neighbours=None, **changes):
+    import dataclasses
+    params = dataclasses.replace(PlannerParams(), **changes)
+    return plan_to_charger(paper.grid, start, unsafe, paper.charger, params, SIGMA, EPS,
+                           neighbours)
+
+
+def samples(start, path, step=0.01):
+    line = np.vstack([start, path])
+    for a, b in zip(line[:-1], line[1:]):
+        n = max(2, int(math.ceil(np.hypot(*(b - a)) / step)) + 1)
+        yield from np.linspace(a, b, n)
+
+
+def fire_at(paper, seconds):
+    field = FireField(paper.grid, paper.fire)
+    for _ in range(int(round(seconds / 0.05))):
+        field.advance(0.05)
+    return unsafe_region(field.temperature, paper.regions)
+
+
+@pytest.mark.parametrize('seconds', [2.0, 6.0, 10.0])
+@pytest.mark.parametrize('start', [(1.5, 1.5), (1.6, -1.5), (-1.7, 1.6), (0.9, 0.2)])
+def test_paths_start_at_the_drone_end_in_c_and_stay_safe_everywhere(paper, seconds, start):
+    unsafe = fire_at(paper, seconds)
+    result = plan(paper, start, unsafe)
+    field = BarrierField(paper.grid, unsafe, np.empty((0, 2)), SIGMA, EPS, 0.025)
+    if result.status == 'start_unsafe':
+        assert not field.is_valid(*start)
+        return
+    assert result.status == 'ok', result.reason
+    assert paper.charger.contains(*result.path[-1])
+    for x, y in samples(np.array(start), result.path):
+        assert paper.grid.contains(x, y)
+        assert field.is_safe(x, y), (x, y)
+
+
+def wall(paper, gap=None):
+    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
+    a = np.abs(x) < 0.15
+    if gap is not None:
+        a &= ~((y > gap[0]) & (y < gap[1]))
+    return a
+
+
+def test_a_wall_with_one_gap_is_crossed_through_the_gap(paper):
+    unsafe = wall(paper, gap=(0.6, 1.6))
+    result = plan(paper, (1.5, -0.5), unsafe)
+    assert result.status == 'ok', result.reason
+    line = np.vstack([(1.5, -0.5), result.path])
+    crossings = [a + (b - a) * (a[0] / (a[0] - b[0])) for a, b in zip(line[:-1], line[1:])
+                 if a[0] > 0 >= b[0]]
+    assert crossings and all(0.6 < c[1] < 1.6 for c in crossings)
+
+
+def test_a_sealed_charger_is_reported_and_the_last_path_kept(paper):
+    planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(), SIGMA, EPS)
+    clear = np.zeros(paper.grid.shape, dtype=bool)
+    first = planner.update(0.0, (1.0, 1.0), clear)
+    assert first.status == 'ok'
+    kept = planner.path.copy()
+    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
+    ring = np.abs(np.hypot(x + 1.2, y + 1.2) - 0.9) < 0.15          # seals C off
+    sealed = planner.update(10.0, (1.0, 1.0), ring)
+    assert sealed.status == 'no_path' and 'no safe path' in sealed.reason
+    np.testing.assert_array_equal(planner.path, kept)
+
+
+@pytest.mark.parametrize('start,unsafe_kind,status', [
+    ((0.0, 0.0), 'wall', 'start_unsafe'),
+    ((5.0, 0.0), 'none', 'outside_domain'),
+    ((math.nan, 0.0), 'none', 'outside_domain'),
+    ((1.0, 1.0), 'bad', 'bad_unsafe'),
+])
+def test_bad_requests_give_a_status_not_an_exception(paper, start, unsafe_kind, status):
+    unsafe = {'wall': wall(paper), 'none': np.zeros(paper.grid.shape, dtype=bool),
+              'bad': np.zeros((3, 3), dtype=bool)}[unsafe_kind]
+    result = plan(paper, start, unsafe)
+    assert result.status == status and result.path is None and result.reason
+
+
+def test_an_empty_unsafe_region_gives_the_direct_path(paper):
+    result = plan(paper, (1.0, 1.0), np.zeros(paper.grid.shape, dtype=bool))
+    assert result.status == 'ok'
+    length = np.sum(np.hypot(*np.diff(np.vstack([(1.0, 1.0), result.path]), axis=0).T))
+    assert length == pytest.approx(math.hypot(2.2, 2.2), rel=0.02)
+
+
+def test_energy_to_follow_the_path_falls_at_the_rate_its_gradient_predicts(paper):
+    result = plan(paper, (1.5, -0.5), wall(paper, gap=(0.6, 1.6)))
+    x = np.array([1.5, -0.5])
+    home = path_energy(x, result.path, paper.charger, paper.energy)
+    step = 1e-3 * (result.path[0] - x) / np.hypot(*(result.path[0] - x))
+    ahead = path_energy(x + step, result.path, paper.charger, paper.energy)
+    assert ahead.energy - home.energy == pytest.approx(home.gradient @ step, rel=1e-6)
+    assert ahead.energy - home.energy == pytest.approx(
+        -paper.energy.energy_per_metre * 1e-3, rel=1e-6)
+
+
+def test_neighbours_frozen_in_place_are_part_of_the_barrier(paper):
+    unsafe = wall(paper, gap=(0.6, 1.6))
+    alone = BarrierField(paper.grid, unsafe, np.empty((0, 2)), SIGMA, EPS, 0.025)
+    crowded = BarrierField(paper.grid, unsafe, np.array([[0.25, 1.1]]), SIGMA, EPS, 0.025)
+    assert np.all(crowded.h <= alone.h + 1e-12) and np.any(crowded.h < alone.h - 1e-4)
+
+
+def test_distances_to_a_polyline():
+    line = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    d = distances_to_polyline(np.array([[0.5, 0.2], [2.0, 0.5], [-1.0, 0.0]]), line)
+    np.testing.assert_allclose(d, [0.2, 1.0, 1.0])
+
+
+def test_a_low_drone_behind_a_fire_flies_around_it_and_reaches_c(paper):
+    """Closed loop, noise-free: controller and planner together; E ≥ E_min throughout."""
+    unsafe = wall(paper, gap=(0.6, 1.6))
+    temperature = np.where(unsafe, 900.0, 300.0)
+    ctl = decentralized(paper)
+    planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(), SIGMA, EPS)
+    x = np.array([1.5, -0.5])
+    planner.update(0.0, x, unsafe)
+    need = path_energy(x, planner.path, paper.charger, paper.energy).energy
+    vehicle = VehicleEnergy(energy=paper.energy.min_energy + need + 0.03, water=1.0,
+                            docked=False)
+    empty = LocalMap(paper.grid, paper.sensing.certainty_decay_s)
+    lowest = vehicle.energy
+    for k in range(1500):
+        t = k * 0.05
+        planner.update(t, x, unsafe)
+        own = state(*x, water=vehicle.water, energy=vehicle.energy, docked=vehicle.docked)
+        result = ctl.step(t, own, [], empty, unsafe, planner.path)
+        assert result.status in ('ok', 'docked'), result.reason
+        vehicle = step_energy(vehicle, result.velocity_mps, result.flow_ps, 0.05,
+                              paper.charger.contains(*x), paper.energy)
+        x = x + result.velocity_mps * 0.05
+        lowest = min(lowest, vehicle.energy)
+        if vehicle.docked:
+            break
+    assert vehicle.docked, f'did not reach the charger; at {x}'
+    assert lowest >= paper.energy.min_energy
