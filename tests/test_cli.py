@@ -95,3 +95,13 @@ def test_bench_controller_prints_and_writes_both_solvers(tmp_path):
     for r in rows:
         assert r['ms_median'] > 0 and 0.0 <= r['infeasible_share'] <= 1.0
         assert f'{r["ms_median"]:.3f}' in printed
+
+
+def test_bench_planner_prints_and_writes_the_stages(tmp_path):
+    out = tmp_path / 'planner.json'
+    printed = firefleet('bench', 'planner', '--json', str(out)).stdout
+    rows = json.loads(out.read_text())['rows']
+    assert [r['fire_time_s'] for r in rows] == [0.0, 5.0, 10.0, 15.0, 20.0]
+    early = rows[0]
+    assert early['statuses'].get('ok', 0) == early['plans_timed'] > 0
+    assert f'{early["ms_median"]:.2f}' in printed

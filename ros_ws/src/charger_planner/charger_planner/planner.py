@@ -154,6 +154,10 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     goal_radius = max(charger.radius_m - params.goal_margin_m, 1e-3)
     if charger.contains(sx, sy) and math.hypot(sx - cx, sy - cy) <= goal_radius:
         return result('ok', 'already in the charger', np.array([[sx, sy]]))
+    goal = safe_goal(field, (cx, cy), goal_radius)
+    if goal is None:
+        return result('no_path', 'no safe part of the charger to plan to')
+    (gx, gy), goal_threshold = goal
 
     space = ob.RealVectorStateSpace(2)
     bounds = ob.RealVectorBounds(2)
@@ -172,8 +176,8 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     a = space.allocState()
     a[0], a[1] = sx, sy
     b = space.allocState()
-    b[0], b[1] = cx, cy
-    setup.setStartAndGoalStates(a, b, goal_radius)
+    b[0], b[1] = gx, gy
+    setup.setStartAndGoalStates(a, b, goal_threshold)
     setup.setPlanner(og.RRTConnect(info))
     solved = setup.solve(params.max_plan_time_s)
     path = None
@@ -189,11 +193,33 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     return result('ok', '', path[1:] if len(path) > 1 else path)
 
 
+def safe_goal(field: BarrierField, centre: tuple[float, float],
+              radius_m: float) -> tuple[tuple[float, float], float] | None:
+    """The goal: C's centre if it is valid, else the valid point of C nearest to it.
+
+    Returns the point and the goal threshold that keeps every accepted end inside the goal
+    disc, or None when no point of the disc is valid.
+    """
+    cx, cy = centre
+    if field.is_valid(cx, cy):
+        return (cx, cy), radius_m
+    step = field.fine_cell
+    offsets = np.arange(-radius_m, radius_m + step, step)
+    xs, ys = np.meshgrid(cx + offsets, cy + offsets)
+    gap = np.hypot(xs - cx, ys - cy)
+    for k in np.argsort(gap, axis=None):
+        if gap.flat[k] > radius_m - step:
+            break
+        if field.is_valid(xs.flat[k], ys.flat[k]):
+            return (float(xs.flat[k]), float(ys.flat[k])), float(radius_m - gap.flat[k])
+    return None
+
+
 def seed_ompl(seed: int) -> None:
     """Seed OMPL's process-wide random numbers, once (it ignores later seeds)."""
     from ompl import util as ou
     if not _SEEDED:
-        ou.setLogLevel(ou.LOG_ERROR)
+        ou.setLogLevel(ou.LOG_NONE)     # failures are reported in PlanResult
         ou.RNG.setSeed(int(seed) + 1)     # OMPL refuses 0
         _SEEDED.append(int(seed))
 

@@ -245,3 +245,65 @@ def format_controller_table(result: dict[str, Any]) -> str:
 def _gave_way(row: dict[str, Any]) -> str:
     shares = row['gave_way_share']
     return '/'.join(f'{100 * shares[k]:.0f}' for k in ('energy', 'safety', 'collision'))
+
+
+# -- planner ----------------------------------------------------------------------------------
+
+PLANNER_STAGES_S = (0.0, 5.0, 10.0, 15.0, 20.0)
+PLANNER_STARTS = 20
+
+
+def bench_planner(base: Scenario, stages_s: tuple[float, ...] = PLANNER_STAGES_S,
+                  starts: int = PLANNER_STARTS, seed: int = 0) -> dict[str, Any]:
+    """Planning time from random safe starts to C on the uncontrolled fire at several times."""
+    from charger_planner.planner import BarrierField, plan_to_charger, seed_ompl
+    from fire_env.regions import unsafe_region
+
+    seed_ompl(seed)
+    rng = np.random.default_rng(seed)
+    field = FireField(base.grid, base.fire, base.wind())
+    x_min, x_max, y_min, y_max = base.grid.bounds
+    rows, elapsed = [], 0.0
+    for stage in sorted(stages_s):
+        while elapsed < stage - 1e-9:
+            field.advance(base.run.dt_s)
+            elapsed += base.run.dt_s
+        unsafe = unsafe_region(field.temperature, base.regions)
+        barrier = BarrierField(base.grid, unsafe, np.empty((0, 2)),
+                               base.controller.sigma_localization_m,
+                               base.controller.safety_epsilon, base.planner.check_resolution_m)
+        candidates = np.column_stack([rng.uniform(x_min + 0.2, x_max - 0.2, 50 * starts),
+                                      rng.uniform(y_min + 0.2, y_max - 0.2, 50 * starts)])
+        safe = [c for c in candidates if barrier.is_valid(*c)][:starts]
+        times, statuses = [], {}
+        for start in safe:
+            result = plan_to_charger(base.grid, start, unsafe, base.charger, base.planner,
+                                     base.controller.sigma_localization_m,
+                                     base.controller.safety_epsilon)
+            statuses[result.status] = statuses.get(result.status, 0) + 1
+            if result.status in ('ok', 'no_path'):
+                times.append(result.plan_time_s * 1e3)
+        rows.append({'fire_time_s': stage, 'unsafe_area_m2':
+                     float(unsafe.sum()) * base.grid.cell_area_m2,
+                     'plans_timed': len(times),
+                     'ms_median': statistics.median(times) if times else None,
+                     'ms_p95': percentile(times, 95) if times else None,
+                     'statuses': statuses})
+    return {'benchmark': 'planner', 'starts_per_stage': starts,
+            'max_plan_time_s': base.planner.max_plan_time_s,
+            'machine': {'python': platform.python_version(), 'numpy': np.__version__,
+                        'processor': platform.machine()},
+            'rows': rows}
+
+
+def format_planner_table(result: dict[str, Any]) -> str:
+    lines = [f'planner: time per plan to the charger from up to {result["starts_per_stage"]} '
+             f'random safe starts (budget {result["max_plan_time_s"]} s)',
+             f'{"fire t s":>8} {"A m2":>6} {"timed":>5} {"median ms":>9} {"p95 ms":>8}  statuses']
+    for r in result['rows']:
+        median = '' if r['ms_median'] is None else f'{r["ms_median"]:.2f}'
+        p95 = '' if r['ms_p95'] is None else f'{r["ms_p95"]:.2f}'
+        statuses = ', '.join(f'{k} {v}' for k, v in sorted(r['statuses'].items()))
+        lines.append(f'{r["fire_time_s"]:>8.1f} {r["unsafe_area_m2"]:>6.2f} '
+                     f'{r["plans_timed"]:>5d} {median:>9} {p95:>8}  {statuses}')
+    return '\n'.join(lines)

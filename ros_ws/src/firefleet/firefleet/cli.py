@@ -134,7 +134,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                   sizes=args.sizes, simulated_s=args.simulated_s,
                                   sprays=args.sprays)
         table = bench.format_fire_table(result)
-    else:   # argparse restricts the choices to fire and controller
+    elif args.target == 'planner':
+        result = bench.bench_planner(load_scenario(args.scenario, args.overrides))
+        table = bench.format_planner_table(result)
+    else:   # argparse restricts the choices to fire, controller and planner
         result = bench.bench_controller(load_scenario(args.scenario, args.overrides),
                                         steps=args.steps, sizes=args.team_sizes,
                                         grids=args.grids, solvers=tuple(args.solvers))
@@ -170,7 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser('bench', help='print performance figures')
-    p.add_argument('target', choices=('fire', 'controller'), help='what to benchmark')
+    p.add_argument('target', choices=('fire', 'controller', 'planner'),
+                   help='what to benchmark')
     _add_scenario(p)
     p.add_argument('--sizes', type=_size_list, default=bench.FIRE_GRID_SIZES, metavar='N,N,...',
                    help='grid sizes (cells per side) for the fire benchmark')
