@@ -52,6 +52,12 @@ def fire_bench_scenario(cells_per_side: int, base: Scenario) -> Scenario:
     return dataclasses.replace(base, grid_params=grid, fire=fire, source='')
 
 
+def machine() -> dict[str, str]:
+    """What the figures were measured on."""
+    return {'python': platform.python_version(), 'numpy': np.__version__,
+            'processor': platform.machine()}
+
+
 def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
 
@@ -77,8 +83,7 @@ def bench_fire(base: Scenario, sizes: tuple[int, ...] = FIRE_GRID_SIZES,
     return {
         'benchmark': 'fire',
         'dt_s': base.run.dt_s,
-        'machine': {'python': platform.python_version(), 'numpy': np.__version__,
-                    'processor': platform.machine()},
+        'machine': machine(),
         'rows': rows,
     }
 
@@ -216,8 +221,7 @@ def bench_controller(base: Scenario, steps: int = 200,
             if cells <= 101:
                 rows.extend(bench_centralized(sc, cells, n, steps) for n in sizes)
     return {'benchmark': 'controller', 'dt_s': base.run.dt_s, 'steps_per_row': steps,
-            'machine': {'python': platform.python_version(), 'numpy': np.__version__,
-                        'processor': platform.machine()},
+            'machine': machine(),
             'rows': rows}
 
 
@@ -291,8 +295,7 @@ def bench_planner(base: Scenario, stages_s: tuple[float, ...] = PLANNER_STAGES_S
                      'statuses': statuses})
     return {'benchmark': 'planner', 'starts_per_stage': starts,
             'max_plan_time_s': base.planner.max_plan_time_s,
-            'machine': {'python': platform.python_version(), 'numpy': np.__version__,
-                        'processor': platform.machine()},
+            'machine': machine(),
             'rows': rows}
 
 
