@@ -2,12 +2,14 @@
 
 Per step t_k (SPEC §2.10):
 
-1. each drone's position is measured, x̂_i ~ N(x_i, σ_meas² I);
-2. each drone senses the cells within d of its TRUE position and fuses its neighbours' own
+1. each drone's position is measured, x̂_i ~ N(x_i, σ_l² I) (the paper's noise, afresh
+   each step);
+2. each drone's planner keeps its path to C (replanning by its policy);
+3. each drone senses the cells within d of its TRUE position and fuses its neighbours' own
    scans (one hop, neighbours by measured distance ≤ d);
-3. the controllers compute (u_i, f_i) from what each is allowed to know;
-4. x_i ← x_i + u_i dt + √(2 D_m dt) ξ; battery, tank and docking advance;
-5. the fire advances with the water landing at the true positions.
+4. the controllers compute (u_i, f_i) from what each is allowed to know;
+5. x_i ← x_i + u_i dt + √(2 D_m dt) ξ; battery, tank and docking advance;
+6. the fire advances with the water landing at the true positions.
 
 The decentralized controllers see only their own map, their neighbours' broadcasts and the
 broadcast unsafe region; the centralized one sees the true field.
