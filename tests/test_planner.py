@@ -132,7 +132,6 @@ def test_distances_to_a_polyline():
 def test_a_low_drone_behind_a_fire_flies_around_it_and_reaches_c(paper):
     """Closed loop, noise-free: controller and planner together; E ≥ E_min throughout."""
     unsafe = wall(paper, gap=(0.6, 1.6))
-    temperature = np.where(unsafe, 900.0, 300.0)
     ctl = decentralized(paper)
     planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(), SIGMA, EPS)
     x = np.array([1.5, -0.5])

@@ -76,7 +76,3 @@ class LocalMap:
         """C = max(0, 1 − (t − stamp)/τ) on the given part of the grid."""
         age = time_s - self.stamp[rows, cols]
         return np.clip(1.0 - age / self.tau_s, 0.0, 1.0)
-
-    def known_cells(self, time_s: float) -> int:
-        """How many cells have certainty > 0 now (a whole-grid count, for diagnostics)."""
-        return int(np.count_nonzero(self.stamp > time_s - self.tau_s))

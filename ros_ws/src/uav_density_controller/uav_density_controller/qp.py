@@ -50,7 +50,6 @@ and the safety rows are nearly parallel; with it, about a hundred.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from typing import Sequence
 
@@ -245,7 +244,7 @@ class TeamQP:
 
     def _fill(self, data: QPData) -> None:
         v, up = self._values, self._upper
-        n, m = self.n, self.settings.polygon_sides
+        n = self.n
         clf_scale = _row_scale(np.concatenate([np.ravel(data.clf_a), np.ravel(data.clf_b)]))
         safety_scale = _row_scale(2.0 * np.ravel(data.safety_g))
         self._clf_scale = clf_scale or 1.0
