@@ -59,6 +59,7 @@ def unsafe_of(scenario: Scenario, temperature: np.ndarray) -> np.ndarray:
     return unsafe_region(temperature, scenario.regions)
 
 
-def state(x, y, water=1.0, energy=0.9, velocity=(0.0, 0.0), docked=False) -> DroneState:
+def state(x, y, water=1.0, energy=0.9, velocity=(0.0, 0.0), docked=False,
+          returning=False) -> DroneState:
     return DroneState(np.array([x, y], dtype=float), water, energy,
-                      np.array(velocity, dtype=float), docked)
+                      np.array(velocity, dtype=float), docked, returning)

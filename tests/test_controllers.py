@@ -8,7 +8,8 @@ import pytest
 from fire_env.sensing import ThermalScan, scan_disc
 from uav_density_controller.coefficients import safety_terms
 from uav_density_controller.densities import Region
-from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
+from uav_density_controller.energy import (VehicleEnergy, path_energy, step_energy,
+                                           straight_path)
 from uav_density_controller.local_map import LocalMap
 
 from controller_kit import (AMBIENT, centralized, decentralized, known_map, ring_fire, state,
@@ -108,7 +109,48 @@ def test_energy_barrier_brings_a_low_drone_home_in_time_and_it_charges_to_full(p
             assert vehicle.energy >= paper.energy.full_energy
     assert docked_at is not None, 'never reached the charger'
     assert min(energy_log) >= paper.energy.min_energy
-    assert left_at is not None and left_at > docked_at
+    # The fire is beyond its view from C: charged and refilled, it stays parked on its pad.
+    assert left_at is None and vehicle.docked
+    assert vehicle.energy >= paper.energy.full_energy and vehicle.water == 1.0
+
+
+def test_a_charged_drone_takes_off_when_there_is_work_and_parks_when_there_is_none(paper):
+    """Ready on its pad, it leaves for a fire in view; with none in view it stays parked."""
+    x = np.array(paper.charger.center_m)
+    path = straight_path(paper.charger)
+    near = ring_fire(paper.grid, centre=(-0.3, -0.3), core_m=0.2, band_m=0.3)
+    for temperature, leaves in ((near, True), (np.full(paper.grid.shape, 300.0), False)):
+        ctl = decentralized(paper)
+        vehicle = VehicleEnergy(energy=paper.energy.full_energy, water=1.0, docked=True)
+        own = state(*x, water=vehicle.water, energy=vehicle.energy, docked=True)
+        result = ctl.step(0.0, own, [], known_map(paper, temperature, 0.0),
+                          unsafe_of(paper, temperature), path)
+        after = step_energy(vehicle, result.velocity_mps, result.flow_ps, DT, True, paper.energy)
+        assert after.docked is not leaves, result.reason
+
+
+def test_a_low_drone_commits_to_flying_home_and_keeps_going(paper):
+    """Once h_E falls to the return margin it flies home at the economical speed, even with a
+    fire in view, and keeps flying home while h_E recovers above the margin."""
+    temperature = ring_fire(paper.grid, centre=(1.0, 1.0), core_m=0.2, band_m=0.3)
+    unsafe = unsafe_of(paper, temperature)
+    ctl = decentralized(paper)
+    path = straight_path(paper.charger)
+    x = np.array([0.3, 0.3])
+    home = path_energy(x, path, paper.charger, paper.energy)
+    energy = paper.energy.min_energy + home.energy + paper.energy.return_margin * 0.5
+    result = ctl.step(0.0, state(*x, energy=energy), [], known_map(paper, temperature, 0.0),
+                      unsafe, path)
+    assert 'returning to charge' in result.reason and ctl.returning
+    towards = (np.array(paper.charger.center_m) - x) / np.hypot(*(paper.charger.center_m - x))
+    speed = min(paper.controller.max_speed_mps,
+                math.sqrt(paper.energy.hover_cost / paper.energy.motion_cost))
+    np.testing.assert_allclose(result.velocity_mps, towards * speed, atol=1e-3)
+    # Well above the margin again, still committed.
+    result = ctl.step(0.05, state(*x, energy=energy + 0.3), [],
+                      known_map(paper, temperature, 0.05), unsafe, path)
+    assert 'returning to charge' in result.reason
+    np.testing.assert_allclose(result.velocity_mps, towards * speed, atol=1e-3)
 
 
 @pytest.mark.parametrize('kind', ['decentralized', 'centralized'])
@@ -266,22 +308,45 @@ def test_a_drone_with_an_empty_tank_flies_home_to_refill(paper):
     home = np.array(paper.charger.center_m) - np.array([1.0, 0.9])
     direction = result.velocity_mps / np.hypot(*result.velocity_mps)
     assert direction @ (home / np.hypot(*home)) > 0.99
-    assert np.hypot(*result.velocity_mps) == pytest.approx(paper.energy.return_speed_mps,
-                                                           rel=0.02)
+    # At the most economical speed (least battery per metre).
+    economical = min(paper.controller.max_speed_mps,
+                     math.sqrt(paper.energy.hover_cost / paper.energy.motion_cost))
+    assert np.hypot(*result.velocity_mps) == pytest.approx(economical, rel=0.02)
     assert result.flow_ps == 0.0 and 'returning to refill' in result.reason
 
 
-def test_a_docked_neighbour_is_no_obstacle(paper):
-    """Docked drones have landed on their pads; one in the air does not avoid them."""
+def test_drones_docked_or_over_the_charger_are_below_the_collision_layer(paper):
+    """Over C drones descend to their pads: no collision pair involves one of them."""
     ctl = decentralized(paper)
     empty = LocalMap(paper.grid, paper.sensing.certainty_decay_s)
     unsafe = np.zeros(paper.grid.shape, dtype=bool)
     path = straight_path(paper.charger)
-    own = state(-1.0, -1.0)
-    flying = ctl.step(0.0, own, [state(-1.3, -1.2)], empty, unsafe, path)
-    landed = ctl.step(0.0, own, [state(-1.3, -1.2, docked=True)], empty, unsafe, path)
+    own = state(-0.45, -1.2)                       # 0.75 m from C's centre: outside C
+    assert not paper.charger.contains(-0.45, -1.2)
+    flying = ctl.step(0.0, own, [state(-0.05, -1.2)], empty, unsafe, path)
+    landed = ctl.step(0.0, own, [state(-0.05, -1.2, docked=True)], empty, unsafe, path)
+    over_c = ctl.step(0.0, own, [state(-0.9, -1.2)], empty, unsafe, path)
     assert 'collision' in flying.active and np.hypot(*flying.velocity_mps) > 0.05
-    assert 'collision' not in landed.active and np.all(landed.velocity_mps == 0.0)
+    for result in (landed, over_c):
+        assert 'collision' not in result.active and np.all(result.velocity_mps == 0.0)
+
+
+def test_a_returning_neighbour_has_the_right_of_way(paper):
+    """A drone holding still gives way to a neighbour flying home at it; the returning drone
+    keeps no row against it."""
+    ctl = decentralized(paper)
+    empty = LocalMap(paper.grid, paper.sensing.certainty_decay_s)
+    unsafe = np.zeros(paper.grid.shape, dtype=bool)
+    path = straight_path(paper.charger)
+    own = state(0.0, 0.0)
+    coming = state(0.6, 0.0, velocity=np.array([-0.5, 0.0]), returning=True)
+    result = ctl.step(0.0, own, [coming], empty, unsafe, path)
+    assert 'collision' in result.active and result.velocity_mps[0] < -0.05
+    d, rhs = ctl.collision_rows(own, [coming], returning=False)
+    h = 0.6 ** 2 - paper.controller.collision_radius_m ** 2
+    assert rhs[0] == pytest.approx(paper.controller.alpha_collision * h - d[0] @ [-0.5, 0.0])
+    d, rhs = ctl.collision_rows(coming, [own], returning=True)
+    assert np.isinf(rhs).all()
 
 
 def test_docking_hysteresis_and_idle_landing(paper):
@@ -294,6 +359,12 @@ def test_docking_hysteresis_and_idle_landing(paper):
     assert not step_energy(busy, moving, 0.0, DT, True, e).docked     # passing through C
     assert step_energy(busy, still, 0.0, DT, True, e).docked          # idle in C: lands
     v = VehicleEnergy(energy=0.3, water=0.0, docked=True)
-    while v.docked:                                                   # charges and refills
-        v = step_energy(v, still, 0.0, DT, True, e)
-    assert v.energy >= e.full_energy and v.water == 1.0
+    for _ in range(int(10 / DT)):                                     # charges and refills
+        v = step_energy(v, moving, 0.0, DT, True, e)                  # (wants to leave)
+        if not v.docked:
+            break
+    assert not v.docked and v.energy >= e.full_energy and v.water == 1.0
+    parked = VehicleEnergy(energy=e.full_energy, water=1.0, docked=True)
+    assert step_energy(parked, still, 0.0, DT, True, e).docked        # nothing to do: parked
+    dry = VehicleEnergy(energy=0.85, water=0.0, docked=False)
+    assert step_energy(dry, moving, 0.0, DT, True, e).docked          # out of water: lands

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from charger_planner.planner import (BarrierField, ChargerPlanner, PlannerParams,
-                                     distances_to_polyline, plan_to_charger)
+                                     distances_to_polyline, path_into_disc, plan_to_charger)
 from fire_env.fire_model import FireField
 from fire_env.regions import unsafe_region
 from uav_density_controller.energy import VehicleEnergy, path_energy, step_energy
@@ -102,7 +102,18 @@ def test_an_empty_unsafe_region_gives_the_direct_path(paper):
     result = plan(paper, (1.0, 1.0), np.zeros(paper.grid.shape, dtype=bool))
     assert result.status == 'ok'
     length = np.sum(np.hypot(*np.diff(np.vstack([(1.0, 1.0), result.path]), axis=0).T))
-    assert length == pytest.approx(math.hypot(2.2, 2.2), rel=0.02)
+    # Straight towards C's centre, cut where it enters C less the goal margin.
+    entry = math.hypot(2.2, 2.2) - (paper.charger.radius_m - paper.planner.goal_margin_m)
+    assert length == pytest.approx(entry, rel=0.02)
+    assert paper.charger.contains(*result.path[-1])
+
+
+def test_paths_end_where_they_enter_the_charger():
+    path = np.array([[2.0, 0.0], [0.0, 0.0]])
+    cut = path_into_disc(path, (0.0, 0.0), 0.5)
+    np.testing.assert_allclose(cut, [[2.0, 0.0], [0.5, 0.0]])
+    inside = np.array([[0.2, 0.0], [0.0, 0.0]])
+    np.testing.assert_array_equal(path_into_disc(inside, (0.0, 0.0), 0.5), inside)
 
 
 def test_energy_to_follow_the_path_falls_at_the_rate_its_gradient_predicts(paper):

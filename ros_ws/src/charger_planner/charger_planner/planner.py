@@ -190,7 +190,31 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     if path is None:
         return result('no_path', 'no safe path to the charger found in '
                                  f'{params.max_plan_time_s} s')
+    path = path_into_disc(path, (cx, cy), goal_radius)
     return result('ok', '', path[1:] if len(path) > 1 else path)
+
+
+def path_into_disc(path: np.ndarray, centre: Sequence[float], radius_m: float) -> np.ndarray:
+    """The path cut where it first enters the disc (the cut point becomes its end).
+
+    RRT-Connect joins its trees at one goal state, C's centre. Every drone would then aim at
+    the same point and queue at the rim of C in one another's way; cut at the disc (C less the
+    goal margin), each ends where its own path enters C, and lands from there. A path that
+    starts inside the disc is returned as it is.
+    """
+    c = np.asarray(centre, dtype=float)
+    for k in range(len(path) - 1):
+        a, b = path[k], path[k + 1]
+        if np.hypot(*(a - c)) <= radius_m:
+            return path
+        if np.hypot(*(b - c)) <= radius_m:
+            # Solve |a + t (b − a) − c| = r for the first t in [0, 1].
+            d, f = b - a, a - c
+            qa, qb, qc = d @ d, 2.0 * (f @ d), f @ f - radius_m * radius_m
+            t = (-qb - math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))) / (2.0 * qa)
+            entry = a + min(max(t, 0.0), 1.0) * d
+            return np.vstack([path[:k + 1], entry[None, :]])
+    return path
 
 
 def safe_goal(field: BarrierField, centre: tuple[float, float],

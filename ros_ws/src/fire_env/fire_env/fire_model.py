@@ -87,6 +87,10 @@ class FireParams:
     ignition_y_m: tuple[float, ...] = param((0.4, 0.0, -0.4), 'm', 'y of each ignition centre')
     ignition_radius_m: float = param(0.15, 'm', 'radius of each ignition disc')
     ignition_temperature_K: float = param(1200.0, 'K', 'temperature inside an ignition disc')
+    clearing_x_m: tuple[float, ...] = param((), 'm', 'x of each cleared (fuel-free) disc, e.g. '
+                                            'the ground around the charging station')
+    clearing_y_m: tuple[float, ...] = param((), 'm', 'y of each cleared disc')
+    clearing_radius_m: tuple[float, ...] = param((), 'm', 'radius of each cleared disc')
     spray_sigma_m: float = param(0.3, 'm', 'spray kernel width σ_s')
     spray_cooling_K: float = param(
         500.0, 'K', 'κ_w: cooling rate at the kernel centre per unit flow rate (K/s per 1/s)')
@@ -105,6 +109,13 @@ class FireParams:
                 f'{s}ignition_x_m and {s}ignition_y_m must have the same length, got '
                 f'{len(self.ignition_x_m)} and {len(self.ignition_y_m)}')
         require_positive(s + 'ignition_radius_m', self.ignition_radius_m)
+        if not len(self.clearing_x_m) == len(self.clearing_y_m) == len(self.clearing_radius_m):
+            raise ParameterError(
+                f'{s}clearing_x_m, {s}clearing_y_m and {s}clearing_radius_m must have the same '
+                f'length, got {len(self.clearing_x_m)}, {len(self.clearing_y_m)} and '
+                f'{len(self.clearing_radius_m)}')
+        for k, r in enumerate(self.clearing_radius_m):
+            require_positive(f'{s}clearing_radius_m[{k}]', r)
         if self.ignition_temperature_K <= self.ambient_temperature_K:
             raise ParameterError(
                 f'{s}ignition_temperature_K must be above fire.ambient_temperature_K '
@@ -223,6 +234,9 @@ class FireField:
         self.excess_K = self._padded[1:-1, 1:-1]
         self.excess_K[...] = 0.0
         self.fuel = np.ones(grid.shape)
+        for x, y, r in zip(params.clearing_x_m, params.clearing_y_m, params.clearing_radius_m):
+            # Cleared ground: no fuel (area-weighted at the rim); heat still diffuses in.
+            self.fuel *= 1.0 - grid.disc_coverage(x, y, r)
         self.time_s = 0.0
         self._new = np.empty(grid.shape)
         self._work = np.empty(grid.shape)

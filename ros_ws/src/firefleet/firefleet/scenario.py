@@ -13,6 +13,7 @@ Layout::
         charger: {...}        # uav_density_controller.params.ChargerParams
         sensing: {...}        # uav_density_controller.params.SensingParams
         planner: {...}        # charger_planner.planner.PlannerParams
+        team:    {...}        # firefleet.team_start.TeamParams
 
 Nested keys are what ``--params-file`` turns into dotted ROS parameter names
 (``fire.diffusivity_m2ps``). Loading validates everything once; every error names the
@@ -36,6 +37,7 @@ from fire_env.params import (ParameterError, describe_section, param, require_po
                              require_range, section_from_mapping, section_to_mapping)
 from charger_planner.planner import PlannerParams
 from fire_env.regions import RegionThresholds
+from firefleet.team_start import TeamParams
 from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
                                            SensingParams)
 
@@ -78,6 +80,7 @@ SECTIONS: dict[str, type] = {
     'charger': ChargerParams,
     'sensing': SensingParams,
     'planner': PlannerParams,
+    'team': TeamParams,
 }
 
 
@@ -94,6 +97,7 @@ class Scenario:
     charger: ChargerParams = ChargerParams()
     sensing: SensingParams = SensingParams()
     planner: PlannerParams = PlannerParams()
+    team: TeamParams = TeamParams()
     source: str = ''          # file it came from ('' when built in code)
 
     def __post_init__(self) -> None:
@@ -128,7 +132,8 @@ class Scenario:
     def sections(self) -> dict[str, Any]:
         return {'run': self.run, 'grid': self.grid_params, 'fire': self.fire,
                 'regions': self.regions, 'controller': self.controller, 'energy': self.energy,
-                'charger': self.charger, 'sensing': self.sensing, 'planner': self.planner}
+                'charger': self.charger, 'sensing': self.sensing, 'planner': self.planner,
+                'team': self.team}
 
     def to_document(self) -> dict[str, Any]:
         """The scenario as a YAML document in the ros__parameters layout (round-trips)."""
@@ -156,7 +161,8 @@ def scenario_from_parameters(params: Mapping[str, Any], source: str = '') -> Sce
     return Scenario(run=built['run'], grid_params=built['grid'], fire=built['fire'],
                     regions=built['regions'], controller=built['controller'],
                     energy=built['energy'], charger=built['charger'],
-                    sensing=built['sensing'], planner=built['planner'], source=source)
+                    sensing=built['sensing'], planner=built['planner'], team=built['team'],
+                    source=source)
 
 
 def scenario_from_document(document: Any, source: str = '') -> Scenario:

@@ -24,40 +24,18 @@ from typing import Sequence
 import numpy as np
 
 from fire_env.fire_model import FireField
-from fire_env.grid import Grid
+
 from fire_env.regions import unsafe_region
 from fire_env.sensing import scan_disc
 from charger_planner.planner import ChargerPlanner
 from firefleet.scenario import Scenario
+from firefleet.team_start import start_energies, start_positions
 from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
                                                 DroneState, StepResult)
 from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
 from uav_density_controller.local_map import LocalMap
 
 MODES = ('decentralized', 'centralized')
-
-
-def lattice_positions(n: int, grid: Grid, start: Sequence[float], spacing_m: float,
-                      margin_m: float, avoid: np.ndarray | None = None) -> np.ndarray:
-    """``n`` points of a square lattice inside Ω (``margin_m`` from the walls), nearest ``start``.
-
-    Cells flagged in ``avoid`` (e.g. the unsafe region at t = 0) are skipped. The spacing
-    shrinks by 10 % at a time until n points fit.
-    """
-    x_min, x_max, y_min, y_max = grid.bounds
-    while True:
-        xs = np.arange(x_min + margin_m, x_max - margin_m + 1e-9, spacing_m)
-        ys = np.arange(y_min + margin_m, y_max - margin_m + 1e-9, spacing_m)
-        points = np.array([(x, y) for y in ys for x in xs]).reshape(-1, 2)
-        if avoid is not None and len(points):
-            cells = [grid.index_of(x, y) for x, y in points]
-            points = points[[not avoid[r, c] for r, c in cells]]
-        if len(points) >= n:
-            order = np.argsort(np.hypot(points[:, 0] - start[0], points[:, 1] - start[1]),
-                               kind='stable')
-            return points[order[:n]]
-        spacing_m *= 0.9
-
 
 class TeamRun:
     """One run of a team of ``n`` drones under ``mode`` on ``scenario``.
@@ -72,7 +50,9 @@ class TeamRun:
     seed : int
         Seeds the localisation and motion noise.
     start : ndarray (n, 2), optional
-        True initial positions (default: a lattice next to the charger).
+        True initial positions (default: the scenario's ``team`` section).
+    energy : sequence of float, optional
+        Initial batteries (default: the scenario's ``team`` section).
     """
 
     def __init__(self, scenario: Scenario, n: int, mode: str, seed: int = 0,
@@ -97,10 +77,11 @@ class TeamRun:
             self.team = CentralizedController(n, *args)
         unsafe0 = unsafe_region(self.fire.temperature, sc.regions)
         self.position = (np.array(start, dtype=float).reshape(n, 2) if start is not None else
-                         lattice_positions(n, self.grid, sc.charger.center_m,
-                                           sc.controller.collision_radius_m + 0.1,
-                                           sc.controller.geofence_margin_m + 0.1, unsafe0))
-        e0 = [sc.energy.initial_energy] * n if energy is None else list(energy)
+                         start_positions(sc.team, n, self.grid, sc.charger.center_m,
+                                         sc.controller.collision_radius_m + 0.1,
+                                         sc.controller.geofence_margin_m + 0.1, unsafe0))
+        e0 = (start_energies(sc.team, n, sc.energy.initial_energy) if energy is None
+              else list(energy))
         self.vehicles = [VehicleEnergy(float(e), 1.0, False) for e in e0]
         self.velocity = np.zeros((n, 2))
         self.paths = [straight_path(sc.charger) for _ in range(n)]
@@ -141,7 +122,10 @@ class TeamRun:
         temperature = self.fire.temperature
         unsafe = unsafe_region(temperature, sc.regions)
         measured = self.measure()
-        states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked)
+        returning = ([c.returning for c in self.controllers] if self.mode == 'decentralized'
+                     else [False] * self.n)
+        states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
+                             returning[i])
                   for i, v in enumerate(self.vehicles)]
         self.plan(t, measured, unsafe)
         times = []

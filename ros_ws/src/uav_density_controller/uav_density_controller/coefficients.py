@@ -11,6 +11,9 @@ CLF (SPEC §2.3), with Φ_j = K * ρ_j = (σ_s²/s²) exp(−|r − x_j|²/(2 s�
     V = ½ ∫ e²,   V̇ = Σ_j a_j·u_j + b_j f_j + c_j,
     a_j = ∫ e w_j ∇Φ_j,   b_j = −∫ e Φ_j,   c_j = −D_m ∫ e w_j ΔΦ_j
 
+(ρ_d is 0 outside Ω; the terms in ρ_w alone are integrated over the whole plane, in closed
+form, so no drone lowers V by carrying water out of Ω — see ``clf_terms``.)
+
 Spatial safety (SPEC §2.4), ρ = Σ_j ρ_j, ρ_j = N(x_j, σ_l² I)::
 
     h_s = ε − ∫_A ρ²,   ḣ_s = Σ_j 2 u_j·g_j − 2 D_m q_j,
@@ -61,16 +64,27 @@ def clf_terms(region: Region, target: np.ndarray, positions: np.ndarray, water: 
     ``target`` is ρ_d on the region, shape (R, C).
     """
     water = np.asarray(water, dtype=float)
+    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
     s = spray_footprint_sigma(sigma_localization_m, spray_sigma_m)
     amplitude = spray_sigma_m ** 2 / s ** 2
-    phi = SeparableGaussians(region, positions, s)
-    error = target - amplitude * phi.field(water)
-    m = phi.moments(error)
+    m = SeparableGaussians(region, positions, s).moments(target)
+    # The water's own part, ½∫ρ_w², is integrated over the whole plane, in closed form:
+    # ∫ G_j G_k = π s² E_jk, E_jk = exp(−|x_j − x_k|²/(4 s²)). Over Ω alone, a drone could
+    # lower V by carrying its water density out through a wall (the boundary term of
+    # ∫_Ω Φ_j ∇Φ_j), and the CLF pushed drones with little fire in view into the corners.
+    d = positions[:, None, :] - positions[None, :, :]            # x_j − x_k, (n, n, 2)
+    dist_sq = np.sum(d * d, axis=-1)
+    overlap = amplitude ** 2 * math.pi * s * s * np.exp(-dist_sq / (4.0 * s * s))
+    ww = water[:, None] * water[None, :]
     return ClfTerms(
-        value=0.5 * float(np.sum(error * error)) * region.cell_area_m2,
-        a=(water * amplitude)[:, None] * m.gradient,
-        b=-amplitude * m.mass,
-        c=-motion_diffusion_m2ps * water * amplitude * m.laplacian)
+        value=(0.5 * float(np.sum(target * target)) * region.cell_area_m2
+               - amplitude * float(water @ m.mass) + 0.5 * float(np.sum(ww * overlap))),
+        a=(water * amplitude)[:, None] * m.gradient
+        - np.einsum('jk,jkc->jc', ww * overlap, d) / (2.0 * s * s),
+        b=-amplitude * m.mass + overlap @ water,
+        c=-motion_diffusion_m2ps * (water * amplitude * m.laplacian
+                                    - np.sum(ww * overlap * (dist_sq / (4.0 * s ** 4)
+                                                             - 1.0 / (s * s)), axis=1)))
 
 
 def safety_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,

@@ -30,7 +30,7 @@ from uav_density_controller.coefficients import (clf_terms, collision_gradient, 
                                                  safety_terms, spray_footprint_sigma,
                                                  worst_case_neighbour_term)
 from uav_density_controller.densities import Region
-from uav_density_controller.energy import PathError, energy_disc, path_energy
+from uav_density_controller.energy import PathError, energy_disc, path_energy, ready
 from uav_density_controller.local_map import LocalMap
 from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
                                            SensingParams)
@@ -63,8 +63,11 @@ class DroneState:
     velocity_mps : ndarray, shape (2,)
         Last commanded velocity [m/s; map frame] (the neighbours' motion prediction).
     docked : bool
-        Landed on a charging pad in C: it holds still until full, and is no collision
-        obstacle to the drones in the air.
+        Landed on a charging pad in C: it holds still until full (``energy.ready``), then
+        stays parked until its controller commands it to move; no collision obstacle to the
+        drones in the air.
+    returning : bool
+        Committed to flying home (``_Program.return_velocity``): it has the right of way.
     """
 
     position_m: np.ndarray
@@ -72,6 +75,7 @@ class DroneState:
     energy: float = math.nan
     velocity_mps: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
     docked: bool = False
+    returning: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,6 +145,19 @@ class _Program:
                         controller.sigma_localization_m)
         self.reach_m = controller.window_sigmas * footprint
 
+    def below_traffic(self, state: DroneState) -> bool:
+        """Docked, or over C: on or descending to a pad, out of the collision layer.
+
+        The charging station is a landing zone: over C a drone descends to its pad, below the
+        altitude the team flies at (the separate altitudes the paper suggests after its
+        experiment, where collision avoidance at the charger cost energy margin). Without this,
+        drones converging on the small disc C (radius 0.5 m < d_c = 0.7 m) block one another
+        at its edge, each held off by the others' collision barriers, until their batteries
+        run out.
+        """
+        return bool(state.docked) or self.charger.contains(*np.asarray(state.position_m,
+                                                                        dtype=float))
+
     def position_problem(self, state: DroneState) -> str:
         """Why a drone's own state cannot be used ('' when it can)."""
         try:
@@ -202,17 +219,43 @@ class _Program:
     def max_flow(self, water: float) -> float:
         return self.p.max_flow_ps if water > 0.0 else 0.0
 
-    def homing_velocity(self, state: DroneState, path: np.ndarray | None,
-                        water: float) -> np.ndarray | None:
-        """v_r along the path home for a drone with an empty tank outside C, else None."""
-        if water > 0.0 or path is None or self.charger.contains(*state.position_m):
-            return None
-        home = path_energy(np.asarray(state.position_m, dtype=float), path, self.charger,
-                           self.energy)
+    def return_velocity(self, state: DroneState, path: np.ndarray | None, water: float,
+                        h_energy: float, returning: bool) -> tuple[np.ndarray | None, str]:
+        """(preferred velocity home, why) for a drone that must fly home, else (None, '').
+
+        A drone flies home along its path when its tank is empty (of no use at the fire), or
+        once h_E has fallen to ``energy.return_margin`` — and then keeps flying home until it
+        has landed in C (``returning``; reset on docking), whatever the fire. Without the
+        commitment the energy CBF
+        lets a drone work until h_E = 0 and then holds it there, flying home at exactly v_r
+        with no margin, where the per-step localisation noise in P(x̂) (e_m σ_l ≈ 0.02 with the
+        defaults) makes the program infeasible on many steps. It flies at the most economical
+        speed, min(u_max, √(c_2/c_1)), the one with the least energy per metre, so h_E grows
+        on the way. Every barrier still holds: this only sets the cost's preferred velocity
+        and drops the CLF.
+        """
+        x = np.asarray(state.position_m, dtype=float)
+        over_charger = self.charger.contains(*x)
+        if path is None or (over_charger and not returning):
+            return None, ''
+        if water > 0.0 and not returning and not h_energy <= self.energy.return_margin:
+            return None, ''
+        speed = min(self.p.max_speed_mps,
+                    math.sqrt(self.energy.hover_cost / self.energy.motion_cost))
+        why = 'tank empty: returning to refill' if water <= 0.0 else 'battery: returning to charge'
+        if over_charger:
+            # Measured over C but not landed yet (the vehicle lands where it truly is, and
+            # the noise may put its estimate over C first): on towards C's centre.
+            offset = np.asarray(self.charger.center_m, dtype=float) - x
+            gap = float(np.hypot(*offset))
+            if gap == 0.0:
+                return np.zeros(2), why
+            return offset / gap * min(speed, gap), why
+        home = path_energy(x, path, self.charger, self.energy)
         norm = float(np.hypot(*home.gradient))
         if norm == 0.0:
-            return None
-        return -home.gradient / norm * self.energy.return_speed_mps
+            return None, ''
+        return -home.gradient / norm * speed, why
 
 
 def _relaxed(energy: float, safety: float, collision: float,
@@ -234,6 +277,7 @@ class DecentralizedController(_Program):
         super().__init__(*args, **kwargs)
         rows = [(0, None)] * self.p.max_neighbours
         self.qp = TeamQP(1, rows, self.settings)
+        self.returning = False     # committed to flying home (see ``return_velocity``)
 
     def step(self, time_s: float, own: DroneState, neighbours: Sequence[DroneState],
              local_map: LocalMap, unsafe: np.ndarray, path: np.ndarray | None) -> StepResult:
@@ -258,7 +302,8 @@ class DecentralizedController(_Program):
         problem = self.position_problem(own) or self.unsafe_problem(unsafe)
         if problem:
             return hover(problem)
-        if own.docked:
+        if own.docked and not ready(own.energy, own.water, self.energy):
+            self.returning = False
             return hover('docked: charging', status='docked')
         x = np.asarray(own.position_m, dtype=float)
         water = min(max(float(own.water), 0.0), 1.0)
@@ -279,10 +324,10 @@ class DecentralizedController(_Program):
         p = self.p
         clf = clf_terms(region, target, positions, waters, p.sigma_localization_m,
                         self.spray_sigma_m, p.motion_diffusion_m2ps)
-        home = self.homing_velocity(own, path, water)
+        home, why = self.return_velocity(own, path, water, h_energy, self.returning)
+        self.returning = home is not None
         if home is not None:
-            # An empty tank is of no use at the fire: fly home along the path to refill.
-            notes.append('tank empty: returning to refill')
+            notes.append(why)
             clf_a, clf_b, clf_rhs = np.zeros((1, 2)), np.zeros(1), math.inf
         elif not target.max(initial=0.0) > 0.0:
             # Nothing to do here (the paper's R3): no attraction, no spray; barriers still hold.
@@ -297,16 +342,7 @@ class DecentralizedController(_Program):
                               p.safety_epsilon)
         delta = worst_case_neighbour_term(safety, np.arange(1, len(team)), p.max_speed_mps,
                                           p.motion_diffusion_m2ps)
-        rows = p.max_neighbours
-        coll_d = np.zeros((rows, 2))
-        coll_rhs = np.full(rows, math.inf)
-        # A docked neighbour has landed on its charging pad: no obstacle to a drone in the air.
-        near = np.array([d.position_m for d in team[1:] if not d.docked],
-                        dtype=float).reshape(-1, 2)[:rows]
-        coll_d[:len(near)] = collision_gradient(x, near)
-        # Reciprocal: each drone of the pair takes half of the decrease allowed.
-        coll_rhs[:len(near)] = 0.5 * p.alpha_collision * collision_value(
-            x, near, p.collision_radius_m)
+        coll_d, coll_rhs = self.collision_rows(own, team[1:], home is not None)
         data = QPData(
             clf_a=clf_a, clf_b=clf_b, clf_rhs=clf_rhs,
             safety_g=safety.g[:1],
@@ -337,6 +373,45 @@ class DecentralizedController(_Program):
             clf_value=clf.value, clf_slack=sol.clf_slack, safety_value=safety.value,
             energy_value=h_energy, solve_time_s=sol.solve_time_s, iterations=sol.iterations,
             neighbours=len(team) - 1, solver=sol.status.split(':')[0])
+
+    def collision_rows(self, own: DroneState, neighbours: Sequence[DroneState],
+                       returning: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Rows d·u_i ≥ −r of the collision barriers with each neighbour (SPEC §2.6).
+
+        Reciprocal by default: each drone of a pair takes half of the decrease allowed,
+        d·u_i ≥ −(α_c/2) h_ij. A drone flying home has the right of way: its neighbours that
+        are not take full responsibility given its last command, d·(u_i − u_j) ≥ −α_c h_ij,
+        and it keeps no row against them. Without this, teammates holding still by C (no
+        fire in view) formed walls that the returning drones could not pass until their
+        batteries ran out. The one-step lag of u_j is covered by the 0.2 m between d_c and
+        the physical size (at most 2 u_max dt = 0.05 m per step).
+        """
+        p = self.p
+        rows = p.max_neighbours
+        coll_d = np.zeros((rows, 2))
+        coll_rhs = np.full(rows, math.inf)
+        # Over C drones descend to (or sit on) their pads, below the others: no collision
+        # pair involves a drone over C (see ``below_traffic``).
+        if self.below_traffic(own):
+            return coll_d, coll_rhs
+        x = np.asarray(own.position_m, dtype=float)
+        k = 0
+        for other in neighbours:
+            if k == rows:
+                break
+            if self.below_traffic(other) or (returning and not other.returning):
+                continue
+            x_j = np.asarray(other.position_m, dtype=float)
+            d = collision_gradient(x, x_j)
+            h = float(collision_value(x, x_j, p.collision_radius_m))
+            coll_d[k] = d
+            if other.returning and not returning:
+                coll_rhs[k] = p.alpha_collision * h - float(
+                    d @ np.asarray(other.velocity_mps, dtype=float))
+            else:
+                coll_rhs[k] = 0.5 * p.alpha_collision * h
+            k += 1
+        return coll_d, coll_rhs
 
     def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> list[DroneState]:
         """N_i: teammates with finite data within the detection radius, nearest first."""
@@ -372,6 +447,7 @@ class CentralizedController(_Program):
         self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
         self.qp = TeamQP(n, self.pairs, self.settings)
         self.region = Region.whole(self.grid)
+        self.returning = [False] * n   # per drone (see ``return_velocity``)
 
     def step(self, time_s: float, drones: Sequence[DroneState], temperature: np.ndarray,
              unsafe: np.ndarray, paths: Sequence[np.ndarray | None]) -> TeamResult:
@@ -389,7 +465,8 @@ class CentralizedController(_Program):
         p = self.p
         n = self.n
         reasons = [self.position_problem(d) for d in drones]
-        held = [bool(r) or d.docked for r, d in zip(reasons, drones)]
+        charging = [d.docked and not ready(d.energy, d.water, self.energy) for d in drones]
+        held = [bool(r) or c for r, c in zip(reasons, charging)]
         positions = np.array([_FAR_AWAY if r else np.asarray(d.position_m, dtype=float)
                               for r, d in zip(reasons, drones)])
         waters = np.array([0.0 if r else min(max(float(d.water), 0.0), 1.0)
@@ -415,22 +492,28 @@ class CentralizedController(_Program):
         coll_d = np.zeros((len(self.pairs), 2))
         coll_rhs = np.full(len(self.pairs), math.inf)
         for k, (i, j) in enumerate(self.pairs):
-            # Docked drones have landed on their pads: no obstacle to drones in the air.
-            if reasons[i] or reasons[j] or drones[i].docked or drones[j].docked:
+            if (reasons[i] or reasons[j] or self.below_traffic(drones[i])
+                    or self.below_traffic(drones[j])):
                 continue
             coll_d[k] = collision_gradient(positions[i], positions[j])
             coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j],
                                                               p.collision_radius_m)
         max_flow = np.array([0.0 if h else self.max_flow(w) for h, w in zip(held, waters)])
         preferred = np.zeros((n, 2))
-        homing = [False] * n
+        homing = [''] * n
         for i, (d, path) in enumerate(zip(drones, paths)):
-            home = None if held[i] else self.homing_velocity(d, path, waters[i])
+            home, why = (None, '') if held[i] else self.return_velocity(
+                d, path, waters[i], float(h_energy[i]), self.returning[i])
+            self.returning[i] = home is not None
             if home is not None:
-                preferred[i], homing[i] = home, True
+                preferred[i], homing[i] = home, why
+        # A drone flying home does no work for the team's CLF.
+        flying_home = np.array([bool(h) for h in homing])
+        clf_a = np.where(flying_home[:, None], 0.0, clf.a)
+        clf_b = np.where(flying_home, 0.0, clf.b)
         # A held drone's speed is pinned to 0 through its geofence rows (both signs ≤ 0).
         data = QPData(
-            clf_a=clf.a, clf_b=clf.b, clf_rhs=-p.alpha_clf * clf.value - float(np.sum(clf.c)),
+            clf_a=clf_a, clf_b=clf_b, clf_rhs=-p.alpha_clf * clf.value - float(np.sum(clf.c)),
             safety_g=safety.g,
             safety_rhs=p.alpha_safety * safety.value
             - 2.0 * p.motion_diffusion_m2ps * float(np.sum(safety.q)),
@@ -446,7 +529,7 @@ class CentralizedController(_Program):
         for i, d in enumerate(drones):
             if reasons[i]:
                 results.append(hover(reasons[i]))
-            elif d.docked:
+            elif charging[i]:
                 results.append(hover('docked: charging', status='docked'))
             elif sol.status.startswith('failed'):
                 results.append(hover(f'solver {sol.status}'))
@@ -454,7 +537,7 @@ class CentralizedController(_Program):
                 velocity, flow = self.finish(sol.velocity[i], float(sol.flow[i]), max_flow[i])
                 mine = _relaxed(float(sol.energy_relaxation[i]), sol.safety_relaxation,
                                 sol.collision_relaxation, sol.clamped)
-                notes = (['tank empty: returning to refill'] if homing[i] else []) + \
+                notes = ([homing[i]] if homing[i] else []) + \
                     (['gave way: ' + ', '.join(mine)] if mine else [])
                 results.append(StepResult(
                     velocity_mps=velocity, flow_ps=flow, status='relaxed' if mine else 'ok',

@@ -10,8 +10,10 @@ SPEC §2.5::
           i.e. the disc |u − u_c|² ≤ R²,  u_c = −∇P/(2 c_1),  R² = (α_E h_E − c_2)/c_1 + |u_c|²
 
 Flying home along the path at v_r keeps h_E constant, so the disc is non-empty whenever
-h_E ≥ 0. Docking (hysteresis): a drone in C below ``dock_energy``, or idle there, docks (lands
-on a pad) and stays, charging and refilling its tank, until E ≥ E_full and the tank is full.
+h_E ≥ 0. Docking (hysteresis): a drone in C below ``dock_energy``, out of water, or idle there,
+docks (lands
+on a pad) and stays, charging and refilling its tank, until E ≥ E_full and the tank is full
+(``ready``). A ready drone stays parked on its pad until its controller commands it to move.
 """
 
 from __future__ import annotations
@@ -111,23 +113,30 @@ class VehicleEnergy:
     docked: bool
 
 
+def ready(energy: float, water: float, params: EnergyParams) -> bool:
+    """Charged to E_full and (when the station refills) a full tank: free to take off."""
+    return energy >= params.full_energy and (water >= 1.0 or params.refill_rate_ps == 0)
+
+
 def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: float,
                 in_charger: bool, params: EnergyParams) -> VehicleEnergy:
     """Advance battery, tank and docking by ``dt`` (the vehicle's physics, not the controller's).
 
-    ``flow`` is the commanded flow rate; the tank cannot give more than it holds.
+    ``flow`` is the commanded flow rate; the tank cannot give more than it holds. A docked
+    drone takes off only when it is ready and its controller commands it to move; until then
+    it stays parked on its pad, so a drone with nothing to do never hovers over C, in the way
+    of the drones coming to charge.
     """
     speed_sq = float(np.dot(velocity, velocity))
-    # A drone in C docks (lands on its pad) when it is low, or when it has nothing to do
-    # there: hovering still over the pads it would only block the drones coming to charge.
+    # A drone in C docks (lands on its pad) when it is low on battery or out of water, or when
+    # it has nothing to do there.
     idle = speed_sq < _IDLE_SPEED_MPS ** 2
-    docked = state.docked or (in_charger and (state.energy < params.dock_energy or idle))
-    if docked:
+    docked = state.docked or (in_charger and (state.energy < params.dock_energy
+                                              or state.water <= 0.0 or idle))
+    if docked and not (ready(state.energy, state.water, params) and not idle):
         energy = min(1.0, state.energy + params.charge_rate_ps * dt)
         water = min(1.0, state.water + params.refill_rate_ps * dt)
-        if energy >= params.full_energy and (water >= 1.0 or params.refill_rate_ps == 0):
-            docked = False
-        return VehicleEnergy(energy, water, docked)
+        return VehicleEnergy(energy, water, True)
     drain = (params.motion_cost * speed_sq + params.hover_cost) * dt
     water = max(0.0, state.water - max(0.0, flow) * dt)
     return VehicleEnergy(max(0.0, state.energy - drain), water, False)

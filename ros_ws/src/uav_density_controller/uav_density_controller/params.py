@@ -104,6 +104,8 @@ class EnergyParams:
     charge_rate_ps: float = param(0.5, '1/s', 'Ė inside C while docked')
     refill_rate_ps: float = param(0.5, '1/s', 'tank refill rate while docked in C')
     return_speed_mps: float = param(0.3, 'm/s', 'v_r: speed of the energy estimate P to reach C')
+    return_margin: float = param(0.05, '1', 'a drone whose h_E falls to this commits to flying '
+                                 'home (until it reaches C)')
 
     def __post_init__(self) -> None:
         s = 'energy.'
@@ -119,6 +121,7 @@ class EnergyParams:
         require_positive(s + 'charge_rate_ps', self.charge_rate_ps)
         require_non_negative(s + 'refill_rate_ps', self.refill_rate_ps)
         require_positive(s + 'return_speed_mps', self.return_speed_mps)
+        require_range(s + 'return_margin', self.return_margin, 0.0, 1.0)
 
     @property
     def energy_per_metre(self) -> float:

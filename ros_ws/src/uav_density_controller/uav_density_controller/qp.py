@@ -17,7 +17,10 @@ u_i° is a preferred velocity, 0 except for a drone flying home to refill its ta
 The relaxation variables σ are held at 0 (σ_max = 0) unless the program is infeasible; then
 they are released in the documented priority order, each stage a re-solve of the same solver
 workspace with new bounds (SPEC §2.7): first the energy barrier gives way, then spatial safety
-and collision together. The CLF always has its slack s. The speed polygon and the flow bounds
+and collision together. The CLF always has its slack s, and leaves the program in the relaxed
+stages: the task gives way entirely before any barrier does (with its slack alone, a CLF of
+large scale could outbid a barrier's relaxation weight and pull a drone with an empty battery
+towards the fire). The speed polygon and the flow bounds
 never give way, so the last stage is always feasible.
 
 Solvers, both set up once on the fixed sparsity and only updated each step:
@@ -259,6 +262,7 @@ class TeamQP:
         margin = self._margin
         clf_floor = -2.0 * max(data.speed_limit, float(np.max(data.max_flow))) - 1.0
         up[self.r_clf] = max(data.clf_rhs / clf_scale, clf_floor) if clf_scale else INF
+        self._clf_upper = up[self.r_clf]
         safety_rhs = data.safety_rhs / safety_scale if safety_scale else INF
         barrier_floor = -reach * self._pair_reach
         self.clamped = []
@@ -298,6 +302,9 @@ class TeamQP:
         n, b, q = self.n, self.r_bound + self.n + 1, self._q
         energy_open = stage in ('energy', 'safety')
         safety_open = stage == 'safety'
+        # The task comes last: once a barrier must give way, the CLF leaves the program, so
+        # that no slack cost, however large the CLF's scale, buys a barrier's violation.
+        self._upper[self.r_clf] = INF if energy_open else self._clf_upper
         self._upper[b:b + n] = INF if energy_open else 0.0
         self._upper[b + n:b + n + 2] = INF if safety_open else 0.0
         q[self.jE:self.jE + n] = self.settings.energy_slack_weight if energy_open else 0.0

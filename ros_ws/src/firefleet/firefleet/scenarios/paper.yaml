@@ -28,10 +28,19 @@
       ignition_y_m: [0.4, 0.0, -0.4]
       ignition_radius_m: 0.15
       ignition_temperature_K: 1200.0
+      # The charging station stands on cleared ground: C and a 0.3 m firebreak hold no fuel
+      # (heat still diffuses in). Without it the uncontrolled fire burns over C at ~17 s and a
+      # small team can no longer charge (docs/results.md).
+      clearing_x_m: [-1.2]
+      clearing_y_m: [-1.2]
+      clearing_radius_m: [0.8]
       # Water: the spray kernel's width also sets how far a drone's water density reaches,
       # i.e. how far the CLF draws a drone towards the fire (about 4 sqrt(sigma_s^2 + sigma_l^2)).
       spray_sigma_m: 0.3
-      spray_cooling_K: 500.0
+      # kappa_w (the paper leaves it out): one drone at full flow, f_max kappa_w = 240 K/s at the
+      # kernel's centre, outweighs the reaction heating of fully fuelled ground at the unsafe
+      # threshold, A exp(-gamma / (T_high - T_a)) = 234 K/s: water can hold the band D.
+      spray_cooling_K: 4800.0
     regions:
       deploy_low_K: 330.0
       unsafe_K: 600.0
@@ -42,7 +51,9 @@
       sigma_localization_m: 0.15
       motion_diffusion_m2ps: 0.001
       max_speed_mps: 0.5
-      max_flow_ps: 0.2
+      # A full tank lasts 1 / f_max = 20 s of spraying, as long as a full battery flies at full
+      # speed: water and energy both send drones home.
+      max_flow_ps: 0.05
       alpha_clf: 10.0
       clf_slack_weight: 100.0
       flow_weight: 20.0
@@ -51,8 +62,10 @@
       alpha_energy: 0.5
       collision_radius_m: 0.7
     energy:
-      motion_cost: 0.12
-      hover_cost: 0.03
+      # (E_full - E_min) / (c_2 + c_1 u_max^2) = 20 s of flight at full speed per charge: every
+      # drone needs at least two charging visits in 50 s.
+      motion_cost: 0.08
+      hover_cost: 0.02
       min_energy: 0.1
       dock_energy: 0.8
       full_energy: 0.91
@@ -73,3 +86,7 @@
       deviation_tolerance_m: 0.3
       corridor_m: 0.4
       reached_m: 0.15
+    team:
+      size: 4
+      # Launched from the base: a lattice next to C (the paper's initial response phase).
+      layout: charger
