@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from fire_env.grid import Grid
-from uav_density_controller.coefficients import (clf_terms, safety_terms,
-                                                 spray_footprint_sigma)
+from uav_density_controller.coefficients import (clf_terms, safety_share_terms, safety_terms,
+                                                 safety_value, spray_footprint_sigma)
 from uav_density_controller.densities import Region, SeparableGaussians, normalisation
 
 from controller_kit import ring_fire, unsafe_of
@@ -41,8 +41,12 @@ def clf_value(grid, target, positions, water, sigma_l=SIGMA_L):
                      D_M).value
 
 
-def safety_value(grid, unsafe, positions, sigma_l=SIGMA_L):
+def team_safety(grid, unsafe, positions, sigma_l=SIGMA_L):
     return safety_terms(Region.whole(grid), unsafe, positions, sigma_l, 0.01).value
+
+
+def share_safety(grid, unsafe, positions, sigma_l=SIGMA_L):
+    return safety_share_terms(Region.whole(grid), unsafe, positions, sigma_l, 0.01).value
 
 
 @pytest.mark.parametrize('drone', [0, 1, 2])
@@ -93,7 +97,7 @@ def test_safety_velocity_coefficient_predicts_the_change_of_h(world, drone, u):
     ahead, behind = POSITIONS.copy(), POSITIONS.copy()
     ahead[drone] += np.array(u) * DT
     behind[drone] -= np.array(u) * DT
-    change = 0.5 * (safety_value(grid, unsafe, ahead) - safety_value(grid, unsafe, behind))
+    change = 0.5 * (team_safety(grid, unsafe, ahead) - team_safety(grid, unsafe, behind))
     assert change == pytest.approx(2.0 * terms.g[drone] @ np.array(u) * DT, rel=REL)
 
 
@@ -104,8 +108,8 @@ def test_safety_diffusion_coefficient_predicts_the_spreading(world):
     wider = math.sqrt(SIGMA_L ** 2 + 2 * D_M * dt)
     narrower = math.sqrt(SIGMA_L ** 2 - 2 * D_M * dt)
     # ρ stays normalised while it spreads, exactly the Fokker–Planck diffusion term.
-    change = 0.5 * (safety_value(grid, unsafe, POSITIONS, sigma_l=wider)
-                    - safety_value(grid, unsafe, POSITIONS, sigma_l=narrower))
+    change = 0.5 * (team_safety(grid, unsafe, POSITIONS, sigma_l=wider)
+                    - team_safety(grid, unsafe, POSITIONS, sigma_l=narrower))
     assert change == pytest.approx(-2.0 * D_M * np.sum(terms.q) * dt, rel=REL)
 
 
@@ -181,3 +185,38 @@ def test_a_decentralized_window_gives_the_same_coefficients_as_the_whole_grid(wo
     cb = clf_terms(box, box.take(target), POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
     np.testing.assert_allclose(cb.a, ca.a, rtol=1e-4, atol=1e-8)
     np.testing.assert_allclose(cb.b, ca.b, rtol=1e-4, atol=1e-8)
+
+
+@pytest.mark.parametrize('drone', [0, 1, 2])
+@pytest.mark.parametrize('u', [(0.3, -0.2), (-0.4, 0.1)])
+def test_safety_share_velocity_coefficients_predict_the_change_of_h_i(world, drone, u):
+    """Drone 0's share h_0 = ε − ∫χ ρ_0 ρ_N moves with every drone of its neighbourhood."""
+    grid, _, _, unsafe = world
+    terms = safety_share_terms(Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
+    ahead, behind = POSITIONS.copy(), POSITIONS.copy()
+    ahead[drone] += np.array(u) * DT
+    behind[drone] -= np.array(u) * DT
+    change = 0.5 * (share_safety(grid, unsafe, ahead) - share_safety(grid, unsafe, behind))
+    assert change == pytest.approx(2.0 * terms.g[drone] @ np.array(u) * DT, rel=REL)
+
+
+def test_safety_share_diffusion_coefficient_predicts_the_spreading(world):
+    grid, _, _, unsafe = world
+    terms = safety_share_terms(Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
+    dt = 0.01
+    wider = math.sqrt(SIGMA_L ** 2 + 2 * D_M * dt)
+    narrower = math.sqrt(SIGMA_L ** 2 - 2 * D_M * dt)
+    change = 0.5 * (share_safety(grid, unsafe, POSITIONS, sigma_l=wider)
+                    - share_safety(grid, unsafe, POSITIONS, sigma_l=narrower))
+    assert change == pytest.approx(-2.0 * D_M * np.sum(terms.q) * dt, rel=REL)
+
+
+def test_the_shares_add_up_to_the_team_barrier_and_the_value_helpers_agree(world):
+    """Σ_i (ε_i − ∫χ ρ_i ρ) = N ε_i − ∫χ ρ² when every drone neighbours every other."""
+    grid, _, _, unsafe = world
+    region = Region.whole(grid)
+    shares = [safety_share_terms(region, unsafe, np.roll(POSITIONS, -k, axis=0), SIGMA_L,
+                                 0.01 / 3).value for k in range(3)]
+    team = safety_terms(region, unsafe, POSITIONS, SIGMA_L, 0.01).value
+    assert sum(shares) == pytest.approx(team, rel=1e-9)
+    assert safety_value(region, unsafe, POSITIONS, SIGMA_L, 0.01) == pytest.approx(team)

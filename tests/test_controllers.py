@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from fire_env.regions import unsafe_weight
 from fire_env.sensing import ThermalScan, scan_disc
-from uav_density_controller.coefficients import safety_terms
+from uav_density_controller.coefficients import safety_share_terms, safety_terms
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import (VehicleEnergy, path_energy, step_energy,
                                            straight_path)
@@ -58,7 +59,8 @@ def test_barrier_holds_for_1000_steps_and_the_drone_gets_as_close_as_it_allows(p
 
 @pytest.mark.parametrize('seed', range(5))
 def test_worst_case_neighbour_term_covers_any_neighbour_motion(paper, seed):
-    """δ_i: whatever velocities |u_j| ≤ u_max the neighbours pick, α_h h_s,i + ḣ_s,i ≥ 0."""
+    """δ_i: whatever velocities |u_j| ≤ u_max the neighbours pick, α_h h_i + ḣ_i ≥ 0 for the
+    drone's share h_i of the barrier."""
     rng = np.random.default_rng(seed)
     temperature = ring_fire(paper.grid)
     unsafe = unsafe_of(paper, temperature)
@@ -70,8 +72,8 @@ def test_worst_case_neighbour_term_covers_any_neighbour_motion(paper, seed):
                       straight_path(paper.charger))
     assert result.status == 'ok' and result.neighbours == 3
     positions = np.array([own.position_m] + [n.position_m for n in neighbours])
-    terms = safety_terms(Region.whole(paper.grid), unsafe, positions, p.sigma_localization_m,
-                         p.safety_epsilon)
+    terms = safety_share_terms(Region.whole(paper.grid), unsafe, positions,
+                               p.sigma_localization_m, p.safety_epsilon)
     assert 'safety' in result.active            # the situation is tight
     for _ in range(200):
         angles = rng.uniform(0, 2 * np.pi, 3)
@@ -368,3 +370,22 @@ def test_docking_hysteresis_and_idle_landing(paper):
     assert step_energy(parked, still, 0.0, DT, True, e).docked        # nothing to do: parked
     dry = VehicleEnergy(energy=0.85, water=0.0, docked=False)
     assert step_energy(dry, moving, 0.0, DT, True, e).docked          # out of water: lands
+
+
+def test_an_advancing_front_tightens_the_barrier_by_its_rate(paper):
+    """The time-varying part of h_s: the no-fly weight growing around the drone since the last
+    step lowers the right-hand side; a receding one is not counted; the first step has none."""
+    from uav_density_controller.densities import Region
+    ctl = decentralized(paper)
+    region = Region.whole(paper.grid)
+    positions = np.array([[0.6, 0.0]])
+    small = ring_fire(paper.grid, core_m=0.25)
+    large = ring_fire(paper.grid, core_m=0.35)
+    w_small = unsafe_weight(small, paper.regions)
+    w_large = unsafe_weight(large, paper.regions)
+    value = lambda w: safety_share_terms(region, w, positions, paper.controller.sigma_localization_m,
+                                         ctl.safety_epsilon).value
+    assert ctl.safety_drift(0.0, region, w_small, positions, value(w_small), share=True) == 0.0
+    drift = ctl.safety_drift(0.05, region, w_large, positions, value(w_large), share=True)
+    assert drift == pytest.approx((value(w_large) - value(w_small)) / 0.05) and drift < 0
+    assert ctl.safety_drift(0.10, region, w_small, positions, value(w_small), share=True) == 0.0

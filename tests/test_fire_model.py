@@ -181,3 +181,32 @@ def test_substeps_follow_the_stability_limit():
     weights = 4 * 0.016 * h / 0.05 ** 2 + 0.5 * h / 0.05
     assert weights <= 0.5 + 1e-12
     assert field.substeps(0.05) == math.ceil(0.05 / field.max_substep_s)
+
+
+def test_the_no_fly_weight_covers_a_and_ramps_up_below_it(paper):
+    from fire_env.regions import unsafe_region, unsafe_weight
+    thr = paper.regions
+    temperature = np.array([300.0, thr.unsafe_K - thr.unsafe_ramp_K, thr.unsafe_K - 0.5 *
+                            thr.unsafe_ramp_K, thr.unsafe_K, 1200.0])
+    weight = unsafe_weight(temperature, thr)
+    np.testing.assert_allclose(weight, [0.0, 0.0, 0.5, 1.0, 1.0])
+    assert np.all(weight >= unsafe_region(temperature, thr))    # χ ≥ 1_A
+
+
+def test_cleared_ground_does_not_burn(paper):
+    fire = dataclasses.replace(paper.fire, clearing_x_m=(0.5,), clearing_y_m=(-0.4,),
+                               clearing_radius_m=(0.5,))
+    cleared, fuelled = FireField(paper.grid, fire), FireField(paper.grid, paper.fire)
+    row, col = paper.grid.index_of(0.5, -0.4)
+    assert cleared.fuel[row, col] == 0.0 and fuelled.fuel[row, col] == 1.0
+    for _ in range(10):
+        cleared.advance(0.05)
+        fuelled.advance(0.05)
+    # The ignition there has nothing to burn: it only cools and spreads its heat.
+    assert cleared.temperature[row, col] < fuelled.temperature[row, col] - 100.0
+    assert cleared.fuel[row, col] == 0.0 and fuelled.fuel[row, col] < 1.0
+
+
+def test_clearing_lists_must_match(paper):
+    with pytest.raises(ParameterError, match='clearing_radius_m must have the same length'):
+        dataclasses.replace(paper.fire, clearing_x_m=(0.5, 1.0), clearing_y_m=(0.0, 0.0))

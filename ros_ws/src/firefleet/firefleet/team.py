@@ -3,7 +3,7 @@
 Per step t_k (SPEC §2.10):
 
 1. each drone's position is measured, x̂_i ~ N(x_i, σ_l² I) (the paper's noise, afresh
-   each step);
+   each step), and filtered as the vehicle's autopilot would (``sensing.position_filter``);
 2. each drone's planner keeps its path to C (replanning by its policy);
 3. each drone senses the cells within d of its TRUE position and fuses its neighbours' own
    scans (one hop, neighbours by measured distance ≤ d);
@@ -25,7 +25,7 @@ import numpy as np
 
 from fire_env.fire_model import FireField
 
-from fire_env.regions import unsafe_region
+from fire_env.regions import unsafe_region, unsafe_weight
 from fire_env.sensing import scan_disc
 from charger_planner.planner import ChargerPlanner
 from firefleet.scenario import Scenario
@@ -34,6 +34,7 @@ from uav_density_controller.controllers import (CentralizedController, Decentral
                                                 DroneState, StepResult)
 from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
 from uav_density_controller.local_map import LocalMap
+from uav_density_controller.localiser import PositionFilter
 
 MODES = ('decentralized', 'centralized')
 
@@ -71,7 +72,7 @@ class TeamRun:
         args = (self.grid, sc.regions, sc.fire.ambient_temperature_K, sc.fire.spray_sigma_m,
                 sc.controller, sc.energy, sc.charger, sc.sensing)
         if mode == 'decentralized':
-            self.controllers = [DecentralizedController(*args) for _ in range(n)]
+            self.controllers = [DecentralizedController(*args, team_size=n) for _ in range(n)]
             self.maps = [LocalMap(self.grid, sc.sensing.certainty_decay_s) for _ in range(n)]
         else:
             self.team = CentralizedController(n, *args)
@@ -92,14 +93,24 @@ class TeamRun:
         self.plan_times: list[float] = []
         self.noise_m = sc.controller.sigma_localization_m
         self.diffusion = sc.controller.motion_diffusion_m2ps
+        self.filter = (PositionFilter(n, self.noise_m, self.diffusion)
+                       if sc.sensing.position_filter else None)
         self.last: list[StepResult] = []
 
     def measure(self) -> np.ndarray:
-        """x̂_i ~ N(x_i, σ² I), clipped into the domain as a real localiser would report it."""
+        """Each drone's position as its controller gets it.
+
+        A fix x̂_i ~ N(x_i, σ² I) (the paper's noise, afresh each step), clipped into the
+        domain as a real localiser would report it; then, with ``sensing.position_filter``,
+        the vehicle's filtered estimate from its fixes and its commands (``localiser``).
+        """
         noisy = self.position + self.rng.normal(scale=self.noise_m, size=self.position.shape)
         x_min, x_max, y_min, y_max = self.grid.bounds
-        return np.column_stack([np.clip(noisy[:, 0], x_min, x_max),
-                                np.clip(noisy[:, 1], y_min, y_max)])
+        fixes = np.column_stack([np.clip(noisy[:, 0], x_min, x_max),
+                                 np.clip(noisy[:, 1], y_min, y_max)])
+        if self.filter is None:
+            return fixes
+        return self.filter.update(fixes, self.velocity, self.scenario.run.dt_s)
 
     def plan(self, time_s: float, measured: np.ndarray, unsafe: np.ndarray) -> None:
         """Keep each drone's path to C (its neighbours, within d, frozen where they are).
@@ -120,14 +131,15 @@ class TeamRun:
         """Advance one control step; returns each controller call's wall time [s]."""
         sc, dt, t = self.scenario, self.scenario.run.dt_s, self.time_s
         temperature = self.fire.temperature
-        unsafe = unsafe_region(temperature, sc.regions)
+        # The broadcast no-fly weight χ_A (controllers) and its support (planner).
+        unsafe = unsafe_weight(temperature, sc.regions)
         measured = self.measure()
         returning = ([c.returning for c in self.controllers] if self.mode == 'decentralized'
                      else [False] * self.n)
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
                              returning[i])
                   for i, v in enumerate(self.vehicles)]
-        self.plan(t, measured, unsafe)
+        self.plan(t, measured, unsafe > 0.0)
         times = []
         if self.mode == 'decentralized':
             d = sc.sensing.detection_radius_m

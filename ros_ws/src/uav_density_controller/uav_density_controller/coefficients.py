@@ -91,17 +91,60 @@ def safety_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,
                  sigma_localization_m: float, epsilon: float) -> SafetyTerms:
     """The spatial-safety CBF on ``region`` for drones at ``positions`` (n, 2).
 
-    ``unsafe`` is the indicator of A on the region (bool or 0/1), shape (R, C).
+    ``unsafe`` is the no-fly weight χ on the region, shape (R, C): the indicator of A (bool or
+    0/1), or the graded χ_A ≥ 1_A of ``fire_env.regions.unsafe_weight``; ∫_A ρ² becomes ∫ χ ρ².
     """
     rho_j = SeparableGaussians(region, positions, sigma_localization_m)
     norm = normalisation(sigma_localization_m)
     rho = norm * rho_j.field(np.ones(len(rho_j.gx)))
-    in_unsafe = np.where(unsafe, rho, 0.0)
+    in_unsafe = np.asarray(unsafe, dtype=float) * rho
     m = rho_j.moments(in_unsafe)
     return SafetyTerms(
         value=epsilon - float(np.sum(in_unsafe * rho)) * region.cell_area_m2,
         g=norm * m.gradient,
         q=norm * m.laplacian)
+
+
+def safety_share_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,
+                       sigma_localization_m: float, epsilon: float) -> SafetyTerms:
+    """Drone 0's share of the spatial barrier, among the drones at ``positions`` (0 first).
+
+    The team's belief mass in A is a sum of per-drone shares, ∫ χ ρ² = Σ_i ∫ χ ρ_i ρ, and
+    drones farther apart than a few σ_l share nothing. Drone i guards its own share over its
+    neighbourhood N = {i} ∪ N_i::
+
+        h_i = ε_i − ∫ χ ρ_i ρ_N,   ḣ_i = Σ_k 2 u_k·g_k − 2 D_m q_k,
+        g_i = ½ ∫ χ (ρ_N + ρ_i) ∇ρ_i,   g_j = ½ ∫ χ ρ_i ∇ρ_j  (j ∈ N_i)
+
+    (q likewise with Δ), in the same form as the team's barrier so the same rows serve.
+    If every drone keeps h_i ≥ 0 with ε_i = ε/N, the team keeps ∫ χ ρ² ≤ ε. Unlike the
+    paper's h_s,i = ε − ∫ χ ρ_N², a neighbour's own mass in A (∫ χ ρ_j²), which drone i
+    can do nothing about, is not in i's barrier: with it, a drone far from A beside a
+    neighbour at A's edge was handed a barrier its motion could not move (docs/controller.md).
+    """
+    rho_k = SeparableGaussians(region, positions, sigma_localization_m)
+    norm = normalisation(sigma_localization_m)
+    fields = norm * (rho_k.gy[:, :, None] * rho_k.gx[:, None, :])     # ρ_k, (n, R, C)
+    weight = np.asarray(unsafe, dtype=float)
+    own = weight * fields[0]
+    total = fields.sum(axis=0)
+    own_moments = rho_k.moments(weight * (total + fields[0]))
+    cross_moments = rho_k.moments(own)
+    g = 0.5 * norm * cross_moments.gradient
+    q = 0.5 * norm * cross_moments.laplacian
+    g[0] = 0.5 * norm * own_moments.gradient[0]
+    q[0] = 0.5 * norm * own_moments.laplacian[0]
+    return SafetyTerms(value=epsilon - float(np.sum(own * total)) * region.cell_area_m2,
+                       g=g, q=q)
+
+
+def safety_value(region: Region, unsafe: np.ndarray, positions: np.ndarray,
+                 sigma_localization_m: float, epsilon: float) -> float:
+    """h_s alone (no coefficients): ε − ∫ χ ρ² on ``region``."""
+    rho = normalisation(sigma_localization_m) * SeparableGaussians(
+        region, positions, sigma_localization_m).field(np.ones(len(positions)))
+    return epsilon - float(np.sum(np.asarray(unsafe, dtype=float) * rho * rho)) * \
+        region.cell_area_m2
 
 
 def worst_case_neighbour_term(safety: SafetyTerms, neighbours: np.ndarray, max_speed: float,
@@ -124,3 +167,15 @@ def collision_value(x_i: np.ndarray, x_j: np.ndarray, radius_m: float) -> np.nda
     """h_ij = |x_i − x_j|² − d_c², for one x_j (2,) or several (k, 2)."""
     d = np.asarray(x_i, dtype=float) - np.asarray(x_j, dtype=float)
     return np.sum(d * d, axis=-1) - radius_m * radius_m
+
+
+def safety_share_value(region: Region, unsafe: np.ndarray, positions: np.ndarray,
+                       sigma_localization_m: float, epsilon: float) -> float:
+    """h_i alone: ε_i − ∫ χ ρ_0 ρ_N on ``region`` (drone 0 first)."""
+    rho_k = SeparableGaussians(region, positions, sigma_localization_m)
+    norm = normalisation(sigma_localization_m)
+    own = norm * np.outer(rho_k.gy[0], rho_k.gx[0])
+    total = norm * rho_k.field(np.ones(len(rho_k.gx)))
+    return epsilon - float(np.sum(np.asarray(unsafe, dtype=float) * own * total)) * \
+        region.cell_area_m2
+

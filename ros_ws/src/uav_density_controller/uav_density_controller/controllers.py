@@ -27,7 +27,9 @@ import numpy as np
 from fire_env.grid import Grid
 from fire_env.regions import RegionThresholds
 from uav_density_controller.coefficients import (clf_terms, collision_gradient, collision_value,
-                                                 safety_terms, spray_footprint_sigma,
+                                                 safety_share_terms, safety_share_value,
+                                                 safety_terms, safety_value,
+                                                 spray_footprint_sigma,
                                                  worst_case_neighbour_term)
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import PathError, energy_disc, path_energy, ready
@@ -144,6 +146,9 @@ class _Program:
         footprint = max(spray_footprint_sigma(controller.sigma_localization_m, spray_sigma_m),
                         controller.sigma_localization_m)
         self.reach_m = controller.window_sigmas * footprint
+        self.safety_epsilon = controller.safety_epsilon   # ε, or this drone's ε_i
+        self._previous_unsafe: np.ndarray | None = None
+        self._previous_time = -math.inf
 
     def below_traffic(self, state: DroneState) -> bool:
         """Docked, or over C: on or descending to a pad, out of the collision layer.
@@ -176,7 +181,29 @@ class _Program:
         unsafe = np.asarray(unsafe)
         if unsafe.shape != self.grid.shape:
             return f'unsafe region has shape {unsafe.shape}, expected {self.grid.shape}'
+        if unsafe.dtype != bool and not (np.isfinite(unsafe).all() and unsafe.min() >= 0.0
+                                         and unsafe.max() <= 1.0):
+            return 'unsafe weights must be finite and in [0, 1]'
         return ''
+
+    def safety_drift(self, time_s: float, region: Region, unsafe: np.ndarray,
+                     positions: np.ndarray, value: float, share: bool = False) -> float:
+        """∂h_s/∂t from the no-fly weight's change since the last step, at today's densities.
+
+        h_s = ε − ∫ χ(t) ρ² varies in time as the fire spreads; the paper's condition
+        α h + ḣ ≥ 0 counts only the drones' motion, so a drone riding the barrier next to an
+        advancing front found it broken at every step. The time-varying condition adds this
+        rate, estimated one step late (χ changes smoothly, ``unsafe_weight``); only its
+        adverse part is used. 0 on the first step.
+        """
+        previous, then = self._previous_unsafe, self._previous_time
+        self._previous_unsafe, self._previous_time = unsafe, time_s
+        if previous is None or not time_s > then:
+            return 0.0
+        before = (safety_share_value if share else safety_value)(
+            region, region.take(previous), positions, self.p.sigma_localization_m,
+            self.safety_epsilon)
+        return min(0.0, (value - before) / (time_s - then))
 
     def energy_row(self, state: DroneState, path: np.ndarray | None
                    ) -> tuple[float, np.ndarray, float]:
@@ -273,8 +300,12 @@ class DecentralizedController(_Program):
     One instance per drone; its solver workspace is set up once and updated every step.
     """
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(self, *args, team_size: int = 1, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        if team_size < 1:
+            raise ValueError(f'team_size must be >= 1, got {team_size}')
+        # Each drone guards its share of the team's belief mass in A: ε_i = ε / N.
+        self.safety_epsilon = self.p.safety_epsilon / team_size
         rows = [(0, None)] * self.p.max_neighbours
         self.qp = TeamQP(1, rows, self.settings)
         self.returning = False     # committed to flying home (see ``return_velocity``)
@@ -294,8 +325,8 @@ class DecentralizedController(_Program):
             the detection radius or with non-finite data are ignored.
         local_map : LocalMap
             This drone's fused map.
-        unsafe : ndarray of bool, shape (ny, nx)
-            The broadcast unsafe region A.
+        unsafe : ndarray, shape (ny, nx)
+            The broadcast no-fly weight χ ∈ [0, 1] (or the mask of A).
         path : ndarray, shape (k, 2), or None
             Waypoints to the charger.
         """
@@ -338,15 +369,17 @@ class DecentralizedController(_Program):
                          + clf.c[j] for j in range(1, len(team)))
             clf_a, clf_b = clf.a[:1], clf.b[:1]
             clf_rhs = -p.alpha_clf * clf.value - clf.c[0] - others
-        safety = safety_terms(region, region.take(unsafe), positions, p.sigma_localization_m,
-                              p.safety_epsilon)
+        unsafe = np.asarray(unsafe, dtype=float)
+        safety = safety_share_terms(region, region.take(unsafe), positions,
+                                    p.sigma_localization_m, self.safety_epsilon)
+        drift = self.safety_drift(time_s, region, unsafe, positions, safety.value, share=True)
         delta = worst_case_neighbour_term(safety, np.arange(1, len(team)), p.max_speed_mps,
                                           p.motion_diffusion_m2ps)
         coll_d, coll_rhs = self.collision_rows(own, team[1:], home is not None)
         data = QPData(
             clf_a=clf_a, clf_b=clf_b, clf_rhs=clf_rhs,
             safety_g=safety.g[:1],
-            safety_rhs=p.alpha_safety * safety.value
+            safety_rhs=p.alpha_safety * safety.value + drift
             - 2.0 * p.motion_diffusion_m2ps * safety.q[0] - delta,
             speed_limit=p.max_speed_mps,
             energy_centre=centre[None, :], energy_radius_sq=np.array([radius_sq]),
@@ -485,8 +518,10 @@ class CentralizedController(_Program):
         target = target_density(temperature, 1.0, self.ambient_K, self.thresholds, p)
         clf = clf_terms(self.region, target, positions, waters, p.sigma_localization_m,
                         self.spray_sigma_m, p.motion_diffusion_m2ps)
+        unsafe = np.asarray(unsafe, dtype=float)
         safety = safety_terms(self.region, unsafe, positions, p.sigma_localization_m,
                               p.safety_epsilon)
+        drift = self.safety_drift(time_s, self.region, unsafe, positions, safety.value)
         fences = np.array([self.geofence_row(x) if not h else np.zeros(4)
                            for x, h in zip(positions, held)])
         coll_d = np.zeros((len(self.pairs), 2))
@@ -515,7 +550,7 @@ class CentralizedController(_Program):
         data = QPData(
             clf_a=clf_a, clf_b=clf_b, clf_rhs=-p.alpha_clf * clf.value - float(np.sum(clf.c)),
             safety_g=safety.g,
-            safety_rhs=p.alpha_safety * safety.value
+            safety_rhs=p.alpha_safety * safety.value + drift
             - 2.0 * p.motion_diffusion_m2ps * float(np.sum(safety.q)),
             speed_limit=p.max_speed_mps, energy_centre=centres,
             energy_radius_sq=np.where(np.asarray(held), math.inf, radii), geofence=fences,

@@ -152,6 +152,9 @@ class SensingParams:
 
     detection_radius_m: float = param(1.1, 'm', 'd: sensing and neighbour radius')
     certainty_decay_s: float = param(5.0, 's', 'τ: certainty falls from 1 to 0 in this time')
+    position_filter: bool = param(True, '', 'feed the controller a filtered position estimate '
+                                  '(a Kalman filter over the raw fixes and the commanded '
+                                  'velocity) instead of the raw fix of each step')
 
     def __post_init__(self) -> None:
         require_positive('sensing.detection_radius_m', self.detection_radius_m)
