@@ -13,8 +13,10 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from fire_env.params import ParameterError
-from firefleet import bench
+from firefleet import bench, study
 from firefleet.scenario import DEFAULT_SCENARIO, dump_scenario, load_scenario
 from firefleet.simulate import CONTROLLERS, simulate
 from uav_density_controller.params import QP_SOLVERS
@@ -63,6 +65,26 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1, got {value}')
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'must be >= 0, got {value}')
+    return value
+
+
 def _cmd_scenario(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     if args.yaml:
@@ -85,12 +107,24 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 def _print_summary(summary: dict[str, Any]) -> None:
     def fmt(value: Any) -> str:
         if value is None:
-            return 'none (fire outlived the run)'
-        return f'{value:.4g}' if isinstance(value, float) else str(value)
-    keys = ('scenario', 'controller', 'drones', 'duration_s', 'extinction_time_s',
-            'peak_fire_area_m2', 'peak_time_s', 'burned_fraction', 'wall_time_s')
+            return 'none'
+        if isinstance(value, float):
+            return f'{value:.4g}'
+        if isinstance(value, dict):
+            return ', '.join(f'{k} {fmt(v)}' for k, v in value.items())
+        return str(value)
+    keys = ('scenario', 'controller', 'drones', 'seed', 'duration_s', 'extinction_time_s',
+            'peak_fire_area_m2', 'peak_time_s', 'burned_fraction', 'min_battery',
+            'energy_violations', 'charge_visits', 'safety_min_h_true', 'safety_violations',
+            'safety_min_h_measured', 'safety_violations_measured', 'a_entries', 'collisions',
+            'water_used', 'infeasible_steps', 'controller_ms_median', 'controller_ms_p95',
+            'wall_time_s')
     for key in keys:
-        print(f'  {key:<20} {fmt(summary[key])}')
+        if key in summary:
+            text = fmt(summary[key])
+            if key == 'extinction_time_s' and summary[key] is None:
+                text = 'none (the fire outlived the run)'
+            print(f'  {key:<27} {text}')
 
 
 def _plot_fire_area(summary: dict[str, Any], path: str) -> None:
@@ -99,6 +133,9 @@ def _plot_fire_area(summary: dict[str, Any], path: str) -> None:
     import matplotlib.pyplot as plt
 
     series = summary['series']
+    if 'battery' in series:
+        _plot_team_run(summary, path, plt)
+        return
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
     ax.plot(series['time_s'], series['fire_area_m2'], color='tab:red',
             label=f'controller: {summary["controller"]}')
@@ -116,15 +153,65 @@ def _plot_fire_area(summary: dict[str, Any], path: str) -> None:
     plt.close(fig)
 
 
+def _plot_team_run(summary: dict[str, Any], path: str, plt) -> None:
+    """Fire area, batteries, tanks and team safety of one run, one panel each."""
+    series = summary['series']
+    t = series['time_s']
+    fig, axes = plt.subplots(4, 1, figsize=(7, 9), dpi=110, sharex=True)
+    axes[0].plot(t, series['fire_area_m2'], color='tab:red')
+    axes[0].set_ylabel('fire area [m$^2$]')
+    battery, water = np.array(series['battery']), np.array(series['water'])
+    for i in range(battery.shape[1]):
+        axes[1].plot(t, battery[:, i], lw=0.8)
+        axes[2].plot(t, water[:, i], lw=0.8)
+    axes[1].axhline(0.1, color='k', ls='--', lw=0.8)
+    axes[1].set_ylabel('battery $E_i$')
+    axes[2].set_ylabel('tank $w_i$')
+    axes[3].plot(t, series['h_true'], label='true positions', lw=0.8)
+    axes[3].plot(t, series['h_measured'], label='given to the controllers', lw=0.8)
+    axes[3].axhline(0.0, color='k', ls='--', lw=0.8)
+    axes[3].set_ylabel('team safety $h$')
+    axes[3].set_xlabel('time [s]')
+    axes[3].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f'{summary["scenario"]}: {summary["controller"]}, {summary["drones"]} '
+                      f'drones, seed {summary["seed"]}')
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
-    summary = simulate(scenario, controller=args.controller, duration_s=args.duration)
+    try:
+        summary = simulate(scenario, controller=args.controller, drones=args.drones,
+                           seed=args.seed, duration_s=args.duration)
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from exc
     if args.json is not None:
         _write_json(args.json, summary)
     if args.plot:
         _plot_fire_area(summary, args.plot)
     if args.json != '-':
         _print_summary(summary)
+    return 0
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    counts = study.run_study(args.scenario, args.overrides, args.sizes, args.seeds,
+                             args.workers, args.out, tuple(args.controllers), args.seed_base,
+                             progress=not args.no_progress)
+    summary = study.report(args.out)
+    summary['runs'] = counts
+    if args.json is not None:
+        _write_json(args.json, summary)
+    if args.json != '-':
+        print(f'{counts["runs"]} runs: {counts["done"]} run now, {counts["skipped"]} already '
+              f'finished; results in {args.out}')
+        print(study.format_summary_table(summary))
+        print(Path(args.out, 'claims.md').read_text())
     return 0
 
 
@@ -167,10 +254,33 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario(p)
     p.add_argument('--controller', choices=CONTROLLERS, default='none',
                    help='team controller (none: the fire alone, the no-drone baseline)')
+    p.add_argument('--drones', type=_positive_int, metavar='N',
+                   help='team size (default: the scenario\'s team.size)')
+    p.add_argument('--seed', type=_non_negative_int, metavar='S',
+                   help='noise seed (default: the scenario\'s run.seed)')
     p.add_argument('--duration', type=_positive_float, metavar='S', help='override run.duration_s')
     p.add_argument('--plot', metavar='PNG', help='write the fire-area plot to PNG')
     _add_json(p)
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser('study', help='the paper\'s simulation study (Fig. 4): a resumable '
+                                     'sweep of team sizes, seeds and controllers')
+    _add_scenario(p)
+    p.add_argument('--sizes', type=_size_list, default=(2, 4, 6, 8, 10), metavar='N,N,...',
+                   help='team sizes')
+    p.add_argument('--seeds', type=_positive_int, default=100, metavar='K',
+                   help='noise seeds per team size and controller')
+    p.add_argument('--seed-base', type=_non_negative_int, default=study.SEED_BASE,
+                   metavar='S', help='first seed (the defaults were tuned below it)')
+    p.add_argument('--controllers', nargs='+', choices=study.CONTROLLERS,
+                   default=list(study.CONTROLLERS), help='controllers to compare')
+    p.add_argument('--workers', type=_positive_int, default=study.default_workers(),
+                   metavar='W', help='worker processes (default: every core)')
+    p.add_argument('--out', default='out/study', metavar='DIR',
+                   help='folder for the runs, the CSV, the figures and the claims table')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    _add_json(p)
+    p.set_defaults(func=_cmd_study)
 
     p = sub.add_parser('bench', help='print performance figures')
     p.add_argument('target', choices=('fire', 'controller', 'planner'),

@@ -1,21 +1,52 @@
-"""In-process batch simulation of a scenario (no DDS in the loop).
+"""In-process batch simulation of a scenario: the paper's Algorithm 1, no DDS in the loop.
 
-Only the fire runs for now (``controller='none'``, the paper's no-drone baseline); the drone
-team and its controllers join this loop in later issues.
+``simulate`` runs the fire alone (``controller='none'``, the paper's no-drone baseline) or a
+team under the decentralized or centralized controller (``firefleet.team.TeamRun``), and
+returns the run's summary with its time series (SPEC §2.11):
+
+========================  ====================================================================
+key                       meaning
+========================  ====================================================================
+extinction_time_s         first t > 0 with A_f = 0 (None if the fire outlives the run)
+peak_fire_area_m2         max A_f, and ``peak_time_s`` when
+burned_fraction           ∫(1 − S) / |Ω| at the end
+min_battery               lowest true battery of any drone at any step
+energy_violations         steps with some E_i < E_min
+charge_visits             per drone: landings in C with the battery below ``dock_energy``
+safety_min_h_true         min over steps of h = ε − ∫_A ρ² at the TRUE positions (team)
+safety_min_h_measured     the same at the positions the controllers were given
+safety_violations         steps with h < 0 on the true positions (``..._measured``: on the
+                          positions the controllers were given)
+a_entries                 steps with some drone's TRUE position inside A (physical intrusion)
+collisions                steps with two drones in the air closer than ``PHYSICAL_SIZE_M``
+water_used                tank fractions sprayed, summed over the team
+infeasible_steps          controller steps where a constraint gave way: total, share, and by
+                          constraint (energy, safety, collision); ``solved_steps`` counts the
+                          steps on which a program was solved (not docked or hovering)
+controller_ms_median/p95  wall time per controller call (per drone decentralized, per team
+                          centralized)
+========================  ====================================================================
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import statistics
 import time
 from typing import Any
 
-from fire_env.fire_model import FireField
-from fire_env.regions import burned_fraction, fire_area_m2
-from firefleet.scenario import Scenario
+import numpy as np
 
-CONTROLLERS = ('none',)
+from fire_env.fire_model import FireField
+from fire_env.regions import burned_fraction, fire_area_m2, unsafe_region
+from firefleet.scenario import Scenario
+from uav_density_controller.coefficients import safety_value
+from uav_density_controller.densities import Region
+
+CONTROLLERS = ('none', 'decentralized', 'centralized')
+# Tip-to-tip size of a quadcopter (the paper's experiment): closer than this is a collision.
+PHYSICAL_SIZE_M = 0.5
 
 
 @dataclasses.dataclass
@@ -44,8 +75,48 @@ class FireTimeline:
         }
 
 
-def simulate(scenario: Scenario, controller: str = 'none',
-             duration_s: float | None = None) -> dict[str, Any]:
+@dataclasses.dataclass
+class TeamTimeline:
+    """The team's metrics, once per step."""
+
+    battery: list[list[float]] = dataclasses.field(default_factory=list)
+    water: list[list[float]] = dataclasses.field(default_factory=list)
+    h_true: list[float] = dataclasses.field(default_factory=list)
+    h_measured: list[float] = dataclasses.field(default_factory=list)
+    controller_ms: list[float] = dataclasses.field(default_factory=list)
+    call_ms: list[float] = dataclasses.field(default_factory=list)
+    collisions: int = 0
+    a_entries: int = 0
+    solved: int = 0
+    gave_way: dict[str, int] = dataclasses.field(
+        default_factory=lambda: {'total': 0, 'energy': 0, 'safety': 0, 'collision': 0})
+    charge_visits: list[int] = dataclasses.field(default_factory=list)
+    water_used: float = 0.0
+
+
+def _team_safety(region: Region, unsafe: np.ndarray, positions: np.ndarray,
+                 scenario: Scenario) -> float:
+    c = scenario.controller
+    return safety_value(region, unsafe, positions, c.sigma_localization_m, c.safety_epsilon)
+
+
+def _airborne_collision(run, scenario: Scenario) -> bool:
+    """Two drones in the air (not docked, not over C) closer than the physical size."""
+    up = [i for i, v in enumerate(run.vehicles)
+          if not v.docked and not scenario.charger.contains(*run.position[i])]
+    if len(up) < 2:
+        return False
+    p = run.position[up]
+    gaps = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+    return bool(np.any(gaps[np.triu_indices(len(up), 1)] < PHYSICAL_SIZE_M))
+
+
+def _percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+def simulate(scenario: Scenario, controller: str = 'none', drones: int | None = None,
+             seed: int | None = None, duration_s: float | None = None) -> dict[str, Any]:
     """Run a scenario and return its summary with the time series.
 
     Parameters
@@ -54,6 +125,10 @@ def simulate(scenario: Scenario, controller: str = 'none',
         The validated scenario.
     controller : str
         One of ``CONTROLLERS``.
+    drones : int, optional
+        Team size (default ``team.size``); ignored for ``none``.
+    seed : int, optional
+        Seeds the localisation and motion noise (default ``run.seed``).
     duration_s : float, optional
         Overrides ``run.duration_s``.
     """
@@ -63,28 +138,106 @@ def simulate(scenario: Scenario, controller: str = 'none',
     duration = scenario.run.duration_s if duration_s is None else duration_s
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f'duration_s must be finite and > 0, got {duration!r}')
+    n = scenario.team.size if drones is None else drones
+    if controller != 'none' and n < 1:
+        raise ValueError(f'a team needs at least one drone, got {n}')
+    seed = scenario.run.seed if seed is None else seed
+    if seed < 0:
+        raise ValueError(f'seed must be >= 0, got {seed}')
     dt = scenario.run.dt_s
     steps = int(math.floor(duration / dt + 1e-9))
-    field = FireField(scenario.grid, scenario.fire, scenario.wind())
-    timeline = FireTimeline()
-    timeline.record(field, scenario)
     started = time.perf_counter()
-    for _ in range(steps):
-        field.advance(dt)
+    if controller == 'none':
+        field = FireField(scenario.grid, scenario.fire, scenario.wind())
+        timeline = FireTimeline()
         timeline.record(field, scenario)
+        for _ in range(steps):
+            field.advance(dt)
+            timeline.record(field, scenario)
+        team, n = None, 0
+    else:
+        from firefleet.team import TeamRun
+        run = TeamRun(scenario, n, controller, seed=seed)
+        timeline, team = FireTimeline(), TeamTimeline(charge_visits=[0] * n)
+        timeline.record(run.fire, scenario)
+        _record_team(team, run, scenario, None)
+        for _ in range(steps):
+            before = [v for v in run.vehicles]
+            call_s = run.step()
+            timeline.record(run.fire, scenario)
+            _record_team(team, run, scenario, call_s, before)
     wall = time.perf_counter() - started
-    return {
+    summary = {
         'scenario': scenario.run.name,
         'scenario_file': scenario.source,
         'controller': controller,
-        'drones': 0,
+        'drones': n,
+        'seed': seed,
         'duration_s': steps * dt,
         'dt_s': dt,
         **timeline.summary(),
         'wall_time_s': wall,
-        'series': {
-            'time_s': timeline.time_s,
-            'fire_area_m2': timeline.fire_area_m2,
-            'burned_fraction': timeline.burned_fraction,
-        },
+    }
+    series = {'time_s': timeline.time_s, 'fire_area_m2': timeline.fire_area_m2,
+              'burned_fraction': timeline.burned_fraction}
+    if team is not None:
+        summary.update(_team_summary(team, scenario))
+        series.update({'battery': team.battery, 'water': team.water, 'h_true': team.h_true,
+                       'h_measured': team.h_measured, 'controller_ms': team.controller_ms})
+    summary['series'] = series
+    return summary
+
+
+def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float] | None,
+                 before: list | None = None) -> None:
+    region = Region.whole(scenario.grid)
+    unsafe = unsafe_region(run.fire.temperature, scenario.regions)
+    team.battery.append([round(v.energy, 6) for v in run.vehicles])
+    team.water.append([round(v.water, 6) for v in run.vehicles])
+    team.h_true.append(_team_safety(region, unsafe, run.position, scenario))
+    if call_s is None:            # the initial state
+        team.h_measured.append(team.h_true[-1])
+        team.controller_ms.append(0.0)
+        return
+    team.h_measured.append(_team_safety(region, unsafe, run.measured, scenario))
+    team.call_ms.extend(t * 1e3 for t in call_s)
+    team.controller_ms.append(float(np.median(call_s)) * 1e3 if call_s else 0.0)
+    team.collisions += _airborne_collision(run, scenario)
+    cells = [scenario.grid.index_of(*p) for p in run.position if scenario.grid.contains(*p)]
+    team.a_entries += any(bool(unsafe[r, c]) for r, c in cells)
+    calls = run.last if run.mode == 'decentralized' else run.last_team
+    for result in calls:
+        if result is None or getattr(result, 'status', 'ok') in ('docked', 'hover'):
+            continue
+        team.solved += 1
+        if result.relaxed:
+            team.gave_way['total'] += 1
+            for name in result.relaxed:
+                team.gave_way[name] += 1
+    for i, (old, new) in enumerate(zip(before, run.vehicles)):
+        if new.docked and not old.docked and old.energy < scenario.energy.dock_energy:
+            team.charge_visits[i] += 1
+        team.water_used += max(0.0, old.water - new.water) if not new.docked else 0.0
+
+
+def _team_summary(team: TeamTimeline, scenario: Scenario) -> dict[str, Any]:
+    battery = np.array(team.battery)
+    e_min = scenario.energy.min_energy
+    h_true = np.array(team.h_true)
+    solved = max(team.solved, 1)
+    return {
+        'min_battery': float(battery.min()),
+        'energy_violations': int(np.count_nonzero((battery < e_min).any(axis=1))),
+        'charge_visits': list(team.charge_visits),
+        'safety_min_h_true': float(h_true.min()),
+        'safety_min_h_measured': float(min(team.h_measured)),
+        'safety_violations': int(np.count_nonzero(h_true < 0.0)),
+        'safety_violations_measured': int(np.count_nonzero(np.array(team.h_measured) < 0.0)),
+        'a_entries': team.a_entries,
+        'collisions': team.collisions,
+        'water_used': round(team.water_used, 6),
+        'infeasible_steps': {**team.gave_way, 'share': team.gave_way['total'] / solved},
+        'solved_steps': team.solved,
+        'controller_ms_median': (statistics.median(team.call_ms) if team.call_ms else None),
+        'controller_ms_p95': _percentile(team.call_ms, 95),
     }

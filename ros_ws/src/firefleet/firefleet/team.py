@@ -96,6 +96,8 @@ class TeamRun:
         self.filter = (PositionFilter(n, self.noise_m, self.diffusion)
                        if sc.sensing.position_filter else None)
         self.last: list[StepResult] = []
+        self.last_team: list = []          # the centralized step's TeamResult
+        self.measured = self.position.copy()   # positions the controllers were last given
 
     def measure(self) -> np.ndarray:
         """Each drone's position as its controller gets it.
@@ -133,7 +135,7 @@ class TeamRun:
         temperature = self.fire.temperature
         # The broadcast no-fly weight χ_A (controllers) and its support (planner).
         unsafe = unsafe_weight(temperature, sc.regions)
-        measured = self.measure()
+        measured = self.measured = self.measure()
         returning = ([c.returning for c in self.controllers] if self.mode == 'decentralized'
                      else [False] * self.n)
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
@@ -160,6 +162,7 @@ class TeamRun:
             team = self.team.step(t, states, temperature, unsafe, self.paths)
             times.append(time.perf_counter() - started)
             results = list(team.drones)
+            self.last_team = [team]
         self.last = results
         velocity = np.array([r.velocity_mps for r in results])
         # The tank gives at most what it holds.

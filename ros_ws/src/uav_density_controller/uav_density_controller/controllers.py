@@ -416,8 +416,9 @@ class DecentralizedController(_Program):
         are not take full responsibility given its last command, d·(u_i − u_j) ≥ −α_c h_ij,
         and it keeps no row against them. Without this, teammates holding still by C (no
         fire in view) formed walls that the returning drones could not pass until their
-        batteries ran out. The one-step lag of u_j is covered by the 0.2 m between d_c and
-        the physical size (at most 2 u_max dt = 0.05 m per step).
+        batteries ran out. The price, measured in the study: a teammate that cannot get out
+        of the way fast enough (its own barriers hold it) can be run into; keeping a row for
+        the returning drone too brought the walls, and the empty batteries, back.
         """
         p = self.p
         rows = p.max_neighbours

@@ -1,0 +1,410 @@
+"""The paper's simulation study (its Fig. 4), run as a resumable sweep on every core.
+
+``run_study`` runs the no-drone baseline once (it has no noise) and every
+(controller, team size, seed), each as one ``simulate`` call in a worker process. Each finished
+run is written at once to ``OUT/runs/<controller>-n<N>-s<seed>.json`` (summary and a series
+thinned to ``SERIES_EVERY`` steps), atomically, so an interrupted study resumes where it
+stopped. ``report`` then reads every run back and writes:
+
+* ``runs.csv``: one row per run;
+* ``summary.json``: per controller and team size, the means, spreads and extremes;
+* ``fig4_a_fire_area.png`` … ``fig4_e_controller_time.png``: the paper's five panels;
+* ``claims.md``: the paper's claims (SPEC §3) and the issue's requirements beside what was
+  measured, each marked "holds" or "does not hold", with the criterion used.
+
+Seeds start at ``SEED_BASE`` by default: the defaults were tuned on seeds below it, never on
+the seeds a study reports.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import statistics
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from fire_env.params import ParameterError
+
+SEED_BASE = 1000
+SERIES_EVERY = 10
+CONTROLLERS = ('decentralized', 'centralized')
+CSV_FIELDS = ('controller', 'drones', 'seed', 'extinction_time_s', 'peak_fire_area_m2',
+              'peak_time_s', 'burned_fraction', 'min_battery', 'energy_violations',
+              'min_charge_visits', 'safety_min_h_true', 'safety_violations',
+              'safety_violations_measured', 'a_entries', 'collisions', 'water_used',
+              'infeasible_share', 'infeasible_energy', 'infeasible_safety',
+              'infeasible_collision', 'solved_steps', 'controller_ms_median',
+              'controller_ms_p95', 'wall_time_s')
+
+
+def run_name(controller: str, drones: int, seed: int) -> str:
+    return f'{controller}-n{drones}-s{seed}'
+
+
+def plan_runs(sizes: Sequence[int], seeds: int, controllers: Sequence[str] = CONTROLLERS,
+              seed_base: int = SEED_BASE) -> list[tuple[str, int, int]]:
+    """Every run of the study: the baseline first, then (controller, size, seed)."""
+    if not sizes or any(n < 1 for n in sizes):
+        raise ParameterError(f'--sizes must list team sizes >= 1, got {list(sizes)}')
+    if seeds < 1:
+        raise ParameterError(f'--seeds must be >= 1, got {seeds}')
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown or not controllers:
+        raise ParameterError(f'--controllers must be among {", ".join(CONTROLLERS)}, got '
+                             f'{list(controllers)}')
+    runs = [('none', 0, 0)]
+    runs += [(c, n, seed_base + k) for c in controllers for n in sizes for k in range(seeds)]
+    return runs
+
+
+def _thin(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary with a thinned series (what the figures need)."""
+    series = summary.pop('series')
+    keep = slice(None, None, SERIES_EVERY)
+    thin = {'time_s': series['time_s'][keep], 'fire_area_m2': series['fire_area_m2'][keep]}
+    if 'battery' in series:
+        battery = np.array(series['battery'])
+        thin['battery_mean'] = battery.mean(axis=1)[keep].round(5).tolist()
+        thin['battery_min'] = battery.min(axis=1)[keep].round(5).tolist()
+        # The minimum over each window, so a brief dip is not thinned away.
+        h = np.array(series['h_true'])
+        windows = [h[k:k + SERIES_EVERY].min() for k in range(0, len(h), SERIES_EVERY)]
+        thin['h_true_min'] = [round(float(v), 7) for v in windows]
+    summary['series'] = thin
+    return summary
+
+
+def _one_run(scenario_name: str, overrides: Sequence[str], controller: str, drones: int,
+             seed: int, out: str) -> str:
+    """Worker: simulate one run and write its file (atomically). Returns the run's name."""
+    from firefleet.scenario import load_scenario
+    from firefleet.simulate import simulate
+    scenario = load_scenario(scenario_name, overrides)
+    summary = _thin(simulate(scenario, controller, drones if drones else None, seed))
+    name = run_name(controller, drones, seed)
+    target = Path(out) / 'runs' / f'{name}.json'
+    partial = target.with_suffix('.part')
+    partial.write_text(json.dumps(summary))
+    os.replace(partial, target)
+    return name
+
+
+def run_study(scenario_name: str, overrides: Sequence[str], sizes: Sequence[int], seeds: int,
+              workers: int, out: str, controllers: Sequence[str] = CONTROLLERS,
+              seed_base: int = SEED_BASE, progress: bool = True) -> dict[str, int]:
+    """Run what is not finished yet; returns how many runs were done and skipped."""
+    from firefleet.scenario import load_scenario
+    load_scenario(scenario_name, overrides)          # refuse a bad scenario before any work
+    if workers < 1:
+        raise ParameterError(f'--workers must be >= 1, got {workers}')
+    runs = plan_runs(sizes, seeds, controllers, seed_base)
+    folder = Path(out) / 'runs'
+    folder.mkdir(parents=True, exist_ok=True)
+    todo = [r for r in runs if not (folder / f'{run_name(*r)}.json').exists()]
+    # Longest first (big teams), so the last workers are not left with the slowest runs.
+    todo.sort(key=lambda r: (-r[1], r[0]))
+    if todo:
+        _execute(scenario_name, overrides, todo, workers, out, progress)
+    return {'runs': len(runs), 'done': len(todo), 'skipped': len(runs) - len(todo)}
+
+
+def _execute(scenario_name, overrides, todo, workers, out, progress) -> None:
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+    columns = (TextColumn('study'), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TextColumn('eta'), TimeRemainingColumn())
+    with Progress(*columns, disable=not progress) as bar:
+        task = bar.add_task('runs', total=len(todo))
+        if workers == 1:
+            for run in todo:
+                _one_run(scenario_name, list(overrides), *run, out)
+                bar.advance(task)
+            return
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_one_run, scenario_name, list(overrides), *run, out)
+                       for run in todo]
+            for future in as_completed(futures):
+                future.result()
+                bar.advance(task)
+
+
+# -- report --------------------------------------------------------------------------------
+
+
+def load_runs(out: str) -> list[dict[str, Any]]:
+    folder = Path(out) / 'runs'
+    return [json.loads(p.read_text()) for p in sorted(folder.glob('*.json'))]
+
+
+def _row(run: dict[str, Any]) -> dict[str, Any]:
+    row = {k: run.get(k) for k in CSV_FIELDS}
+    infeasible = run.get('infeasible_steps') or {}
+    row['infeasible_share'] = infeasible.get('share')
+    for name in ('energy', 'safety', 'collision'):
+        row[f'infeasible_{name}'] = infeasible.get(name)
+    visits = run.get('charge_visits')
+    row['min_charge_visits'] = min(visits) if visits else None
+    return row
+
+
+def report(out: str) -> dict[str, Any]:
+    """Write runs.csv, summary.json, the Fig. 4 panels and claims.md from the finished runs."""
+    runs = load_runs(out)
+    if not runs:
+        raise ParameterError(f'no finished runs under {Path(out) / "runs"}')
+    folder = Path(out)
+    with open(folder / 'runs.csv', 'w', newline='') as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        for run in sorted(runs, key=lambda r: (r['controller'], r['drones'], r['seed'])):
+            writer.writerow(_row(run))
+    summary = summarise(runs)
+    (folder / 'summary.json').write_text(json.dumps(summary, indent=2))
+    plot_fig4(runs, folder)
+    (folder / 'claims.md').write_text(claims_table(summary))
+    return summary
+
+
+def _stats(values: list[float]) -> dict[str, float | None]:
+    values = [v for v in values if v is not None]
+    if not values:
+        return {'mean': None, 'std': None, 'min': None, 'max': None, 'median': None}
+    return {'mean': float(np.mean(values)), 'std': float(np.std(values)),
+            'min': float(np.min(values)), 'max': float(np.max(values)),
+            'median': float(np.median(values))}
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    baseline = next((r for r in runs if r['controller'] == 'none'), None)
+    groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for r in runs:
+        if r['controller'] != 'none':
+            groups.setdefault((r['controller'], r['drones']), []).append(r)
+    rows = []
+    for (controller, n), members in sorted(groups.items()):
+        duration = members[0]['duration_s']
+        # A fire that outlives the run counts as burning to its end (a lower bound).
+        extinction = [r['extinction_time_s'] if r['extinction_time_s'] is not None
+                      else duration for r in members]
+        solved = sum(r['solved_steps'] for r in members)
+        gave_way = {k: sum(r['infeasible_steps'][k] for r in members)
+                    for k in ('total', 'energy', 'safety', 'collision')}
+        rows.append({
+            'controller': controller, 'drones': n, 'runs': len(members),
+            'peak_fire_area_m2': _stats([r['peak_fire_area_m2'] for r in members]),
+            'extinction_time_s': _stats(extinction),
+            'extinguished_runs': sum(r['extinction_time_s'] is not None for r in members),
+            'burned_fraction': _stats([r['burned_fraction'] for r in members]),
+            'min_battery': min(r['min_battery'] for r in members),
+            'energy_violation_runs': sum(r['energy_violations'] > 0 for r in members),
+            'min_charge_visits': min(min(r['charge_visits']) for r in members),
+            'safety_min_h_true': min(r['safety_min_h_true'] for r in members),
+            'safety_violation_runs': sum(r['safety_violations'] > 0 for r in members),
+            'safety_violation_runs_measured': sum(r['safety_violations_measured'] > 0
+                                                  for r in members),
+            'a_entry_runs': sum(r['a_entries'] > 0 for r in members),
+            'collision_runs': sum(r['collisions'] > 0 for r in members),
+            'infeasible_share': gave_way['total'] / max(solved, 1),
+            'infeasible_by_constraint': {k: gave_way[k] / max(solved, 1)
+                                         for k in ('energy', 'safety', 'collision')},
+            'controller_ms_median': statistics.median(r['controller_ms_median']
+                                                      for r in members),
+            'controller_ms_p95': statistics.median(r['controller_ms_p95'] for r in members),
+            'wall_time_s': _stats([r['wall_time_s'] for r in members]),
+        })
+    return {'baseline': None if baseline is None else {
+                'peak_fire_area_m2': baseline['peak_fire_area_m2'],
+                'extinction_time_s': baseline['extinction_time_s'],
+                'burned_fraction': baseline['burned_fraction']},
+            'groups': rows}
+
+
+def _group(summary, controller, n):
+    return next((g for g in summary['groups']
+                 if g['controller'] == controller and g['drones'] == n), None)
+
+
+def claims_table(summary: dict[str, Any]) -> str:
+    """The paper's claims and the issue's requirements beside the measurements."""
+    base = summary['baseline']
+    groups = summary['groups']
+    sizes = sorted({g['drones'] for g in groups})
+    lines = ['| claim | criterion | measured | verdict |', '|---|---|---|---|']
+
+    def add(claim, criterion, measured, ok):
+        lines.append(f'| {claim} | {criterion} | {measured} | '
+                     f'{"holds" if ok else "does not hold"} |')
+
+    if base is not None:
+        worse = [f'{g["controller"][:4]}. {g["drones"]}' for g in groups
+                 if not g['peak_fire_area_m2']['mean'] < base['peak_fire_area_m2']]
+        add('every team size reduces the fire area against the baseline',
+            'mean peak A_f of every (controller, size) below the baseline\'s',
+            f'baseline {base["peak_fire_area_m2"]:.2f} m²; not below: '
+            f'{", ".join(worse) or "none"}', not worse)
+    pairs = [(n, _group(summary, 'decentralized', n), _group(summary, 'centralized', n))
+             for n in sizes]
+    pairs = [(n, d, c) for n, d, c in pairs if d and c]
+    if pairs:
+        wins = [n for n, d, c in pairs
+                if d['peak_fire_area_m2']['mean'] < c['peak_fire_area_m2']['mean']]
+        add('decentralized beats centralized on peak fire area in nearly all team sizes',
+            'mean peak lower in all sizes but at most one',
+            f'lower at N = {wins} of {[n for n, _, _ in pairs]}',
+            len(wins) >= len(pairs) - 1)
+    dec = [g for g in groups if g['controller'] == 'decentralized']
+    if len(dec) >= 2:
+        first, last = dec[0], dec[-1]
+        e0, e1 = first['extinction_time_s']['median'], last['extinction_time_s']['median']
+        add('decentralized extinction time improves markedly with team size',
+            f'median extinction at N = {last["drones"]} at least 25 % below N = '
+            f'{first["drones"]} (unextinguished runs count as the run length)',
+            f'{e0:.1f} s → {e1:.1f} s', e1 <= 0.75 * e0)
+    bad_energy = sum(g['energy_violation_runs'] for g in groups)
+    add('min E_i stays above E_min in all runs', 'no step with some E_i < E_min',
+        f'{bad_energy} runs with a violation; lowest battery '
+        f'{min(g["min_battery"] for g in groups):.3f}', bad_energy == 0)
+    visits = min(g['min_charge_visits'] for g in groups)
+    add('over several charge cycles (every drone charges at least twice in 50 s)',
+        'fewest charging visits of any drone in any run ≥ 2', f'{visits}', visits >= 2)
+    bad_safety = sum(g['safety_violation_runs'] for g in groups)
+    bad_measured = sum(g['safety_violation_runs_measured'] for g in groups)
+    entries = sum(g['a_entry_runs'] for g in groups)
+    add('the spatial safety value stays ≥ 0 for the whole team in all runs',
+        'no step with h < 0 on the TRUE positions',
+        f'{bad_safety} runs with h < 0 (true), {bad_measured} on the positions the '
+        f'controllers were given; {entries} runs with a drone truly inside A',
+        bad_safety == 0)
+    cen = [g for g in groups if g['controller'] == 'centralized']
+    if len(cen) >= 2 and len(dec) >= 2:
+        grow = cen[-1]['controller_ms_median'] / cen[0]['controller_ms_median']
+        flat = dec[-1]['controller_ms_median'] / dec[0]['controller_ms_median']
+        add('centralized time per step grows with N; decentralized stays flat',
+            f'median ms ratio N = {cen[-1]["drones"]} / N = {cen[0]["drones"]}: centralized '
+            f'> 1.5, decentralized < 1.5',
+            f'centralized ×{grow:.2f}, decentralized ×{flat:.2f}', grow > 1.5 and flat < 1.5)
+    ten = _group(summary, 'decentralized', 10)
+    if ten is not None and base is not None:
+        peak, ext = ten['peak_fire_area_m2']['mean'], ten['extinction_time_s']['median']
+        add('(issue) decentralized, 10 drones: at least halves the peak and puts the fire out '
+            'before the uncontrolled burn-down',
+            f'mean peak ≤ half the baseline\'s; median extinction < {base["extinction_time_s"]} s',
+            f'peak {peak:.2f} m², extinction {ext:.1f} s',
+            peak <= 0.5 * base['peak_fire_area_m2'] and ext < base['extinction_time_s'])
+    share = max(g['infeasible_share'] for g in groups)
+    add('(issue) fewer than 1 % of controller steps infeasible',
+        'share of solved steps where a constraint gave way, worst (controller, size)',
+        f'{100 * share:.2f} %', share < 0.01)
+    coll = sum(g['collision_runs'] for g in groups)
+    add('(ours) no collisions', 'no step with two drones in the air closer than 0.5 m',
+        f'{coll} runs with a collision', coll == 0)
+    return '\n'.join(lines) + '\n'
+
+
+def plot_fig4(runs: list[dict[str, Any]], folder: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    baseline = next((r for r in runs if r['controller'] == 'none'), None)
+    teams = [r for r in runs if r['controller'] != 'none']
+    sizes = sorted({r['drones'] for r in teams})
+    controllers = [c for c in CONTROLLERS if any(r['controller'] == c for r in teams)]
+    colours = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(sizes), 1)))
+    styles = {'decentralized': '-', 'centralized': '--'}
+
+    def panel(key, name, ylabel, reduce, title):
+        fig, axes = plt.subplots(1, len(controllers), figsize=(5.5 * len(controllers), 3.8),
+                                 dpi=110, sharey=True, squeeze=False)
+        for ax, controller in zip(axes[0], controllers):
+            for colour, n in zip(colours, sizes):
+                members = [r for r in teams if r['controller'] == controller and
+                           r['drones'] == n]
+                if not members:
+                    continue
+                t = np.array(members[0]['series']['time_s'])
+                data = np.array([r['series'][key] for r in members])
+                centre, low, high = reduce(data)
+                ax.plot(t, centre, color=colour, ls=styles[controller], label=f'N = {n}')
+                if low is not None:
+                    ax.fill_between(t, low, high, color=colour, alpha=0.15, lw=0)
+            if key == 'fire_area_m2' and baseline is not None:
+                ax.plot(baseline['series']['time_s'], baseline['series']['fire_area_m2'],
+                        color='tab:red', lw=1.2, label='no drones')
+            if key.startswith('battery'):
+                ax.axhline(0.1, color='k', ls=':', lw=0.8)
+            if key == 'h_true_min':
+                ax.axhline(0.0, color='k', ls=':', lw=0.8)
+            ax.set_title(f'{controller}')
+            ax.set_xlabel('time [s]')
+            ax.grid(alpha=0.3)
+        axes[0][0].set_ylabel(ylabel)
+        axes[0][-1].legend(fontsize=8)
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        fig.savefig(folder / name)
+        plt.close(fig)
+
+    mean_std = lambda d: (d.mean(0), d.mean(0) - d.std(0), d.mean(0) + d.std(0))
+    lowest = lambda d: (d.min(0), None, None)
+    panel('fire_area_m2', 'fig4_a_fire_area.png', 'active fire area $A_f$ [m$^2$]',
+          mean_std, '(a) fire area, mean ± std over seeds')
+    panel('battery_mean', 'fig4_b_mean_battery.png', 'mean battery', mean_std,
+          '(b) team-mean battery, mean ± std over seeds')
+    panel('battery_min', 'fig4_c_min_battery.png', 'min battery', lowest,
+          '(c) lowest battery of the team, lowest over seeds')
+    panel('h_true_min', 'fig4_d_min_safety.png', 'spatial safety $h$ (true positions)',
+          lowest, '(d) team spatial safety on the true positions, lowest over seeds')
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=110)
+    for controller in controllers:
+        med, p95 = [], []
+        for n in sizes:
+            members = [r for r in teams if r['controller'] == controller and r['drones'] == n]
+            med.append(statistics.median(r['controller_ms_median'] for r in members))
+            p95.append(statistics.median(r['controller_ms_p95'] for r in members))
+        ax.errorbar(sizes, med, yerr=[np.zeros(len(sizes)), np.array(p95) - np.array(med)],
+                    marker='o', capsize=3, ls=styles[controller], label=controller)
+    ax.set_xlabel('team size N')
+    ax.set_ylabel('controller time per step [ms]')
+    ax.set_title('(e) median per call (bar: to the p95); decentralized: per drone',
+                 fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(folder / 'fig4_e_controller_time.png')
+    plt.close(fig)
+
+
+def format_summary_table(summary: dict[str, Any]) -> str:
+    lines = []
+    base = summary['baseline']
+    if base is not None:
+        lines.append(f'baseline (no drones): peak {base["peak_fire_area_m2"]:.2f} m², '
+                     f'extinction {base["extinction_time_s"]} s')
+    lines.append(f'{"controller":>13} {"N":>3} {"runs":>4} {"peak m2":>8} {"ext s":>6} '
+                 f'{"out":>4} {"min E":>6} {"E-runs":>6} {"visits":>6} {"h<0 runs":>8} '
+                 f'{"coll":>4} {"infeas %":>8} {"ms":>6} {"sim s":>6}')
+    for g in summary['groups']:
+        lines.append(
+            f'{g["controller"]:>13} {g["drones"]:>3} {g["runs"]:>4} '
+            f'{g["peak_fire_area_m2"]["mean"]:>8.2f} {g["extinction_time_s"]["median"]:>6.1f} '
+            f'{g["extinguished_runs"]:>4} {g["min_battery"]:>6.3f} '
+            f'{g["energy_violation_runs"]:>6} {g["min_charge_visits"]:>6} '
+            f'{g["safety_violation_runs"]:>8} {g["collision_runs"]:>4} '
+            f'{100 * g["infeasible_share"]:>8.2f} {g["controller_ms_median"]:>6.2f} '
+            f'{g["wall_time_s"]["mean"]:>6.1f}')
+    lines.append('(ext s: median extinction, unextinguished runs count as the run length; '
+                 'out: runs extinguished; E-runs: runs with E < E_min; visits: fewest charging '
+                 'visits of a drone; h<0 runs: true positions; coll: runs with a collision)')
+    return '\n'.join(lines)
+
+
+def default_workers() -> int:
+    return max(1, os.cpu_count() or 1)
+
