@@ -1,16 +1,16 @@
 """Safe paths to the charging region C: OMPL RRT-Connect over the spatial-safety barrier field.
 
-A state x is valid when it lies in the domain and the drone's spatial-safety barrier, with its
+A state x is valid when it lies in the domain and the drone's share of the spatial-safety
+barrier (the one its controller keeps, ``coefficients.safety_share_terms``), with its
 neighbours frozen where they are, would hold there (SPEC §2.8)::
 
-    h(x) = ε − ∫_A (ρ_x + ρ_N)² dr ≥ 0,     ρ_x = N(x, σ_l² I)
+    h(x) = ε_i − ∫_A ρ_x (ρ_x + ρ_N) dr ≥ 0,     ρ_x = N(x, σ_l² I),  ε_i = ε / N
 
 Every term is a Gaussian convolution of a field on the grid, so h is computed for all x at
 once with ``scipy.ndimage.gaussian_filter``:
 
     ∫_A ρ_x²       = (1/(4πσ²)) · (G_{σ/√2} * 1_A)(x)
-    2∫_A ρ_x ρ_N   = 2 (G_σ * (1_A ρ_N))(x)
-    ∫_A ρ_N²       = a constant
+    ∫_A ρ_x ρ_N    = (G_σ * (1_A ρ_N))(x)
 
 The barrier inflates A by exactly the margin the drone's density spread needs. Edges are
 checked at a resolution finer than the grid (``check_resolution_m``), on h resampled to
@@ -87,11 +87,14 @@ class BarrierField:
             for nx, ny in neighbours:
                 rho_n += np.exp(-((x - nx) ** 2 + (y - ny) ** 2) / (2 * sigma_m ** 2))
             rho_n /= 2.0 * math.pi * sigma_m ** 2
-            in_a = a * rho_n
-            cross = 2.0 * ndimage.gaussian_filter(in_a, sigma_m / d, mode='constant',
-                                                  truncate=5.0)
-            h = h - cross - float(np.sum(in_a * rho_n)) * grid.cell_area_m2
+            # The drone's share of the barrier, as its controller keeps it
+            # (coefficients.safety_share_terms): its own mass and its overlap with the
+            # neighbours' densities in A, not the neighbours' own mass.
+            cross = ndimage.gaussian_filter(a * rho_n, sigma_m / d, mode='constant',
+                                            truncate=5.0)
+            h = h - cross
         self.h = h
+        self._bounds = grid.bounds
         # Fine mask: bilinear resampling of h, at most 1024 cells a side.
         self.factor = int(max(1, min(math.ceil(d / resolution_m), 1024 // max(grid.shape))))
         fine = ndimage.zoom(h, self.factor, order=1, mode='nearest', grid_mode=True)
@@ -103,7 +106,7 @@ class BarrierField:
                                             border_value=1)
 
     def _cell(self, x: float, y: float) -> tuple[int, int] | None:
-        x_min, x_max, y_min, y_max = self.grid.bounds
+        x_min, x_max, y_min, y_max = self._bounds
         if not (x_min <= x <= x_max and y_min <= y <= y_max):
             return None
         col = min(int((x - x_min) / self.fine_cell), self.valid.shape[1] - 1)

@@ -310,3 +310,43 @@ def format_planner_table(result: dict[str, Any]) -> str:
         lines.append(f'{r["fire_time_s"]:>8.1f} {r["unsafe_area_m2"]:>6.2f} '
                      f'{r["plans_timed"]:>5d} {median:>9} {p95:>8}  {statuses}')
     return '\n'.join(lines)
+
+
+# -- study ------------------------------------------------------------------------------------
+
+STUDY_SIZES = (2, 4, 6, 8, 10)
+
+
+def bench_study(base: Scenario, sizes: tuple[int, ...] = STUDY_SIZES, seed: int = 1000,
+                seeds_per_size: int = 100, cores: int = 2) -> dict[str, Any]:
+    """Seconds per full simulation (``run.duration_s``) by controller and team size, one core,
+    and what the paper's whole study would take from them."""
+    from firefleet.simulate import simulate
+    rows = []
+    for controller in ('decentralized', 'centralized'):
+        for n in sizes:
+            summary = simulate(base, controller, n, seed)
+            rows.append({'controller': controller, 'drones': n,
+                         'simulated_s': summary['duration_s'],
+                         'wall_s': summary['wall_time_s'],
+                         'controller_ms_median': summary['controller_ms_median']})
+    baseline = simulate(base, 'none')['wall_time_s']
+    total = seeds_per_size * sum(r['wall_s'] for r in rows) + baseline
+    return {'benchmark': 'study', 'machine': machine(), 'seed': seed, 'rows': rows,
+            'baseline_wall_s': baseline, 'seeds_per_size': seeds_per_size, 'cores': cores,
+            'study_estimate_s': total / cores}
+
+
+def format_study_table(result: dict[str, Any]) -> str:
+    lines = [f'one simulation of {result["rows"][0]["simulated_s"]:g} s (seed {result["seed"]}, '
+             f'one core), wall time',
+             f'{"controller":>13} {"drones":>6} {"wall s":>7} {"x real time":>11} '
+             f'{"ctl ms":>7}']
+    for r in result['rows']:
+        lines.append(f'{r["controller"]:>13} {r["drones"]:>6} {r["wall_s"]:>7.2f} '
+                     f'{r["simulated_s"] / r["wall_s"]:>11.1f} {r["controller_ms_median"]:>7.3f}')
+    lines.append(f'baseline (no drones): {result["baseline_wall_s"]:.2f} s')
+    lines.append(f'the paper\'s study ({result["seeds_per_size"]} seeds x {len(result["rows"])} '
+                 f'(controller, size) + baseline) on {result["cores"]} cores: about '
+                 f'{result["study_estimate_s"] / 60:.0f} min')
+    return '\n'.join(lines)

@@ -221,10 +221,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                   sizes=args.sizes, simulated_s=args.simulated_s,
                                   sprays=args.sprays)
         table = bench.format_fire_table(result)
+    elif args.target == 'study':
+        result = bench.bench_study(load_scenario(args.scenario, args.overrides),
+                                   sizes=args.team_sizes if args.team_sizes !=
+                                   bench.CENTRALIZED_SIZES else bench.STUDY_SIZES,
+                                   cores=study.default_workers())
+        table = bench.format_study_table(result)
     elif args.target == 'planner':
         result = bench.bench_planner(load_scenario(args.scenario, args.overrides))
         table = bench.format_planner_table(result)
-    else:   # argparse restricts the choices to fire, controller and planner
+    else:   # argparse restricts the choices to fire, controller, planner and study
         result = bench.bench_controller(load_scenario(args.scenario, args.overrides),
                                         steps=args.steps, sizes=args.team_sizes,
                                         grids=args.grids, solvers=tuple(args.solvers))
@@ -283,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_study)
 
     p = sub.add_parser('bench', help='print performance figures')
-    p.add_argument('target', choices=('fire', 'controller', 'planner'),
+    p.add_argument('target', choices=('fire', 'controller', 'planner', 'study'),
                    help='what to benchmark')
     _add_scenario(p)
     p.add_argument('--sizes', type=_size_list, default=bench.FIRE_GRID_SIZES, metavar='N,N,...',
@@ -295,7 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--steps', type=int, default=200, metavar='N',
                    help='closed-loop steps timed per controller row')
     p.add_argument('--team-sizes', type=_size_list, default=bench.CENTRALIZED_SIZES,
-                   metavar='N,N,...', help='centralized team sizes')
+                   metavar='N,N,...', help='team sizes (controller: centralized; study: '
+                                           'both, default 2,4,6,8,10)')
     p.add_argument('--grids', type=_size_list, default=bench.CONTROLLER_GRIDS,
                    metavar='N,N,...', help='grid sizes (cells per side) for the controllers')
     p.add_argument('--sprays', type=int, default=bench.BENCH_SPRAYS, metavar='N',

@@ -86,9 +86,10 @@ class TeamRun:
         self.vehicles = [VehicleEnergy(float(e), 1.0, False) for e in e0]
         self.velocity = np.zeros((n, 2))
         self.paths = [straight_path(sc.charger) for _ in range(n)]
+        # Each planner checks the drone's share of the barrier, as its controller keeps it.
+        share = sc.controller.safety_epsilon / (n if mode == 'decentralized' else 1)
         self.planners = [ChargerPlanner(self.grid, sc.charger, sc.planner,
-                                        sc.controller.sigma_localization_m,
-                                        sc.controller.safety_epsilon, seed)
+                                        sc.controller.sigma_localization_m, share, seed)
                          for _ in range(n)]
         self.plan_times: list[float] = []
         self.noise_m = sc.controller.sigma_localization_m

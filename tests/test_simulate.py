@@ -1,0 +1,111 @@
+"""The batch simulator with a team in the loop, and the study built on it."""
+
+import json
+
+import numpy as np
+import pytest
+
+from fire_env.fire_model import FireField
+from fire_env.params import ParameterError
+from fire_env.regions import fire_area_m2
+from firefleet import study
+from firefleet.cli import main
+from firefleet.simulate import simulate
+
+SHORT_S = 2.0
+
+
+def test_the_same_seed_gives_the_same_summary_and_other_seeds_differ(paper):
+    runs = [simulate(paper, 'decentralized', 2, seed, SHORT_S) for seed in (1, 1, 2)]
+    for run in runs:
+        run.pop('wall_time_s')
+        run.pop('controller_ms_median')
+        run.pop('controller_ms_p95')
+        run['series'].pop('controller_ms')
+    assert json.dumps(runs[0], sort_keys=True) == json.dumps(runs[1], sort_keys=True)
+    assert runs[0]['series']['battery'] != runs[2]['series']['battery']
+
+
+def test_none_reproduces_the_fire_alone(paper):
+    summary = simulate(paper, 'none', duration_s=SHORT_S)
+    field = FireField(paper.grid, paper.fire, paper.wind())
+    areas = [fire_area_m2(field.temperature, paper.regions, paper.grid)]
+    for _ in range(int(round(SHORT_S / paper.run.dt_s))):
+        field.advance(paper.run.dt_s)
+        areas.append(fire_area_m2(field.temperature, paper.regions, paper.grid))
+    assert summary['series']['fire_area_m2'] == areas
+    assert summary['drones'] == 0
+
+
+def test_a_short_two_drone_run_holds_the_fire_back_safely(paper):
+    duration = 15.0
+    team = simulate(paper, 'decentralized', 2, 1, duration)
+    alone = simulate(paper, 'none', duration_s=duration)
+    assert team['series']['fire_area_m2'][-1] < 0.8 * alone['series']['fire_area_m2'][-1]
+    assert team['energy_violations'] == 0 and team['min_battery'] > paper.energy.min_energy
+    assert team['a_entries'] == 0 and team['collisions'] == 0
+    # The barrier is a continuous-time condition met at 20 Hz, with the front's rate known one
+    # step late: on the positions the controllers had, h dips below 0 by less than ε here
+    # (the study counts such steps; docs/results.md).
+    assert min(team['series']['h_measured']) > -2.0 * paper.controller.safety_epsilon
+    assert team['infeasible_steps']['share'] < 0.05
+    assert len(team['series']['battery']) == len(team['series']['time_s'])
+
+
+def test_the_centralized_team_runs_and_reports_per_team_steps(paper):
+    team = simulate(paper, 'centralized', 3, 1, SHORT_S)
+    assert team['solved_steps'] == int(round(SHORT_S / paper.run.dt_s))
+    assert team['controller_ms_median'] > 0
+
+
+def test_bad_simulate_arguments_are_refused(paper, capsys):
+    with pytest.raises(ValueError, match='controller'):
+        simulate(paper, 'swarm')
+    with pytest.raises(SystemExit):
+        main(['simulate', '--controller', 'decentralized', '--drones', '0'])
+    assert 'must be >= 1' in capsys.readouterr().err
+
+
+def test_the_study_resumes_without_redoing_finished_runs(tmp_path):
+    out = str(tmp_path / 'study')
+    overrides = ['run.duration_s=0.5']
+    first = study.run_study('paper', overrides, (1, 2), 2, 1, out, progress=False)
+    assert first == {'runs': 9, 'done': 9, 'skipped': 0}
+    stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / 'study' / 'runs').iterdir()}
+    (tmp_path / 'study' / 'runs' / 'centralized-n2-s1001.json').unlink()
+    again = study.run_study('paper', overrides, (1, 2), 2, 1, out, progress=False)
+    assert again == {'runs': 9, 'done': 1, 'skipped': 8}
+    for p in (tmp_path / 'study' / 'runs').iterdir():
+        if p.name != 'centralized-n2-s1001.json':
+            assert p.stat().st_mtime_ns == stamps[p.name]
+    summary = study.report(out)
+    assert {(g['controller'], g['drones']) for g in summary['groups']} == {
+        ('centralized', 1), ('centralized', 2), ('decentralized', 1), ('decentralized', 2)}
+    rows = (tmp_path / 'study' / 'runs.csv').read_text().splitlines()
+    assert len(rows) == 1 + 9
+    for name in ('fig4_a_fire_area.png', 'fig4_b_mean_battery.png', 'fig4_c_min_battery.png',
+                 'fig4_d_min_safety.png', 'fig4_e_controller_time.png', 'claims.md',
+                 'summary.json'):
+        assert (tmp_path / 'study' / name).stat().st_size > 0
+    claims = (tmp_path / 'study' / 'claims.md').read_text()
+    assert 'holds' in claims and 'baseline' in claims
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--seeds', '0'], 'must be >= 1'),
+    (['--sizes', '0'], 'expected positive integers'),
+    (['--workers', '0'], 'must be >= 1'),
+    (['--controllers', 'swarm'], 'invalid choice'),
+])
+def test_bad_study_arguments_give_clear_errors(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit):
+        main(['study', '--out', str(tmp_path), *args])
+    assert message in capsys.readouterr().err
+
+
+def test_the_plan_has_the_baseline_once_and_every_combination():
+    runs = study.plan_runs((2, 4), 3, ('decentralized', 'centralized'), 1000)
+    assert runs[0] == ('none', 0, 0) and len(runs) == 1 + 2 * 2 * 3
+    assert ('centralized', 4, 1002) in runs
+    with pytest.raises(ParameterError, match='--seeds'):
+        study.plan_runs((2,), 0)
