@@ -10,7 +10,7 @@ OUT    ?= out/demo
 export RERUN_TELEMETRY_ENABLED := false
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv demo test bench lock clean
+.PHONY: venv demo test bench study lock clean
 
 venv: $(STAMP)
 
@@ -21,11 +21,18 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),ros_ws/src/$(p)/setup.py)
 		--no-build-isolation $(foreach p,$(PKGS),-e ros_ws/src/$(p))
 	touch $@
 
-# The main job: a fire-only run of the paper's scenario, with its summary and plot.
+# The main job: the paper's 4-drone experiment as a decentralized mission in the built-in
+# simulator, beside the same fire with no drones; summaries (with every time series) and plots.
 demo: $(STAMP)
-	$(BIN)/firefleet simulate --controller none --scenario paper \
-		--json $(OUT)/summary.json --plot $(OUT)/fire_area.png
+	$(BIN)/firefleet simulate --scenario experiment --controller decentralized \
+		--json $(OUT)/mission.json --plot $(OUT)/mission.png
+	$(BIN)/firefleet simulate --scenario experiment --controller none \
+		--json $(OUT)/baseline.json --plot $(OUT)/baseline.png
 	@echo "results in $(OUT)/"
+
+# The paper's simulation study (Fig. 4): 100 seeds x 5 team sizes x 2 controllers + baseline.
+study: $(STAMP)
+	$(BIN)/firefleet study --seeds 100 --out out/study --json out/study/study.json
 
 test: $(STAMP)
 	$(BIN)/python -m pytest tests
