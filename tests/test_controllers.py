@@ -333,22 +333,20 @@ def test_drones_docked_or_over_the_charger_are_below_the_collision_layer(paper):
         assert 'collision' not in result.active and np.all(result.velocity_mps == 0.0)
 
 
-def test_a_returning_neighbour_has_the_right_of_way(paper):
-    """A drone holding still gives way to a neighbour flying home at it; the returning drone
-    keeps no row against it."""
+def test_drones_flying_home_travel_in_their_own_layer(paper):
+    """A drone flying home and one at work do not avoid each other (different altitudes);
+    two flying home do."""
     ctl = decentralized(paper)
-    empty = LocalMap(paper.grid, paper.sensing.certainty_decay_s)
-    unsafe = np.zeros(paper.grid.shape, dtype=bool)
-    path = straight_path(paper.charger)
     own = state(0.0, 0.0)
     coming = state(0.6, 0.0, velocity=np.array([-0.5, 0.0]), returning=True)
-    result = ctl.step(0.0, own, [coming], empty, unsafe, path)
-    assert 'collision' in result.active and result.velocity_mps[0] < -0.05
-    d, rhs = ctl.collision_rows(own, [coming], returning=False)
-    h = 0.6 ** 2 - paper.controller.collision_radius_m ** 2
-    assert rhs[0] == pytest.approx(paper.controller.alpha_collision * h - d[0] @ [-0.5, 0.0])
-    d, rhs = ctl.collision_rows(coming, [own], returning=True)
+    _, rhs = ctl.collision_rows(own, [coming], returning=False)
     assert np.isinf(rhs).all()
+    _, rhs = ctl.collision_rows(coming, [own], returning=True)
+    assert np.isinf(rhs).all()
+    d, rhs = ctl.collision_rows(own, [coming], returning=True)
+    h = 0.6 ** 2 - paper.controller.collision_radius_m ** 2
+    assert rhs[0] == pytest.approx(0.5 * paper.controller.alpha_collision * h)
+    np.testing.assert_allclose(d[0], [-1.2, 0.0])
 
 
 def test_docking_hysteresis_and_idle_landing(paper):

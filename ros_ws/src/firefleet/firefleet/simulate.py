@@ -18,7 +18,8 @@ safety_min_h_measured     the same at the positions the controllers were given
 safety_violations         steps with h < 0 on the true positions (``..._measured``: on the
                           positions the controllers were given)
 a_entries                 steps with some drone's TRUE position inside A (physical intrusion)
-collisions                steps with two drones in the air closer than ``PHYSICAL_SIZE_M``
+collisions                steps with two drones in one flight layer closer than
+                          ``PHYSICAL_SIZE_M`` (working and flying home are two layers)
 water_used                tank fractions sprayed, summed over the team
 infeasible_steps          controller steps where a constraint gave way: total, share, and by
                           constraint (energy, safety, collision); ``solved_steps`` counts the
@@ -101,14 +102,20 @@ def _team_safety(region: Region, unsafe: np.ndarray, positions: np.ndarray,
 
 
 def _airborne_collision(run, scenario: Scenario) -> bool:
-    """Two drones in the air (not docked, not over C) closer than the physical size."""
-    up = [i for i, v in enumerate(run.vehicles)
-          if not v.docked and not scenario.charger.contains(*run.position[i])]
-    if len(up) < 2:
-        return False
-    p = run.position[up]
-    gaps = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
-    return bool(np.any(gaps[np.triu_indices(len(up), 1)] < PHYSICAL_SIZE_M))
+    """Two drones in the same flight layer (both working, or both flying home; neither docked
+    nor over C) closer than the physical size, at their true positions."""
+    returning = run.returning
+    for layer in (False, True):
+        up = [i for i, v in enumerate(run.vehicles)
+              if returning[i] == layer and not v.docked
+              and not scenario.charger.contains(*run.position[i])]
+        if len(up) < 2:
+            continue
+        p = run.position[up]
+        gaps = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+        if np.any(gaps[np.triu_indices(len(up), 1)] < PHYSICAL_SIZE_M):
+            return True
+    return False
 
 
 def _percentile(values: list[float], q: float) -> float | None:

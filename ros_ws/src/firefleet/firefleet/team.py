@@ -100,6 +100,13 @@ class TeamRun:
         self.last_team: list = []          # the centralized step's TeamResult
         self.measured = self.position.copy()   # positions the controllers were last given
 
+    @property
+    def returning(self) -> list[bool]:
+        """Which drones are flying home (in the transit layer), as of the last step."""
+        if self.mode == 'decentralized':
+            return [c.returning for c in self.controllers]
+        return list(self.team.returning)
+
     def measure(self) -> np.ndarray:
         """Each drone's position as its controller gets it.
 
@@ -137,8 +144,7 @@ class TeamRun:
         # The broadcast no-fly weight χ_A (controllers) and its support (planner).
         unsafe = unsafe_weight(temperature, sc.regions)
         measured = self.measured = self.measure()
-        returning = ([c.returning for c in self.controllers] if self.mode == 'decentralized'
-                     else [False] * self.n)
+        returning = self.returning
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
                              returning[i])
                   for i, v in enumerate(self.vehicles)]

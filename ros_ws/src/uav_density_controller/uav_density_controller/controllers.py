@@ -26,7 +26,8 @@ import numpy as np
 
 from fire_env.grid import Grid
 from fire_env.regions import RegionThresholds
-from uav_density_controller.coefficients import (clf_terms, collision_gradient, collision_value,
+from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collision_gradient,
+                                                 collision_value,
                                                  safety_share_terms, safety_share_value,
                                                  safety_terms, safety_value,
                                                  spray_footprint_sigma,
@@ -162,6 +163,22 @@ class _Program:
         """
         return bool(state.docked) or self.charger.contains(*np.asarray(state.position_m,
                                                                         dtype=float))
+
+    def same_layer(self, a: DroneState, a_returning: bool, b: DroneState,
+                   b_returning: bool) -> bool:
+        """Whether two drones fly at the same altitude, so that they must avoid each other.
+
+        Three layers: the working layer; the transit layer above it, where drones flying home
+        travel; and the pads, where drones over C descend (``below_traffic``). This is the
+        separation by altitude the paper proposes after its experiment, where collision
+        avoidance at the charger cost energy margin. In one layer, traces showed teammates
+        holding still near C forming walls that returning drones could not pass until their
+        batteries ran out, and, with a right of way instead, returning drones running down
+        teammates that could not flee fast enough.
+        """
+        if self.below_traffic(a) or self.below_traffic(b):
+            return False
+        return bool(a_returning) == bool(b_returning)
 
     def position_problem(self, state: DroneState) -> str:
         """Why a drone's own state cannot be used ('' when it can)."""
@@ -370,9 +387,19 @@ class DecentralizedController(_Program):
             clf_a, clf_b = clf.a[:1], clf.b[:1]
             clf_rhs = -p.alpha_clf * clf.value - clf.c[0] - others
         unsafe = np.asarray(unsafe, dtype=float)
-        safety = safety_share_terms(region, region.take(unsafe), positions,
-                                    p.sigma_localization_m, self.safety_epsilon)
-        drift = self.safety_drift(time_s, region, unsafe, positions, safety.value, share=True)
+        near_unsafe = region.take(unsafe)
+        previous = self._previous_unsafe
+        if not near_unsafe.any() and (previous is None or not region.take(previous).any()):
+            # Nothing unsafe near this drone, now or a step ago: the integrals are exactly 0.
+            n_team = len(team)
+            safety = SafetyTerms(self.safety_epsilon, np.zeros((n_team, 2)), np.zeros(n_team))
+            self._previous_unsafe, self._previous_time = unsafe, time_s
+            drift = 0.0
+        else:
+            safety = safety_share_terms(region, near_unsafe, positions,
+                                        p.sigma_localization_m, self.safety_epsilon)
+            drift = self.safety_drift(time_s, region, unsafe, positions, safety.value,
+                                      share=True)
         delta = worst_case_neighbour_term(safety, np.arange(1, len(team)), p.max_speed_mps,
                                           p.motion_diffusion_m2ps)
         coll_d, coll_rhs = self.collision_rows(own, team[1:], home is not None)
@@ -411,39 +438,25 @@ class DecentralizedController(_Program):
                        returning: bool) -> tuple[np.ndarray, np.ndarray]:
         """Rows d·u_i ≥ −r of the collision barriers with each neighbour (SPEC §2.6).
 
-        Reciprocal by default: each drone of a pair takes half of the decrease allowed,
-        d·u_i ≥ −(α_c/2) h_ij. A drone flying home has the right of way: its neighbours that
-        are not take full responsibility given its last command, d·(u_i − u_j) ≥ −α_c h_ij,
-        and it keeps no row against them. Without this, teammates holding still by C (no
-        fire in view) formed walls that the returning drones could not pass until their
-        batteries ran out. The price, measured in the study: a teammate that cannot get out
-        of the way fast enough (its own barriers hold it) can be run into; keeping a row for
-        the returning drone too brought the walls, and the empty batteries, back.
+        Reciprocal: each drone of a pair takes half of the decrease allowed,
+        d·u_i ≥ −(α_c/2) h_ij, for the pairs that share a flight layer
+        (``same_layer``).
         """
         p = self.p
         rows = p.max_neighbours
         coll_d = np.zeros((rows, 2))
         coll_rhs = np.full(rows, math.inf)
-        # Over C drones descend to (or sit on) their pads, below the others: no collision
-        # pair involves a drone over C (see ``below_traffic``).
-        if self.below_traffic(own):
-            return coll_d, coll_rhs
         x = np.asarray(own.position_m, dtype=float)
         k = 0
         for other in neighbours:
             if k == rows:
                 break
-            if self.below_traffic(other) or (returning and not other.returning):
+            if not self.same_layer(own, returning, other, other.returning):
                 continue
             x_j = np.asarray(other.position_m, dtype=float)
-            d = collision_gradient(x, x_j)
-            h = float(collision_value(x, x_j, p.collision_radius_m))
-            coll_d[k] = d
-            if other.returning and not returning:
-                coll_rhs[k] = p.alpha_collision * h - float(
-                    d @ np.asarray(other.velocity_mps, dtype=float))
-            else:
-                coll_rhs[k] = 0.5 * p.alpha_collision * h
+            coll_d[k] = collision_gradient(x, x_j)
+            coll_rhs[k] = 0.5 * p.alpha_collision * float(
+                collision_value(x, x_j, p.collision_radius_m))
             k += 1
         return coll_d, coll_rhs
 
@@ -525,16 +538,6 @@ class CentralizedController(_Program):
         drift = self.safety_drift(time_s, self.region, unsafe, positions, safety.value)
         fences = np.array([self.geofence_row(x) if not h else np.zeros(4)
                            for x, h in zip(positions, held)])
-        coll_d = np.zeros((len(self.pairs), 2))
-        coll_rhs = np.full(len(self.pairs), math.inf)
-        for k, (i, j) in enumerate(self.pairs):
-            if (reasons[i] or reasons[j] or self.below_traffic(drones[i])
-                    or self.below_traffic(drones[j])):
-                continue
-            coll_d[k] = collision_gradient(positions[i], positions[j])
-            coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j],
-                                                              p.collision_radius_m)
-        max_flow = np.array([0.0 if h else self.max_flow(w) for h, w in zip(held, waters)])
         preferred = np.zeros((n, 2))
         homing = [''] * n
         for i, (d, path) in enumerate(zip(drones, paths)):
@@ -543,6 +546,16 @@ class CentralizedController(_Program):
             self.returning[i] = home is not None
             if home is not None:
                 preferred[i], homing[i] = home, why
+        coll_d = np.zeros((len(self.pairs), 2))
+        coll_rhs = np.full(len(self.pairs), math.inf)
+        for k, (i, j) in enumerate(self.pairs):
+            if reasons[i] or reasons[j] or not self.same_layer(
+                    drones[i], bool(homing[i]), drones[j], bool(homing[j])):
+                continue
+            coll_d[k] = collision_gradient(positions[i], positions[j])
+            coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j],
+                                                              p.collision_radius_m)
+        max_flow = np.array([0.0 if h else self.max_flow(w) for h, w in zip(held, waters)])
         # A drone flying home does no work for the team's CLF.
         flying_home = np.array([bool(h) for h in homing])
         clf_a = np.where(flying_home[:, None], 0.0, clf.a)
