@@ -70,7 +70,8 @@ class DroneState:
         stays parked until its controller commands it to move; no collision obstacle to the
         drones in the air.
     returning : bool
-        Committed to flying home (``_Program.return_velocity``): it has the right of way.
+        Committed to flying home (``_Program.return_velocity``): it travels in the transit
+        layer (``_Program.same_layer``).
     """
 
     position_m: np.ndarray
@@ -270,10 +271,9 @@ class _Program:
         A drone flies home along its path when its tank is empty (of no use at the fire), or
         once h_E has fallen to ``energy.return_margin`` — and then keeps flying home until it
         has landed in C (``returning``; reset on docking), whatever the fire. Without the
-        commitment the energy CBF
-        lets a drone work until h_E = 0 and then holds it there, flying home at exactly v_r
-        with no margin, where the per-step localisation noise in P(x̂) (e_m σ_l ≈ 0.02 with the
-        defaults) makes the program infeasible on many steps. It flies at the most economical
+        commitment the energy CBF lets a drone work until h_E = 0 and then holds it there,
+        flying home at exactly v_r with no margin, where the per-step localisation noise in
+        P(x̂) (e_m σ_l ≈ 0.02 with the defaults) makes the program infeasible on many steps. It flies at the most economical
         speed, min(u_max, √(c_2/c_1)), the one with the least energy per metre, so h_E grows
         on the way. Every barrier still holds: this only sets the cost's preferred velocity
         and drops the CLF.
