@@ -124,11 +124,11 @@ def safety_share_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray
     """
     rho_k = SeparableGaussians(region, positions, sigma_localization_m)
     norm = normalisation(sigma_localization_m)
-    fields = norm * (rho_k.gy[:, :, None] * rho_k.gx[:, None, :])     # ρ_k, (n, R, C)
+    rho_own = norm * np.outer(rho_k.gy[0], rho_k.gx[0])               # ρ_i
+    total = norm * rho_k.field(np.ones(len(rho_k.gx)))                # ρ_N
     weight = np.asarray(unsafe, dtype=float)
-    own = weight * fields[0]
-    total = fields.sum(axis=0)
-    own_moments = rho_k.moments(weight * (total + fields[0]))
+    own = weight * rho_own
+    own_moments = rho_k.moments(weight * total + own)
     cross_moments = rho_k.moments(own)
     g = 0.5 * norm * cross_moments.gradient
     q = 0.5 * norm * cross_moments.laplacian

@@ -195,13 +195,17 @@ class _Program:
             return f'water {state.water!r} or battery {state.energy!r} is not finite'
         return ''
 
-    def unsafe_problem(self, unsafe: np.ndarray) -> str:
+    def unsafe_problem(self, unsafe: np.ndarray, region: Region | None = None) -> str:
+        """Why the no-fly weight cannot be used ('' when it can); its values are checked on
+        ``region`` only (the part the program reads), so the check costs the same on any grid."""
         unsafe = np.asarray(unsafe)
         if unsafe.shape != self.grid.shape:
             return f'unsafe region has shape {unsafe.shape}, expected {self.grid.shape}'
-        if unsafe.dtype != bool and not (np.isfinite(unsafe).all() and unsafe.min() >= 0.0
-                                         and unsafe.max() <= 1.0):
-            return 'unsafe weights must be finite and in [0, 1]'
+        if unsafe.dtype != bool:
+            part = unsafe if region is None else region.take(unsafe)
+            if not (np.isfinite(part).all() and part.min(initial=0.0) >= 0.0
+                    and part.max(initial=0.0) <= 1.0):
+                return 'unsafe weights must be finite and in [0, 1]'
         return ''
 
     def safety_drift(self, time_s: float, region: Region, unsafe: np.ndarray,
@@ -347,7 +351,9 @@ class DecentralizedController(_Program):
         path : ndarray, shape (k, 2), or None
             Waypoints to the charger.
         """
-        problem = self.position_problem(own) or self.unsafe_problem(unsafe)
+        problem = self.position_problem(own) or self.unsafe_problem(
+            unsafe, Region.around(self.grid, np.asarray(own.position_m, dtype=float)[None, :],
+                                  self.reach_m + self.sensing.detection_radius_m))
         if problem:
             return hover(problem)
         if own.docked and not ready(own.energy, own.water, self.energy):
