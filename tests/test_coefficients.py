@@ -41,12 +41,6 @@ def clf_value(grid, target, positions, water, sigma_l=SIGMA_L):
                      D_M).value
 
 
-def team_safety(grid, unsafe, positions, sigma_l=SIGMA_L):
-    return safety_terms(Region.whole(grid), unsafe, positions, sigma_l, 0.01).value
-
-
-def share_safety(grid, unsafe, positions, sigma_l=SIGMA_L):
-    return safety_share_terms(Region.whole(grid), unsafe, positions, sigma_l, 0.01).value
 
 
 @pytest.mark.parametrize('drone', [0, 1, 2])
@@ -89,27 +83,38 @@ def test_clf_diffusion_coefficient_predicts_the_spreading_of_the_densities(world
     assert change == pytest.approx(np.sum(terms.c) * dt, rel=REL)
 
 
+# The team's barrier h_s = ε − ∫χρ², and drone 0's share h_0 = ε − ∫χ ρ_0 ρ_N (decentralized),
+# which moves with every drone of its neighbourhood.
+SAFETY_BUILDERS = {'team': safety_terms, 'share': safety_share_terms}
+
+
+def safety_of(kind, grid, unsafe, positions, sigma_l=SIGMA_L):
+    return SAFETY_BUILDERS[kind](Region.whole(grid), unsafe, positions, sigma_l, 0.01).value
+
+
+@pytest.mark.parametrize('kind', SAFETY_BUILDERS)
 @pytest.mark.parametrize('drone', [0, 1, 2])
 @pytest.mark.parametrize('u', [(0.3, -0.2), (-0.4, 0.1)])
-def test_safety_velocity_coefficient_predicts_the_change_of_h(world, drone, u):
+def test_safety_velocity_coefficient_predicts_the_change_of_h(world, kind, drone, u):
     grid, _, _, unsafe = world
-    terms = safety_terms(Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
+    terms = SAFETY_BUILDERS[kind](Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
     ahead, behind = POSITIONS.copy(), POSITIONS.copy()
     ahead[drone] += np.array(u) * DT
     behind[drone] -= np.array(u) * DT
-    change = 0.5 * (team_safety(grid, unsafe, ahead) - team_safety(grid, unsafe, behind))
+    change = 0.5 * (safety_of(kind, grid, unsafe, ahead) - safety_of(kind, grid, unsafe, behind))
     assert change == pytest.approx(2.0 * terms.g[drone] @ np.array(u) * DT, rel=REL)
 
 
-def test_safety_diffusion_coefficient_predicts_the_spreading(world):
+@pytest.mark.parametrize('kind', SAFETY_BUILDERS)
+def test_safety_diffusion_coefficient_predicts_the_spreading(world, kind):
     grid, _, _, unsafe = world
-    terms = safety_terms(Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
+    terms = SAFETY_BUILDERS[kind](Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
     dt = 0.01
     wider = math.sqrt(SIGMA_L ** 2 + 2 * D_M * dt)
     narrower = math.sqrt(SIGMA_L ** 2 - 2 * D_M * dt)
     # ρ stays normalised while it spreads, exactly the Fokker–Planck diffusion term.
-    change = 0.5 * (team_safety(grid, unsafe, POSITIONS, sigma_l=wider)
-                    - team_safety(grid, unsafe, POSITIONS, sigma_l=narrower))
+    change = 0.5 * (safety_of(kind, grid, unsafe, POSITIONS, sigma_l=wider)
+                    - safety_of(kind, grid, unsafe, POSITIONS, sigma_l=narrower))
     assert change == pytest.approx(-2.0 * D_M * np.sum(terms.q) * dt, rel=REL)
 
 
@@ -185,30 +190,6 @@ def test_a_decentralized_window_gives_the_same_coefficients_as_the_whole_grid(wo
     cb = clf_terms(box, box.take(target), POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
     np.testing.assert_allclose(cb.a, ca.a, rtol=1e-4, atol=1e-8)
     np.testing.assert_allclose(cb.b, ca.b, rtol=1e-4, atol=1e-8)
-
-
-@pytest.mark.parametrize('drone', [0, 1, 2])
-@pytest.mark.parametrize('u', [(0.3, -0.2), (-0.4, 0.1)])
-def test_safety_share_velocity_coefficients_predict_the_change_of_h_i(world, drone, u):
-    """Drone 0's share h_0 = ε − ∫χ ρ_0 ρ_N moves with every drone of its neighbourhood."""
-    grid, _, _, unsafe = world
-    terms = safety_share_terms(Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
-    ahead, behind = POSITIONS.copy(), POSITIONS.copy()
-    ahead[drone] += np.array(u) * DT
-    behind[drone] -= np.array(u) * DT
-    change = 0.5 * (share_safety(grid, unsafe, ahead) - share_safety(grid, unsafe, behind))
-    assert change == pytest.approx(2.0 * terms.g[drone] @ np.array(u) * DT, rel=REL)
-
-
-def test_safety_share_diffusion_coefficient_predicts_the_spreading(world):
-    grid, _, _, unsafe = world
-    terms = safety_share_terms(Region.whole(grid), unsafe, POSITIONS, SIGMA_L, 0.01)
-    dt = 0.01
-    wider = math.sqrt(SIGMA_L ** 2 + 2 * D_M * dt)
-    narrower = math.sqrt(SIGMA_L ** 2 - 2 * D_M * dt)
-    change = 0.5 * (share_safety(grid, unsafe, POSITIONS, sigma_l=wider)
-                    - share_safety(grid, unsafe, POSITIONS, sigma_l=narrower))
-    assert change == pytest.approx(-2.0 * D_M * np.sum(terms.q) * dt, rel=REL)
 
 
 def test_the_shares_add_up_to_the_team_barrier_and_the_value_helpers_agree(world):
