@@ -2,7 +2,6 @@
 
 import json
 
-import numpy as np
 import pytest
 
 from fire_env.fire_model import FireField
