@@ -93,7 +93,7 @@ class FireParams:
     clearing_radius_m: tuple[float, ...] = param((), 'm', 'radius of each cleared disc')
     spray_sigma_m: float = param(0.3, 'm', 'spray kernel width σ_s')
     spray_cooling_K: float = param(
-        500.0, 'K', 'κ_w: cooling rate at the kernel centre per unit flow rate (K/s per 1/s)')
+        4800.0, 'K', 'κ_w: cooling rate at the kernel centre per unit flow rate (K/s per 1/s)')
 
     def __post_init__(self) -> None:
         s = 'fire.'

@@ -45,7 +45,7 @@ class ControllerParams:
     sigma_localization_m: float = param(0.15, 'm', 'σ_l: std of each drone density (localisation)')
     motion_diffusion_m2ps: float = param(0.001, 'm^2/s', 'D_m: Fokker–Planck motion diffusion')
     max_speed_mps: float = param(0.5, 'm/s', 'u_max: speed limit')
-    max_flow_ps: float = param(0.2, '1/s', 'f_max: largest flow rate (tank fraction per s)')
+    max_flow_ps: float = param(0.05, '1/s', 'f_max: largest flow rate (tank fraction per s)')
     alpha_clf: float = param(10.0, '1/s', 'α_v: CLF decay rate')
     clf_slack_weight: float = param(100.0, '1', 'γ: cost of the CLF slack')
     flow_weight: float = param(20.0, '1', 'ζ: cost of f² against |u|²')
@@ -95,8 +95,8 @@ class ControllerParams:
 class EnergyParams:
     """Scenario section ``energy``: battery model Ė = −c_1|u|² − c_2 outside C, charging in C."""
 
-    motion_cost: float = param(0.12, 's/m^2', 'c_1: battery per second per (m/s)² of speed')
-    hover_cost: float = param(0.03, '1/s', 'c_2: battery per second of flight')
+    motion_cost: float = param(0.08, 's/m^2', 'c_1: battery per second per (m/s)² of speed')
+    hover_cost: float = param(0.02, '1/s', 'c_2: battery per second of flight')
     min_energy: float = param(0.1, '1', 'E_min: battery that must be left on arrival at C')
     dock_energy: float = param(0.8, '1', 'a drone in C below this docks and charges')
     full_energy: float = param(0.91, '1', 'E_full: a docked drone leaves at this level')
