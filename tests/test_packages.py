@@ -12,6 +12,10 @@ from catkin_pkg.package import parse_package
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / 'ros_ws' / 'src'
 PACKAGES = ['fire_env', 'uav_density_controller', 'charger_planner', 'px4_bridge', 'firefleet']
+NODE_EXECUTABLES = [('fire_env', 'fire_node'), ('px4_bridge', 'sim_vehicle'),
+                    ('uav_density_controller', 'controller_node'),
+                    ('uav_density_controller', 'team_controller_node'),
+                    ('charger_planner', 'planner_node'), ('firefleet', 'mission_monitor')]
 
 
 @pytest.mark.parametrize('name', PACKAGES)
@@ -52,12 +56,31 @@ def test_colcon_builds_the_workspace_and_installs_runnable_executables(tmp_path)
     assert exe.is_file()
     scenario = work / 'install' / 'firefleet' / 'share' / 'firefleet' / 'scenarios' / 'paper.yaml'
     assert scenario.is_file()
+    assert (work / 'install' / 'firefleet' / 'share' / 'firefleet' / 'launch'
+            / 'mission.launch.py').is_file()
     # What `ros2 run firefleet firefleet` executes, from the install space alone.
     run = subprocess.run(
         ['bash', '-c', f'. install/setup.bash && {exe} scenario --scenario {scenario} --json'],
         cwd=work, env=env, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert '"grid.side_m"' in run.stdout
+    # Every node executable is where `ros2 run <pkg> <exe>` looks, and starts: --help, and a
+    # bad scenario value refused at start-up with the parameter's name.
+    for pkg, exe_name in NODE_EXECUTABLES:
+        node_exe = work / 'install' / pkg / 'lib' / pkg / exe_name
+        assert node_exe.is_file(), node_exe
+        shown = subprocess.run(['bash', '-c', f'. install/setup.bash && {node_exe} --help'],
+                               cwd=work, env=env, capture_output=True, text=True, timeout=60)
+        assert shown.returncode == 0 and '--ros-args' in shown.stdout, shown.stderr
+    refused = subprocess.run(
+        ['bash', '-c', '. install/setup.bash && ' + str(work / 'install' / 'uav_density_controller'
+                                                       / 'lib' / 'uav_density_controller'
+                                                       / 'controller_node')
+         + ' --ros-args -p controller.max_speed_mps:=-1.0'],
+        cwd=work, env={**env, 'ROS_DOMAIN_ID': '183'}, capture_output=True, text=True,
+        timeout=60)
+    assert refused.returncode == 2
+    assert 'controller.max_speed_mps must be > 0' in refused.stderr, refused.stderr
     where = subprocess.run(
         ['bash', '-c', f'. install/setup.bash && {sys.executable} -c '
                        '"import fire_env, firefleet; print(fire_env.__file__, firefleet.__file__)"'],

@@ -18,6 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'fire_node = fire_env.fire_node:main',
         ],
     },
 )

@@ -9,6 +9,15 @@
 
   <exec_depend>python3-numpy</exec_depend>
 
+  <exec_depend>fire_env</exec_depend>
+  <exec_depend>uav_density_controller</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

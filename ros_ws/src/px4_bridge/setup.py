@@ -18,6 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'sim_vehicle = px4_bridge.sim_vehicle:main',
         ],
     },
 )

@@ -18,6 +18,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'controller_node = uav_density_controller.controller_node:main',
+            'team_controller_node = uav_density_controller.team_controller_node:main',
         ],
     },
 )

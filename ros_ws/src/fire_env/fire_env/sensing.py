@@ -11,6 +11,22 @@ import dataclasses
 import numpy as np
 
 from fire_env.grid import Grid
+from fire_env.params import param, require_positive
+
+
+@dataclasses.dataclass(frozen=True)
+class SensingParams:
+    """Scenario section ``sensing``: local thermal sensing and map sharing (SPEC §2.9)."""
+
+    detection_radius_m: float = param(1.1, 'm', 'd: sensing and neighbour radius')
+    certainty_decay_s: float = param(5.0, 's', 'τ: certainty falls from 1 to 0 in this time')
+    position_filter: bool = param(True, '', 'feed the controller a filtered position estimate '
+                                  '(a Kalman filter over the raw fixes and the commanded '
+                                  'velocity) instead of the raw fix of each step')
+
+    def __post_init__(self) -> None:
+        require_positive('sensing.detection_radius_m', self.detection_radius_m)
+        require_positive('sensing.certainty_decay_s', self.certainty_decay_s)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -196,6 +196,43 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_mission(args: argparse.Namespace) -> int:
+    from firefleet.mission import MissionError, run_mission
+
+    overrides = list(args.overrides)
+    if args.rate is not None:
+        overrides.append(f'run.dt_s={1.0 / args.rate!r}')
+    scenario = load_scenario(args.scenario, overrides)
+    drones = scenario.team.size if args.drones is None else args.drones
+    scenario.team.check_size(drones)
+    try:
+        summary = run_mission(scenario, drones, args.controller, args.duration, args.seed,
+                              Path(args.out), args.domain_id)
+    except MissionError as exc:
+        print(f'firefleet: mission failed: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        # Every node has been stopped; the monitor kept what it had recorded.
+        print(f'firefleet: mission interrupted; every node stopped, logs and the partial '
+              f'summary in {args.out}', file=sys.stderr)
+        return 130
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from exc
+    if args.json is not None:
+        _write_json(args.json, summary)
+    if args.plot:
+        _plot_fire_area(summary, args.plot)
+    if args.json != '-':
+        _print_summary(summary)
+        dds = summary['dds']
+        rates = ', '.join(f'{r:.1f}' for r in dds['controller_rate_hz'])
+        print(f'  {"controller_rate_hz":<27} {rates}')
+        print(f'  {"latency_ms p50 / p95":<27} {dds["latency_ms_median"]:.3g} / '
+              f'{dds["latency_ms_p95"]:.3g}' if dds['latency_ms_median'] is not None else '')
+        print(f'  logs in {Path(args.out) / "logs"}, ROS_DOMAIN_ID {summary["domain_id"]}')
+    return 0
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     counts = study.run_study(args.scenario, args.overrides, args.sizes, args.seeds,
                              args.workers, args.out, tuple(args.controllers), args.seed_base,
@@ -265,6 +302,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--plot', metavar='PNG', help='write the fire-area plot to PNG')
     _add_json(p)
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser('mission', help='run a mission over DDS: every node its own process '
+                                       '(the ROS 2 stack, built-in simulator)')
+    _add_scenario(p)
+    p.add_argument('--drones', type=_positive_int, metavar='N',
+                   help='team size (default: the scenario\'s team.size)')
+    p.add_argument('--controller', choices=('decentralized', 'centralized'),
+                   default='decentralized', help='one controller node per drone, or one for '
+                                                 'the team')
+    p.add_argument('--duration', type=_positive_float, metavar='S',
+                   help='mission time (default: the scenario\'s run.duration_s)')
+    p.add_argument('--rate', type=_positive_float, metavar='HZ',
+                   help='control and simulation rate (default: 1 / run.dt_s, 20 Hz)')
+    p.add_argument('--seed', type=_non_negative_int, metavar='S',
+                   help='noise seed (default: the scenario\'s run.seed)')
+    p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
+                   help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one for this mission)')
+    p.add_argument('--out', default='out/mission', metavar='DIR',
+                   help='folder for the parameter file, each node\'s log and the summary')
+    p.add_argument('--plot', metavar='PNG', help='write the run\'s plot to PNG')
+    _add_json(p)
+    p.set_defaults(func=_cmd_mission)
 
     p = sub.add_parser('study', help='the paper\'s simulation study (Fig. 4): a resumable '
                                      'sweep of team sizes, seeds and controllers')

@@ -24,7 +24,6 @@ parameter. Shipped scenarios are looked up by name (``paper``) in this package's
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -33,43 +32,17 @@ import yaml
 
 from fire_env.fire_model import FireParams, WindField
 from fire_env.grid import Grid, GridParams
-from fire_env.params import (ParameterError, describe_section, param, require_positive,
-                             require_range, section_from_mapping, section_to_mapping)
+from fire_env.params import (ParameterError, describe_section, section_from_mapping,
+                             section_to_mapping)
 from charger_planner.planner import PlannerParams
 from fire_env.regions import RegionThresholds
+from fire_env.run import RunParams
 from firefleet.team_start import TeamParams
 from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
                                            SensingParams)
 
 SCENARIO_DIR = Path(__file__).parent / 'scenarios'
 DEFAULT_SCENARIO = 'paper'
-# The fire sub-steps itself; this bounds the control/simulation step that callers may ask for.
-MAX_DT_S = 1.0
-
-
-@dataclasses.dataclass(frozen=True)
-class RunParams:
-    """Scenario section ``run``: name, length and step of a run."""
-
-    name: str = param('unnamed', '', 'scenario name')
-    duration_s: float = param(50.0, 's', 'simulated length of a run')
-    dt_s: float = param(0.05, 's', 'control and simulation step')
-    seed: int = param(0, '', 'seed of the run\'s random numbers')
-
-    def __post_init__(self) -> None:
-        require_positive('run.duration_s', self.duration_s)
-        require_range('run.dt_s', self.dt_s, 1e-6, MAX_DT_S)
-        if self.dt_s > self.duration_s:
-            raise ParameterError(
-                f'run.dt_s ({self.dt_s}) must not exceed run.duration_s ({self.duration_s})')
-        if self.seed < 0:
-            raise ParameterError(f'run.seed must be >= 0, got {self.seed}')
-
-    @property
-    def steps(self) -> int:
-        return int(math.floor(self.duration_s / self.dt_s + 1e-9))
-
-
 SECTIONS: dict[str, type] = {
     'run': RunParams,
     'grid': GridParams,

@@ -33,6 +33,8 @@ import dataclasses
 
 from fire_env.params import (ParameterError, param, require_length, require_non_negative,
                              require_positive, require_range)
+# The sensor's section lives with the sensor (the fire simulator scans for each drone).
+from fire_env.sensing import SensingParams  # noqa: F401  (re-exported)
 
 
 QP_SOLVERS = ('clarabel', 'osqp')
@@ -144,18 +146,3 @@ class ChargerParams:
     def contains(self, x: float, y: float) -> bool:
         cx, cy = self.center_m
         return (x - cx) ** 2 + (y - cy) ** 2 <= self.radius_m ** 2
-
-
-@dataclasses.dataclass(frozen=True)
-class SensingParams:
-    """Scenario section ``sensing``: local thermal sensing and map sharing (SPEC §2.9)."""
-
-    detection_radius_m: float = param(1.1, 'm', 'd: sensing and neighbour radius')
-    certainty_decay_s: float = param(5.0, 's', 'τ: certainty falls from 1 to 0 in this time')
-    position_filter: bool = param(True, '', 'feed the controller a filtered position estimate '
-                                  '(a Kalman filter over the raw fixes and the commanded '
-                                  'velocity) instead of the raw fix of each step')
-
-    def __post_init__(self) -> None:
-        require_positive('sensing.detection_radius_m', self.detection_radius_m)
-        require_positive('sensing.certainty_decay_s', self.certainty_decay_s)

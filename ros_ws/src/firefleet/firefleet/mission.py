@@ -1,0 +1,180 @@
+"""``firefleet mission``: the multi-drone mission over DDS, every node its own OS process.
+
+What ``ros2 launch`` would do, for machines where only the pip packages are installed
+(SPEC §7: ros2cli and launch are not on PyPI): start each node of ``mission_config.
+mission_nodes`` as ``python -m <module> --ros-args ...`` in its own process group, on its own
+ROS_DOMAIN_ID (unless one is given) with discovery kept on this host; keep each node's log;
+wait for the mission monitor to finish (it gates the start until every node is up, records,
+and writes the summary); then stop every process — SIGINT, then SIGTERM, then SIGKILL to its
+whole group — so that nothing is left behind, on success, failure or Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from firefleet.mission_config import NodeSpec, mission_nodes, write_params_file
+from firefleet.scenario import Scenario
+
+# Seconds a node gets to stop after SIGINT, and after SIGTERM, before its group is killed.
+STOP_GRACE_S = 5.0
+# The monitor waits this long for every node, then starts without the missing ones.
+READY_TIMEOUT_S = 60.0
+
+
+class MissionError(RuntimeError):
+    """The mission could not run to its end; the message says which node and why."""
+
+
+def pick_domain_id() -> int:
+    """A ROS_DOMAIN_ID for this mission: the environment's, or one from this process id.
+
+    Fast DDS maps domain ids 0..232 to ports; 30..129 stays clear of the default 0 and of
+    the ids the tests use (150 and up).
+    """
+    given = os.environ.get('ROS_DOMAIN_ID')
+    if given:
+        return int(given)
+    return 30 + os.getpid() % 100
+
+
+@dataclasses.dataclass
+class Process:
+    spec: NodeSpec
+    popen: subprocess.Popen
+    log: Path
+
+    def cpu_s(self) -> float | None:
+        """CPU time (user + system) the process has used so far, from /proc (Linux)."""
+        try:
+            fields = Path(f'/proc/{self.popen.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except (OSError, IndexError):
+            return None
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            return '\n'.join(self.log.read_text(errors='replace').splitlines()[-lines:])
+        except OSError:
+            return ''
+
+
+def _environment(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update({'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+                'PYTHONUNBUFFERED': '1', 'RCUTILS_COLORIZED_OUTPUT': '0'})
+    return env
+
+
+def start(spec: NodeSpec, params_file: Path, log_dir: Path, env: dict[str, str]) -> Process:
+    log = log_dir / f'{spec.label}.log'
+    command = [sys.executable, '-m', spec.module, *spec.ros_arguments(params_file)]
+    with open(log, 'w') as out:
+        out.write('$ ' + ' '.join(command) + '\n')
+        out.flush()
+        popen = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+    return Process(spec, popen, log)
+
+
+def stop(processes: list[Process]) -> None:
+    """Stop every process and its group: SIGINT, SIGTERM, SIGKILL, each after a grace time."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [p for p in processes if p.popen.poll() is None]
+        if not alive:
+            break
+        for p in alive:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.popen.pid, sig)
+        deadline = time.monotonic() + STOP_GRACE_S
+        while time.monotonic() < deadline and any(p.popen.poll() is None for p in alive):
+            time.sleep(0.05)
+    for p in processes:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.popen.wait(timeout=1.0)
+        # Children a node may have started live in its group: make sure they are gone.
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(p.popen.pid, signal.SIGKILL)
+
+
+def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralized',
+                duration_s: float | None = None, seed: int | None = None,
+                out_dir: Path = Path('out/mission'), domain_id: int | None = None,
+                time_limit_s: float | None = None) -> dict[str, Any]:
+    """Run one mission and return its summary (the keys of ``firefleet simulate`` and more).
+
+    Raises MissionError when a node dies before the end or the mission overruns
+    ``time_limit_s`` (default: ready timeout + 3 × duration + 30 s of wall time).
+    """
+    duration = float(duration_s or scenario.run.duration_s)
+    out_dir = Path(out_dir)
+    log_dir = out_dir / 'logs'
+    log_dir.mkdir(parents=True, exist_ok=True)
+    summary_path = out_dir / 'monitor_summary.json'
+    started_flag = Path(str(summary_path.resolve()) + '.started')
+    for stale in (summary_path, started_flag):
+        stale.unlink(missing_ok=True)
+    params_file = write_params_file(scenario, out_dir / 'params.yaml')
+    specs = mission_nodes(scenario, drones, controller, seed, duration,
+                          str(summary_path.resolve()))
+    domain = pick_domain_id() if domain_id is None else domain_id
+    env = _environment(domain)
+    limit = time_limit_s or (READY_TIMEOUT_S + 3.0 * duration + 30.0)
+    processes: list[Process] = []
+    started = time.monotonic()
+    failure = ''
+    cpu_at_start: list[float | None] | None = None
+    mission_started = None
+    try:
+        for spec in specs:
+            processes.append(start(spec, params_file, log_dir, env))
+        monitor = processes[-1]
+        while monitor.popen.poll() is None:
+            dead = [p for p in processes[:-1] if p.popen.poll() is not None]
+            if dead:
+                p = dead[0]
+                failure = (f'{p.spec.label} exited with status {p.popen.returncode} before '
+                           f'the end of the mission; its log ({p.log}) ends:\n{p.tail()}')
+                break
+            if cpu_at_start is None and started_flag.exists():
+                cpu_at_start = [p.cpu_s() for p in processes]
+                mission_started = time.monotonic()
+            if time.monotonic() - started > limit:
+                failure = f'the mission overran its time limit of {limit:.0f} s'
+                break
+            time.sleep(0.1)
+        if not failure and monitor.popen.returncode != 0:
+            failure = (f'the mission monitor exited with status {monitor.popen.returncode}; '
+                       f'its log ends:\n{monitor.tail()}')
+    finally:
+        cpu = [p.cpu_s() for p in processes]
+        mission_wall = time.monotonic() - mission_started if mission_started else None
+        stop(processes)
+    wall = time.monotonic() - started
+    nodes = []
+    for k, p in enumerate(processes):
+        entry = {'node': p.spec.label, 'pid': p.popen.pid, 'exit_status': p.popen.returncode,
+                 'log': str(p.log)}
+        before = cpu_at_start[k] if cpu_at_start else None
+        if before is not None and cpu[k] is not None and mission_wall:
+            # CPU while the mission ran (start-up imports excluded), as a share of one core.
+            entry['cpu_share'] = (cpu[k] - before) / mission_wall
+        nodes.append(entry)
+    if failure:
+        raise MissionError(failure)
+    try:
+        summary = json.loads(summary_path.read_text())
+    except (OSError, ValueError) as exc:
+        raise MissionError(f'the mission monitor wrote no summary ({summary_path}): {exc}')
+    summary.update({'domain_id': domain, 'launcher_wall_time_s': wall, 'nodes': nodes,
+                    'params_file': str(params_file)})
+    return summary

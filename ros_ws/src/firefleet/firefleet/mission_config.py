@@ -1,0 +1,124 @@
+"""Which nodes make a mission, with which parameters: one source for the launcher and the launch file.
+
+``mission_nodes`` lists every node as ``ros2 launch`` would start it (package, executable,
+namespace, per-node parameters); both ``firefleet mission`` (``firefleet.mission``) and
+``launch/mission.launch.py`` are built from it, so the two cannot drift apart. The scenario
+reaches every node as one ``--params-file`` (``write_params_file``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fire_env.regions import unsafe_region
+from fire_env.fire_model import FireField
+from firefleet.scenario import Scenario
+from firefleet.team_start import start_energies, start_positions
+
+CONTROLLERS = ('decentralized', 'centralized')
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeSpec:
+    """One node of a mission."""
+
+    package: str
+    executable: str                 # console script (ros2 run <package> <executable>)
+    module: str                     # the same, as ``python -m <module>``
+    name: str
+    namespace: str                  # '' for the global nodes
+    parameters: dict[str, Any]
+
+    @property
+    def label(self) -> str:
+        return f'{self.namespace}_{self.name}' if self.namespace else self.name
+
+    def ros_arguments(self, params_file: Path) -> list[str]:
+        """The ``--ros-args`` part of its command line."""
+        args = ['--ros-args', '-r', f'__node:={self.name}']
+        if self.namespace:
+            args += ['-r', f'__ns:=/{self.namespace}']
+        args += ['--params-file', str(params_file)]
+        for key, value in self.parameters.items():
+            args += ['-p', f'{key}:={yaml.safe_dump(value, default_flow_style=True).strip()}'
+                     .replace('\n...', '')]
+        return args
+
+
+def team_start(scenario: Scenario, n: int) -> tuple[list[tuple[float, float]], list[float]]:
+    """True start positions and batteries of the team, as the batch simulator places them."""
+    sc = scenario
+    unsafe0 = unsafe_region(FireField(sc.grid, sc.fire, sc.wind()).temperature, sc.regions)
+    points = start_positions(sc.team, n, sc.grid, sc.charger.center_m,
+                             sc.controller.collision_radius_m + 0.1,
+                             sc.controller.geofence_margin_m + 0.1, unsafe0)
+    return ([(float(x), float(y)) for x, y in points],
+            start_energies(sc.team, n, sc.energy.initial_energy))
+
+
+def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
+                  seed: int | None = None, duration_s: float | None = None,
+                  summary_path: str = '') -> list[NodeSpec]:
+    """Every node of an ``n``-drone mission under ``controller``."""
+    if controller not in CONTROLLERS:
+        raise ValueError(f'controller {controller!r} is not one of {", ".join(CONTROLLERS)}')
+    if n < 1:
+        raise ValueError(f'a team needs at least one drone, got {n}')
+    seed = scenario.run.seed if seed is None else seed
+    starts, energies = team_start(scenario, n)
+    nodes = [NodeSpec('fire_env', 'fire_node', 'fire_env.fire_node', 'fire_env', '',
+                      {'team_size': n})]
+    for i in range(n):
+        ns = f'uav{i + 1}'
+        drone = {'drone': i + 1, 'team_size': n}
+        nodes.append(NodeSpec('px4_bridge', 'sim_vehicle', 'px4_bridge.sim_vehicle', 'vehicle',
+                              ns, {**drone, 'start_x_m': starts[i][0],
+                                   'start_y_m': starts[i][1], 'start_energy': energies[i],
+                                   'seed': seed}))
+        if controller == 'decentralized':
+            nodes.append(NodeSpec('uav_density_controller', 'controller_node',
+                                  'uav_density_controller.controller_node', 'controller', ns,
+                                  drone))
+        nodes.append(NodeSpec('charger_planner', 'planner_node', 'charger_planner.planner_node',
+                              'charger_planner', ns,
+                              {**drone, 'seed': seed,
+                               'centralized': controller == 'centralized'}))
+    if controller == 'centralized':
+        nodes.append(NodeSpec('uav_density_controller', 'team_controller_node',
+                              'uav_density_controller.team_controller_node', 'team_controller',
+                              '', {'team_size': n}))
+    nodes.append(NodeSpec('firefleet', 'mission_monitor', 'firefleet.mission_monitor',
+                          'mission_monitor', '',
+                          {'team_size': n, 'controller': controller,
+                           'duration_s': float(duration_s or scenario.run.duration_s),
+                           'summary_path': summary_path}))
+    return nodes
+
+
+def parameters_document(scenario: Scenario) -> dict[str, Any]:
+    """The scenario as a ROS parameter file for every node (``/**``).
+
+    Empty lists are left out: ROS parameter files cannot type them, and an empty list is
+    every such parameter's default. A relative wind-field file is made absolute.
+    """
+    doc = scenario.to_document()
+    params = doc['/**']['ros__parameters']
+    wind = params['fire'].get('wind_field_file')
+    if wind and not Path(wind).is_absolute() and scenario.source:
+        # Relative to the scenario file, as the batch simulator reads it.
+        params['fire']['wind_field_file'] = str((Path(scenario.source).parent / wind).resolve())
+    for section in params.values():
+        for key in [k for k, v in section.items() if isinstance(v, list) and not v]:
+            del section[key]
+    return doc
+
+
+def write_params_file(scenario: Scenario, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text('# Written by firefleet mission: the resolved scenario, for every node.\n'
+                    + yaml.safe_dump(parameters_document(scenario), sort_keys=False))
+    return path

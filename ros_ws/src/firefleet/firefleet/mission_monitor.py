@@ -1,0 +1,363 @@
+"""The mission monitor: starts a DDS mission when every node is up, records it, writes its summary.
+
+It is the referee of the built-in simulator: it reads the world-only topics (``true_pose``)
+beside what the drones publish, and samples the team once per fire step, on
+``/fire/diagnostics``, into the same timelines as the batch simulator
+(``firefleet.simulate``), so ``firefleet mission`` writes the same summary keys as
+``firefleet simulate``.
+
+1. waiting: until the fire and every drone's vehicle, controller and planner have been heard
+   from (or ``ready_timeout_s`` passed: the summary lists who was missing), the world holds;
+2. it publishes ``/mission/start`` (latched) and records;
+3. at ``duration_s`` of mission time it writes ``summary_path`` and exits. Stopped early
+   (SIGINT/SIGTERM), it writes what it has, marked ``interrupted``.
+
+Parameters: every scenario section; ``team_size``, ``controller`` (decentralized |
+centralized), ``duration_s``, ``summary_path``, ``ready_timeout_s``, ``exit_when_done``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path as PathMsg
+from rclpy.node import Node
+from sensor_msgs.msg import BatteryState
+from std_msgs.msg import Float32, Header
+
+from fire_env import messages as msg
+from fire_env.regions import unsafe_region
+from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from firefleet.scenario import SECTIONS, Scenario
+from firefleet.simulate import (PHYSICAL_SIZE_M, FireTimeline, TeamTimeline, _team_safety,
+                                _team_summary)
+from uav_density_controller.densities import Region
+from uav_density_controller.energy import VehicleEnergy
+
+CONTROLLERS = ('decentralized', 'centralized')
+
+
+def _float(values: dict, key: str) -> float:
+    try:
+        return float(values.get(key, 'nan'))
+    except ValueError:
+        return math.nan
+
+
+class MissionMonitor(Node):
+    """Gate, record and summarise one mission."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('mission_monitor', **NODE_OPTIONS, **kwargs)
+        s = read_sections(self, SECTIONS)
+        self.scenario = sc = Scenario(run=s['run'], grid_params=s['grid'], fire=s['fire'],
+                                      regions=s['regions'], controller=s['controller'],
+                                      energy=s['energy'], charger=s['charger'],
+                                      sensing=s['sensing'], planner=s['planner'],
+                                      team=s['team'])
+        self.grid = sc.grid
+        self.n = read_param(self, 'team_size', sc.team.size, int, lambda v: v >= 1,
+                            'an int >= 1')
+        self.mode = read_param(self, 'controller', 'decentralized', str,
+                               lambda v: v in CONTROLLERS, ' or '.join(CONTROLLERS))
+        self.duration = read_param(self, 'duration_s', sc.run.duration_s, float,
+                                   lambda v: math.isfinite(v) and v > 0, 'a number > 0')
+        self.summary_path = read_param(self, 'summary_path', '', str)
+        self.ready_timeout = read_param(self, 'ready_timeout_s', 60.0, float,
+                                        lambda v: v > 0, 'a number > 0')
+        # The process ends with the mission (the launcher stops the rest then).
+        self.exit_when_done = read_param(self, 'exit_when_done', True, bool)
+        n = self.n
+        self.true_pos = np.full((n, 2), np.nan)
+        self.measured = np.full((n, 2), np.nan)
+        self.altitude = np.zeros(n)
+        self.battery = np.full(n, np.nan)
+        self.docked = [False] * n
+        self.water = np.full(n, np.nan)
+        self.returning = [False] * n
+        self.heard = {key: [False] * n for key in ('vehicle', 'controller', 'planner')}
+        self.temperature: np.ndarray | None = None
+        self.fire_heard = False
+        self.started_at: float | None = None
+        self.created = time.monotonic()
+        self.fire = FireTimeline()
+        self.team = TeamTimeline(charge_visits=[0] * n)
+        self.calls: list[tuple[int, int, dict]] = []    # (drone, step, figures) since a sample
+        self.latency_ms: list[list[float]] = [[] for _ in range(n)]
+        self.step_count = [0] * n
+        self.before: list[VehicleEnergy] | None = None
+        self.done = False
+        self.not_ready: list[str] = []
+
+        for i in range(n):
+            ns = f'/uav{i + 1}'
+            self.create_subscription(PoseStamped, f'{ns}/true_pose',
+                                     lambda m, i=i: self._on_pose(i, m, True), msg.STREAM_QOS)
+            self.create_subscription(PoseStamped, f'{ns}/pose',
+                                     lambda m, i=i: self._on_pose(i, m, False), msg.STREAM_QOS)
+            self.create_subscription(BatteryState, f'{ns}/battery',
+                                     lambda m, i=i: self._on_battery(i, m), msg.STREAM_QOS)
+            self.create_subscription(Float32, f'{ns}/water',
+                                     lambda m, i=i: self._on_water(i, m), msg.STREAM_QOS)
+            self.create_subscription(DiagnosticArray, f'{ns}/diagnostics',
+                                     lambda m, i=i: self._on_diag(i, m), msg.RECORD_QOS)
+            self.create_subscription(PathMsg, f'{ns}/charge_path',
+                                     lambda m, i=i: self._on_path(i), msg.LATCHED_QOS)
+        self.create_subscription(msg.Image, '/fire/temperature', self._on_temperature,
+                                 msg.STREAM_QOS)
+        self.create_subscription(DiagnosticArray, '/fire/diagnostics', self._on_fire,
+                                 msg.RECORD_QOS)
+        self.pub_start = self.create_publisher(Header, '/mission/start', msg.LATCHED_QOS)
+        self.create_timer(0.1, self._check_ready)
+
+    # -- inputs ---------------------------------------------------------------------------------
+
+    def _on_pose(self, i: int, m: PoseStamped, true: bool) -> None:
+        try:
+            _, xy, z = msg.pose_position(m)
+        except msg.MessageError:
+            return
+        if true:
+            self.true_pos[i] = xy
+            self.altitude[i] = z
+            self.heard['vehicle'][i] = True
+        else:
+            self.measured[i] = xy
+
+    def _on_battery(self, i: int, m: BatteryState) -> None:
+        try:
+            _, self.battery[i], self.docked[i] = msg.battery_state(m)
+        except msg.MessageError:
+            pass
+
+    def _on_water(self, i: int, m: Float32) -> None:
+        if math.isfinite(m.data):
+            self.water[i] = m.data
+
+    def _on_path(self, i: int) -> None:
+        self.heard['planner'][i] = True
+
+    def _on_diag(self, i: int, m: DiagnosticArray) -> None:
+        _, statuses = msg.diagnostics_values(m)
+        for name, _level, _text, values in statuses:
+            if not name.endswith('/controller'):
+                continue
+            self.heard['controller'][i] = True
+            self.returning[i] = values.get('returning') == 'True'
+            if self.started_at is None:
+                continue
+            step = int(_float(values, 'step')) if values.get('step') else 0
+            self.calls.append((i, step, values))
+            latency = _float(values, 'latency_ms')
+            if math.isfinite(latency):
+                self.latency_ms[i].append(latency)
+            self.step_count[i] += 1
+
+    def _on_temperature(self, m) -> None:
+        try:
+            _, self.temperature = msg.image_temperature(m, self.grid)
+        except msg.MessageError:
+            pass
+
+    # -- gate -----------------------------------------------------------------------------------
+
+    def missing(self) -> list[str]:
+        out = [] if self.fire_heard and self.temperature is not None else ['fire_env']
+        for key, flags in self.heard.items():
+            out += [f'uav{i + 1}/{key}' for i, ok in enumerate(flags) if not ok]
+        return out
+
+    def _check_ready(self) -> None:
+        if self.started_at is not None:
+            return
+        missing = self.missing()
+        waited = time.monotonic() - self.created
+        if missing and waited < self.ready_timeout:
+            return
+        if missing:
+            self.not_ready = missing
+            self.get_logger().warning(f'starting without: {", ".join(missing)}')
+        self.started_at = self.get_clock().now().nanoseconds * 1e-9
+        self.get_logger().info(f'every node is up after {waited:.1f} s: mission start')
+        self.pub_start.publish(msg.header(self.started_at))
+        if self.summary_path:
+            # Tells the launcher the mission runs (it samples each node's CPU from here).
+            Path(self.summary_path + '.started').write_text(f'{self.started_at!r}\n')
+
+    # -- recording ------------------------------------------------------------------------------
+
+    def vehicles(self) -> list[VehicleEnergy]:
+        return [VehicleEnergy(float(e), float(w), bool(d))
+                for e, w, d in zip(self.battery, self.water, self.docked)]
+
+    def _on_fire(self, m: DiagnosticArray) -> None:
+        self.fire_heard = True
+        if self.started_at is None or self.done or self.temperature is None:
+            return
+        _, statuses = msg.diagnostics_values(m)
+        values = statuses[0][3] if statuses else {}
+        if values.get('started') != 'True':
+            return
+        t = _float(values, 'time_s')
+        self.fire.time_s.append(round(t, 9))
+        self.fire.fire_area_m2.append(_float(values, 'fire_area_m2'))
+        self.fire.burned_fraction.append(_float(values, 'burned_fraction'))
+        self.record_team()
+        if t >= self.duration - 1e-9:
+            self.finish(interrupted=False)
+
+    def record_team(self) -> None:
+        sc, team = self.scenario, self.team
+        region = Region.whole(self.grid)
+        unsafe = unsafe_region(self.temperature, sc.regions)
+        vehicles = self.vehicles()
+        positions = np.where(np.isfinite(self.true_pos), self.true_pos, 1e6)
+        team.battery.append([round(float(e), 6) for e in self.battery])
+        team.water.append([round(float(w), 6) for w in self.water])
+        team.h_true.append(_team_safety(region, unsafe, positions, sc))
+        measured = np.where(np.isfinite(self.measured), self.measured, 1e6)
+        team.h_measured.append(_team_safety(region, unsafe, measured, sc))
+        calls = self.calls
+        self.calls = []
+        step_ms = [_float(v, 'step_ms') for _, _, v in calls]
+        if self.mode == 'centralized':      # one team call per step, seen by every drone
+            step_ms = [_float(v, 'step_ms') for i, _, v in calls if i == 0]
+        step_ms = [s for s in step_ms if math.isfinite(s)]
+        team.call_ms.extend(step_ms)
+        team.controller_ms.append(statistics.median(step_ms) if step_ms else 0.0)
+        pairs = airborne_collisions_3d(positions, self.altitude, self.docked, sc)
+        team.collisions += bool(pairs)
+        for i, j, gap in pairs:
+            self.get_logger().warning(
+                f't={self.fire.time_s[-1]:.2f} s: uav{i + 1} and uav{j + 1} {gap:.2f} m apart '
+                f'at ({positions[i][0]:.2f}, {positions[i][1]:.2f}, {self.altitude[i]:.2f}) and '
+                f'({positions[j][0]:.2f}, {positions[j][1]:.2f}, {self.altitude[j]:.2f}); '
+                f'flying home: {self.returning[i]}, {self.returning[j]}')
+        cells = [self.grid.index_of(*p) for p in positions if self.grid.contains(*p)]
+        team.a_entries += any(bool(unsafe[r, c]) for r, c in cells)
+        self.count_calls(calls)
+        if self.before is not None:
+            for i, (old, new) in enumerate(zip(self.before, vehicles)):
+                if new.docked and not old.docked and old.energy < sc.energy.dock_energy:
+                    team.charge_visits[i] += 1
+                if not new.docked and math.isfinite(old.water) and math.isfinite(new.water):
+                    team.water_used += max(0.0, old.water - new.water)
+        self.before = vehicles
+
+    def count_calls(self, calls: list[tuple[int, int, dict]]) -> None:
+        """Solved and relaxed controller calls (per drone; per team step centralized)."""
+        team = self.team
+        if self.mode == 'centralized':
+            steps: dict[int, set[str]] = {}
+            for _, step, values in calls:
+                if values.get('status') in ('docked', 'hover'):
+                    continue
+                relaxed = {r for r in values.get('relaxed', '').split(',') if r}
+                steps.setdefault(step, set()).update(relaxed)
+            groups = list(steps.values())
+        else:
+            groups = [{r for r in v.get('relaxed', '').split(',') if r} for _, _, v in calls
+                      if v.get('status') not in ('docked', 'hover')]
+        for relaxed in groups:
+            team.solved += 1
+            if relaxed:
+                team.gave_way['total'] += 1
+                for name in relaxed:
+                    team.gave_way[name] = team.gave_way.get(name, 0) + 1
+
+    # -- the end --------------------------------------------------------------------------------
+
+    def summary(self, interrupted: bool) -> dict:
+        sc = self.scenario
+        out = {'scenario': sc.run.name, 'scenario_file': sc.source, 'controller': self.mode,
+               'drones': self.n, 'seed': sc.run.seed, 'backend': 'ros2',
+               'duration_s': self.fire.time_s[-1] if self.fire.time_s else 0.0,
+               'dt_s': sc.run.dt_s, 'interrupted': interrupted, 'not_ready': self.not_ready}
+        if self.fire.time_s:
+            out.update(self.fire.summary())
+            out.update(_team_summary(self.team, sc))
+        elapsed = (self.get_clock().now().nanoseconds * 1e-9 - self.started_at
+                   if self.started_at is not None else 0.0)
+        latencies = [v for per in self.latency_ms for v in per]
+        out['dds'] = {
+            'wall_time_s': elapsed,
+            'controller_rate_hz': [c / elapsed if elapsed > 0 else 0.0
+                                   for c in self.step_count],
+            'latency_ms_median': statistics.median(latencies) if latencies else None,
+            'latency_ms_p95': float(np.percentile(latencies, 95)) if latencies else None,
+        }
+        out['series'] = {'time_s': self.fire.time_s, 'fire_area_m2': self.fire.fire_area_m2,
+                         'burned_fraction': self.fire.burned_fraction,
+                         'battery': self.team.battery, 'water': self.team.water,
+                         'h_true': self.team.h_true, 'h_measured': self.team.h_measured,
+                         'controller_ms': self.team.controller_ms}
+        return out
+
+    def finish(self, interrupted: bool) -> None:
+        if self.done:
+            return
+        self.done = True
+        if self.summary_path:
+            path = Path(self.summary_path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(path.suffix + '.part')
+            tmp.write_text(json.dumps(finite(self.summary(interrupted)), indent=1,
+                                      allow_nan=False))
+            tmp.replace(path)
+        self.get_logger().info('mission recorded' + (' (interrupted)' if interrupted else ''))
+        if not interrupted and self.exit_when_done:
+            rclpy.try_shutdown(context=self.context)
+
+    def close(self) -> None:
+        """Stopped by a signal: keep what was recorded."""
+        self.finish(interrupted=True)
+
+
+def airborne_collisions_3d(positions: np.ndarray, altitudes: np.ndarray, docked: list[bool],
+                           scenario: Scenario) -> list[tuple[int, int, float]]:
+    """Pairs (i, j, gap) of airborne drones (neither docked nor over C) closer than the
+    physical size in 3-D.
+
+    Over DDS the vehicles report their true altitudes, so the flight layers are what they
+    physically are; the batch simulator, without altitudes, compares layers instead.
+    """
+    up = [i for i in range(len(positions)) if not docked[i]
+          and not scenario.charger.contains(*positions[i])]
+    pairs = []
+    for a, i in enumerate(up):
+        for j in up[a + 1:]:
+            gap = math.hypot(float(np.hypot(*(positions[i] - positions[j]))),
+                             float(altitudes[i] - altitudes[j]))
+            if gap < PHYSICAL_SIZE_M:
+                pairs.append((i, j, gap))
+    return pairs
+
+
+def finite(value):
+    """The summary as plain JSON: numpy scalars as numbers, NaN and inf as null."""
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(MissionMonitor, 'Mission monitor: start gate, recording and summary of a '
+                    'DDS mission.', args, threads=1)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

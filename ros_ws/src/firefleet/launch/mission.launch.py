@@ -1,0 +1,59 @@
+"""The multi-drone mission for machines with a ROS 2 Jazzy install (``ros2 launch``).
+
+    colcon build && . install/setup.bash
+    ros2 launch firefleet mission.launch.py drones:=4 scenario:=experiment
+
+Built from the same configuration code as ``firefleet mission`` (``firefleet.mission_config``):
+the same nodes, namespaces and parameters, one resolved scenario file for every node. The
+mission monitor gates the start, records the run and writes ``summary``; when it exits the
+launch shuts down. (Not run here: ros2 launch is not on PyPI; see README.)
+"""
+
+import tempfile
+from pathlib import Path
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from firefleet.mission_config import mission_nodes, write_params_file
+from firefleet.scenario import load_scenario
+
+
+def _nodes(context):
+    value = lambda name: LaunchConfiguration(name).perform(context)   # noqa: E731
+    scenario = load_scenario(value('scenario'))
+    drones = int(value('drones')) if value('drones') else scenario.team.size
+    duration = float(value('duration')) if value('duration') else None
+    seed = int(value('seed')) if value('seed') else None
+    params_file = write_params_file(scenario, Path(tempfile.mkdtemp(prefix='firefleet_'))
+                                    / 'params.yaml')
+    actions = []
+    for spec in mission_nodes(scenario, drones, value('controller'), seed, duration,
+                              str(Path(value('summary')).resolve())):
+        node = Node(package=spec.package, executable=spec.executable, name=spec.name,
+                    namespace=spec.namespace or None, output='screen',
+                    parameters=[str(params_file), spec.parameters])
+        actions.append(node)
+        if spec.name == 'mission_monitor':
+            actions.append(RegisterEventHandler(OnProcessExit(
+                target_action=node, on_exit=[EmitEvent(event=Shutdown(reason='mission over'))])))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument('drones', default_value='', description='team size'),
+        DeclareLaunchArgument('controller', default_value='decentralized',
+                              description='decentralized | centralized'),
+        DeclareLaunchArgument('scenario', default_value='experiment',
+                              description='shipped scenario name or YAML file'),
+        DeclareLaunchArgument('duration', default_value='', description='mission time [s]'),
+        DeclareLaunchArgument('seed', default_value='', description='noise seed'),
+        DeclareLaunchArgument('summary', default_value='mission_summary.json',
+                              description='where the monitor writes the summary'),
+        OpaqueFunction(function=_nodes),
+    ])

@@ -1,0 +1,176 @@
+"""A simulated quadcopter for the built-in simulator: what the PX4 bridge stands for on a real one.
+
+Per step dt (SPEC §2.10, the same physics as the batch simulator's ``firefleet.team``):
+x ← x + u dt + √(2 D_m dt) ξ; battery, tank and docking by ``energy.step_energy``; the
+position it reports is a fresh fix N(x, σ_l² I) through the vehicle's Kalman filter
+(``localiser``). The altitude follows the commanded vertical velocity (flight layers,
+``layers``) and is 0 on a pad.
+
+Publishes (in its namespace): ``pose``, ``battery``, ``water``; and for the world only
+``true_pose`` and ``spray`` (the flow really released: no more than the tank holds, none on a
+pad). Takes ``cmd_vel`` and ``flow_cmd``; a command older than ``cmd_timeout_s`` is replaced
+by hover (zero velocity, no spray), as PX4 does with a lost offboard stream. Holds still,
+battery untouched, until ``/mission/start``.
+
+Parameters: scenario sections ``run``, ``grid``, ``controller``, ``energy``, ``charger``,
+``sensing``; ``drone`` (1-based, matches the namespace), ``start_x_m``, ``start_y_m``,
+``start_energy``, ``seed``, ``cmd_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.node import Node
+from sensor_msgs.msg import BatteryState
+from std_msgs.msg import Float32, Header
+
+from fire_env import messages as msg
+from fire_env.grid import GridParams
+from fire_env.params import ParameterError
+from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from fire_env.run import RunParams
+from fire_env.sensing import SensingParams
+from uav_density_controller.energy import VehicleEnergy, ready, step_energy
+from uav_density_controller.layers import MAX_CLIMB_MPS, WORKING_ALTITUDE_M
+from uav_density_controller.localiser import PositionFilter
+from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
+
+DEFAULT_CMD_TIMEOUT_S = 0.5
+
+
+class SimVehicle(Node):
+    """One simulated drone."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('vehicle', **NODE_OPTIONS, **kwargs)
+        s = read_sections(self, {'run': RunParams, 'grid': GridParams,
+                                 'controller': ControllerParams, 'energy': EnergyParams,
+                                 'charger': ChargerParams, 'sensing': SensingParams})
+        self.run, self.p, self.energy = s['run'], s['controller'], s['energy']
+        self.charger, self.sensing = s['charger'], s['sensing']
+        self.grid = s['grid'].grid()
+        self.drone = read_param(self, 'drone', 1, int, lambda v: v >= 1, 'an int >= 1')
+        cx, cy = self.charger.center_m
+        x0 = read_param(self, 'start_x_m', float(cx), float, math.isfinite, 'a finite number')
+        y0 = read_param(self, 'start_y_m', float(cy), float, math.isfinite, 'a finite number')
+        if not self.grid.contains(x0, y0):
+            raise ParameterError(f'start_x_m, start_y_m: ({x0}, {y0}) is outside the domain '
+                                 f'{self.grid.bounds}')
+        e0 = read_param(self, 'start_energy', self.energy.initial_energy, float,
+                        lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
+        seed = read_param(self, 'seed', self.run.seed, int, lambda v: v >= 0, 'an int >= 0')
+        self.cmd_timeout = read_param(self, 'cmd_timeout_s', DEFAULT_CMD_TIMEOUT_S, float,
+                                      lambda v: v > 0, 'a number > 0')
+        self.rng = np.random.default_rng([seed, self.drone])
+        self.position = np.array([x0, y0], dtype=float)
+        self.altitude = WORKING_ALTITUDE_M
+        self.state = VehicleEnergy(e0, 1.0, False)
+        self.filter = (PositionFilter(1, self.p.sigma_localization_m,
+                                      self.p.motion_diffusion_m2ps)
+                       if self.sensing.position_filter else None)
+        self.velocity = np.zeros(2)        # applied over the last step
+        self.command: tuple[float, np.ndarray, float] | None = None   # (received, u, v_z)
+        self.flow_cmd: tuple[float, float] | None = None
+        self.started = False
+        self.last_tick: float | None = None
+
+        self.pub_pose = self.create_publisher(PoseStamped, 'pose', msg.STREAM_QOS)
+        self.pub_true = self.create_publisher(PoseStamped, 'true_pose', msg.STREAM_QOS)
+        self.pub_battery = self.create_publisher(BatteryState, 'battery', msg.STREAM_QOS)
+        self.pub_water = self.create_publisher(Float32, 'water', msg.STREAM_QOS)
+        self.pub_spray = self.create_publisher(Float32, 'spray', msg.STREAM_QOS)
+        self.create_subscription(TwistStamped, 'cmd_vel', self._on_cmd, msg.STREAM_QOS)
+        self.create_subscription(Float32, 'flow_cmd', self._on_flow, msg.STREAM_QOS)
+        self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
+        self.timer = self.create_timer(self.run.dt_s, self._tick)
+
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_start(self, _: Header) -> None:
+        self.started = True
+
+    def _on_cmd(self, m: TwistStamped) -> None:
+        try:
+            _, u, vz = msg.twist_velocity(m)
+        except msg.MessageError as exc:
+            self.get_logger().warning(f'ignored: {exc}', throttle_duration_sec=5.0)
+            return
+        self.command = (self.now_s(), u, vz)
+
+    def _on_flow(self, m: Float32) -> None:
+        try:
+            self.flow_cmd = (self.now_s(), msg.fraction(m.data, 'flow_cmd'))
+        except msg.MessageError as exc:
+            self.get_logger().warning(f'ignored: {exc}', throttle_duration_sec=5.0)
+
+    def commanded(self, now: float) -> tuple[np.ndarray, float, float]:
+        """(u, v_z, f) now: the last fresh command, clipped to the vehicle's limits; else hover."""
+        u, vz, f = np.zeros(2), 0.0, 0.0
+        if self.command is not None and now - self.command[0] <= self.cmd_timeout:
+            u, vz = self.command[1], self.command[2]
+            speed = float(np.hypot(*u))
+            if speed > self.p.max_speed_mps:
+                u = u * (self.p.max_speed_mps / speed)
+        if self.flow_cmd is not None and now - self.flow_cmd[0] <= self.cmd_timeout:
+            f = min(self.flow_cmd[1], self.p.max_flow_ps)
+        return u, max(-MAX_CLIMB_MPS, min(MAX_CLIMB_MPS, vz)), f
+
+    def _tick(self) -> None:
+        now = self.now_s()
+        released = 0.0
+        if self.started:
+            dt = self.run.dt_s if self.last_tick is None else min(max(now - self.last_tick, 0.0),
+                                                                   4 * self.run.dt_s)
+            self.last_tick = now
+            if dt > 0.0:
+                released = self.advance(now, dt)
+        self.publish(now, released)
+
+    def advance(self, now: float, dt: float) -> float:
+        """One step of the vehicle's physics; returns the flow released [1/s]."""
+        u, vz, f = self.commanded(now)
+        released = min(f, self.state.water / dt) if not self.state.docked else 0.0
+        self.state = step_energy(self.state, u, released, dt,
+                                 self.charger.contains(*self.position), self.energy)
+        if self.state.docked:
+            u, released = np.zeros(2), 0.0
+        noise = self.rng.normal(size=2) * math.sqrt(2.0 * self.p.motion_diffusion_m2ps * dt)
+        x_min, x_max, y_min, y_max = self.grid.bounds
+        moved = self.position + u * dt + noise
+        # The cage's walls: a vehicle cannot leave the domain.
+        self.position = np.array([min(max(moved[0], x_min), x_max),
+                                  min(max(moved[1], y_min), y_max)])
+        self.altitude = 0.0 if self.state.docked else max(0.0, self.altitude + vz * dt)
+        self.velocity = u
+        return released
+
+    def measured(self) -> np.ndarray:
+        fix = self.position + self.rng.normal(scale=self.p.sigma_localization_m, size=2)
+        x_min, x_max, y_min, y_max = self.grid.bounds
+        fix = np.array([min(max(fix[0], x_min), x_max), min(max(fix[1], y_min), y_max)])
+        if self.filter is None:
+            return fix
+        return self.filter.update(fix[None, :], self.velocity[None, :], self.run.dt_s)[0]
+
+    def publish(self, now: float, released: float) -> None:
+        x, y = self.measured()
+        self.pub_pose.publish(msg.pose_message(now, x, y, self.altitude))
+        self.pub_true.publish(msg.pose_message(now, *self.position, self.altitude))
+        full = ready(self.state.energy, self.state.water, self.energy)
+        self.pub_battery.publish(msg.battery_message(now, self.state.energy, self.state.docked,
+                                                     full))
+        self.pub_water.publish(Float32(data=float(self.state.water)))
+        self.pub_spray.publish(Float32(data=float(released)))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SimVehicle, 'Simulated quadcopter of the built-in simulator (kinematics, '
+                    'localisation noise, battery, tank).', args, threads=1)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,220 @@
+"""The decentralized controller node: one per quadcopter, the paper's program (9) over DDS.
+
+Subscribes (in its namespace ``uavI``): ``pose``, ``battery``, ``water``, ``thermal``,
+``charge_path``; ``/fire/unsafe_region``; and every teammate's ``pose``, ``cmd_vel``,
+``water`` and ``local_map``. Publishes ``cmd_vel``, ``flow_cmd``, ``local_map`` (its own
+scan only: one-hop sharing, SPEC §2.9) and ``diagnostics``.
+
+A step runs when the drone's own pose arrives (so a command follows its pose by the compute
+time, not by a timer's phase), in its own callback group: message callbacks only store.
+Teammates are neighbours when their pose is fresh and within the detection radius; a
+teammate's map is fused only while it is a neighbour. A stale or missing own input (pose,
+battery, water, unsafe region) gives the safe hover (zero velocity, no spray) and a
+diagnostic saying which; a watchdog sends the same when the pose stream stops.
+
+Parameters: scenario sections ``grid``, ``fire``, ``regions``, ``controller``, ``energy``,
+``charger``, ``sensing``, ``run``; ``drone`` (1-based), ``team_size``, ``input_timeout_s``
+(own inputs), ``neighbour_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TwistStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Float32
+
+from fire_env import messages as msg
+from fire_env.fire_model import FireParams
+from fire_env.grid import GridParams
+from fire_env.params import ParameterError
+from fire_env.regions import RegionThresholds
+from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from fire_env.run import RunParams
+from fire_env.sensing import SensingParams
+from uav_density_controller.controllers import DecentralizedController, DroneState, StepResult, \
+    hover
+from uav_density_controller.energy import straight_path
+from uav_density_controller.layers import climb_rate, in_transit
+from uav_density_controller.local_map import LocalMap
+from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
+from uav_density_controller.ros_inputs import Inputs
+
+DEFAULT_INPUT_TIMEOUT_S = 0.5
+DEFAULT_NEIGHBOUR_TIMEOUT_S = 1.0
+
+SECTIONS = {'run': RunParams, 'grid': GridParams, 'fire': FireParams,
+            'regions': RegionThresholds, 'controller': ControllerParams,
+            'energy': EnergyParams, 'charger': ChargerParams, 'sensing': SensingParams}
+
+
+def step_figures(result: StepResult, **extra) -> dict:
+    """The diagnostics of one step (SPEC §4: solve time, V, h_s, h_E, slack, what gave way)."""
+    return {'status': result.status, 'reason': result.reason,
+            'relaxed': ','.join(result.relaxed), 'active': ','.join(result.active),
+            'clf_value': result.clf_value, 'clf_slack': result.clf_slack,
+            'safety_value': result.safety_value, 'energy_value': result.energy_value,
+            'solve_ms': result.solve_time_s * 1e3, 'solver': result.solver,
+            'neighbours': result.neighbours, 'flow_ps': result.flow_ps,
+            'vx_mps': float(result.velocity_mps[0]), 'vy_mps': float(result.velocity_mps[1]),
+            **extra}
+
+
+def level_of(result: StepResult) -> int:
+    return 0 if result.status in ('ok', 'docked') else 1
+
+
+class ControllerNode(Node):
+    """Drone ``drone``'s decentralized controller."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('controller', **NODE_OPTIONS, **kwargs)
+        s = read_sections(self, SECTIONS)
+        self.p, self.sensing, self.charger = s['controller'], s['sensing'], s['charger']
+        self.dt = s['run'].dt_s
+        self.grid = s['grid'].grid()
+        self.drone = read_param(self, 'drone', 1, int, lambda v: v >= 1, 'an int >= 1')
+        self.team_size = read_param(self, 'team_size', 1, int, lambda v: v >= 1, 'an int >= 1')
+        if self.drone > self.team_size:
+            raise ParameterError(f'drone ({self.drone}) must not exceed team_size '
+                                 f'({self.team_size})')
+        self.input_timeout = read_param(self, 'input_timeout_s', DEFAULT_INPUT_TIMEOUT_S, float,
+                                        lambda v: v > 0, 'a number > 0')
+        self.neighbour_timeout = read_param(self, 'neighbour_timeout_s',
+                                            DEFAULT_NEIGHBOUR_TIMEOUT_S, float,
+                                            lambda v: v > 0, 'a number > 0')
+        fire = s['fire']
+        self.controller = DecentralizedController(
+            self.grid, s['regions'], fire.ambient_temperature_K, fire.spray_sigma_m, self.p,
+            s['energy'], self.charger, self.sensing, team_size=self.team_size)
+        self.map = LocalMap(self.grid, self.sensing.certainty_decay_s)
+        self.teammates = [j for j in range(1, self.team_size + 1) if j != self.drone]
+        self.last_velocity = np.zeros(2)
+        self.last_step_s = -np.inf
+        self.transit_clear = True      # no teammate of the transit layer right above
+
+        self.inputs = Inputs(self, MutuallyExclusiveCallbackGroup())
+        inp = self.inputs
+        inp.battery('battery', 'battery')
+        inp.water('water', 'water')
+        inp.path('path', 'charge_path')
+        inp.unsafe('unsafe', self.grid)
+        inp.scans('thermal', 'thermal', self.grid, None)
+        for j in self.teammates:
+            inp.pose(f'pose{j}', f'/uav{j}/pose')
+            inp.velocity(f'cmd{j}', f'/uav{j}/cmd_vel')
+            inp.water(f'water{j}', f'/uav{j}/water')
+            inp.scans(f'map{j}', f'/uav{j}/local_map', self.grid,
+                      self.sensing.certainty_decay_s)
+        control = MutuallyExclusiveCallbackGroup()
+        # The own pose triggers the step: its callback is in the control group.
+        self.create_subscription(msg.PoseStamped, 'pose', self._on_pose, msg.STREAM_QOS,
+                                 callback_group=control)
+        self.pub_cmd = self.create_publisher(TwistStamped, 'cmd_vel', msg.STREAM_QOS)
+        self.pub_flow = self.create_publisher(Float32, 'flow_cmd', msg.STREAM_QOS)
+        self.pub_map = self.create_publisher(PointCloud2, 'local_map', msg.STREAM_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', msg.RECORD_QOS)
+        self.watchdog = self.create_timer(self.dt, self._watchdog, callback_group=control)
+        self.steps = 0
+
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_pose(self, m) -> None:
+        started = time.perf_counter()
+        try:
+            stamp, xy, z = msg.pose_position(m)
+        except msg.MessageError as exc:
+            self.inputs._reject('pose', exc)
+            return
+        now = self.now_s()
+        result, returning = self.step(now, xy, z)
+        self.send(now, result, z, returning, latency_ms=(now - stamp) * 1e3,
+                  step_ms=(time.perf_counter() - started) * 1e3)
+
+    def _watchdog(self) -> None:
+        """No own pose for longer than the input timeout: hover, and say so."""
+        now = self.now_s()
+        if now - self.last_step_s > self.input_timeout:
+            self.send(now, hover('stale input: pose'), None, self.controller.returning)
+
+    def step(self, now: float, xy: np.ndarray, z: float) -> tuple[StepResult, bool]:
+        """One control step at own measured position ``xy``; (result, returning)."""
+        self.last_step_s = now
+        inp, t_in = self.inputs, self.input_timeout
+        battery, water = inp.get('battery', now, t_in), inp.get('water', now, t_in)
+        unsafe = inp.get('unsafe', now, t_in)
+        missing = [name for name, item in (('battery', battery), ('water', water),
+                                           ('unsafe_region', unsafe)) if item is None]
+        if missing:
+            return hover('stale input: ' + ', '.join(missing)), self.controller.returning
+        energy, docked = battery.value
+        own = DroneState(xy, water.value, energy, self.last_velocity, docked,
+                         self.controller.returning)
+        for scan in inp.drain('thermal'):
+            self.map.measure(scan)
+        neighbours = self.neighbours(now, xy)
+        radius = self.p.collision_radius_m
+        self.transit_clear = not any(
+            n.returning and float(np.hypot(*(n.position_m - xy))) < radius
+            for n in neighbours.values())
+        for j in self.teammates:
+            scans = inp.drain(f'map{j}')
+            if j in neighbours:
+                for scan in scans:
+                    self.map.fuse(scan)
+        path_item = inp.get('path', now)
+        path = path_item.value if path_item is not None else straight_path(self.charger)
+        result = self.controller.step(now, own, list(neighbours.values()), self.map,
+                                      unsafe.value, path)
+        return result, self.controller.returning
+
+    def neighbours(self, now: float, xy: np.ndarray) -> dict[int, DroneState]:
+        """Teammates with a fresh pose within the detection radius, by drone number."""
+        out = {}
+        d = self.sensing.detection_radius_m
+        for j in self.teammates:
+            pose = self.inputs.get(f'pose{j}', now, self.neighbour_timeout)
+            if pose is None:
+                continue
+            xj, zj = pose.value
+            if float(np.hypot(*(xj - xy))) > d:
+                continue
+            cmd = self.inputs.get(f'cmd{j}', now, self.neighbour_timeout)
+            water = self.inputs.get(f'water{j}', now, self.neighbour_timeout)
+            out[j] = DroneState(xj, water.value if water is not None else 0.0,
+                                velocity_mps=cmd.value if cmd is not None else np.zeros(2),
+                                returning=in_transit(zj))
+        return out
+
+    def send(self, now: float, result: StepResult, z: float | None, returning: bool,
+             **extra) -> None:
+        velocity = np.asarray(result.velocity_mps, dtype=float)
+        if not np.isfinite(velocity).all():          # never: the controllers guarantee it
+            result = hover('non-finite command replaced by hover')
+            velocity = np.zeros(2)
+        vz = 0.0 if z is None else climb_rate(z, returning, self.transit_clear)
+        self.pub_cmd.publish(msg.twist_message(now, velocity, vz))
+        self.pub_flow.publish(Float32(data=float(result.flow_ps)))
+        self.last_velocity = velocity
+        if self.map.own_scan is not None and z is not None:
+            self.pub_map.publish(msg.scan_cloud(self.grid, self.map.own_scan, certainty=True))
+            self.map.own_scan = None          # share each scan once
+        self.steps += 1
+        self.pub_diag.publish(msg.diagnostics_message(
+            now, f'uav{self.drone}/controller', level_of(result), result.reason or result.status,
+            step_figures(result, returning=returning, step=self.steps, **extra)))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ControllerNode, 'Decentralized density controller of one quadcopter '
+                    '(CLF/CBF program, OSQP/Clarabel).', args, threads=2)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

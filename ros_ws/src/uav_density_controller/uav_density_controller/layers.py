@@ -1,0 +1,39 @@
+"""Flight layers as altitudes: how the team separates working, flying home and landing.
+
+The programs are 2-D; the separation by altitude the paper suggests after its experiment is
+what keeps a drone flying home from the collision rows of the drones at work
+(``controllers._Program.same_layer``). Over DDS a teammate's layer is read from the altitude
+of its pose, so no extra message is needed: drones flying home climb to the transit layer,
+the others hold the working layer, and a drone on a pad sits at 0.
+"""
+
+from __future__ import annotations
+
+WORKING_ALTITUDE_M = 2.0
+TRANSIT_ALTITUDE_M = 3.0
+# A pose above this is in the transit layer.
+TRANSIT_ABOVE_M = 0.5 * (WORKING_ALTITUDE_M + TRANSIT_ALTITUDE_M)
+MAX_CLIMB_MPS = 1.0
+# Proportional gain of the altitude hold [1/s].
+ALTITUDE_GAIN_PS = 2.0
+
+
+def in_transit(altitude_m: float) -> bool:
+    """Whether a pose at this altitude belongs to a drone flying home."""
+    return altitude_m > TRANSIT_ABOVE_M
+
+
+def climb_rate(altitude_m: float, returning: bool, transit_clear: bool = True) -> float:
+    """Vertical velocity [m/s, up] that brings a drone to its layer's altitude.
+
+    A drone flying home climbs into the transit layer only where it is clear
+    (``transit_clear``: no drone of that layer within the collision radius): climbing under a
+    teammate already there would put the two inside each other's collision radius at once,
+    since until it crosses ``TRANSIT_ABOVE_M`` the teammate does not count it as a drone of
+    its layer. Until then it waits at the working altitude.
+    """
+    if returning and not transit_clear and altitude_m <= TRANSIT_ABOVE_M:
+        target = WORKING_ALTITUDE_M
+    else:
+        target = TRANSIT_ALTITUDE_M if returning else WORKING_ALTITUDE_M
+    return max(-MAX_CLIMB_MPS, min(MAX_CLIMB_MPS, ALTITUDE_GAIN_PS * (target - altitude_m)))

@@ -1,0 +1,87 @@
+"""`firefleet mission`: every node its own OS process over DDS, stopped cleanly, same summary."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from firefleet.scenario import load_scenario
+from firefleet.simulate import simulate
+
+FIREFLEET = Path(sys.executable).parent / 'firefleet'
+
+
+def processes_on_domain(domain_id: int) -> list[int]:
+    """Pids of live processes started for this ROS domain (orphans, after a mission)."""
+    mark = f'ROS_DOMAIN_ID={domain_id}'.encode()
+    found = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if mark in (entry / 'environ').read_bytes().split(b'\0'):
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+def test_a_four_drone_mission_runs_every_node_as_a_process_and_leaves_nothing_behind(tmp_path):
+    out = tmp_path / 'mission'
+    result = subprocess.run([str(FIREFLEET), 'mission', '--scenario', 'experiment',
+                             '--drones', '4', '--duration', '20', '--domain-id', '181',
+                             '--out', str(out), '--json', str(out / 'summary.json')],
+                            capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads((out / 'summary.json').read_text())
+    assert processes_on_domain(181) == []
+    labels = [n['node'] for n in summary['nodes']]
+    assert len(labels) == 1 + 4 * 3 + 1       # fire, 4 × (vehicle, controller, planner), monitor
+    assert all(n['exit_status'] == 0 for n in summary['nodes']), summary['nodes']
+    assert all(Path(n['log']).stat().st_size > 0 for n in summary['nodes'])
+    # The same summary as `firefleet simulate`, for the same scenario.
+    baseline = simulate(load_scenario('experiment'), 'none', duration_s=20.0)
+    assert set(baseline) - {'wall_time_s'} <= set(summary)
+    assert summary['duration_s'] >= 20.0 - 1e-6 and not summary['not_ready']
+    assert summary['peak_fire_area_m2'] < baseline['peak_fire_area_m2']
+    # No drone inside A, no two drones closer than their size (3-D, true positions).
+    assert summary['a_entries'] == 0 and summary['collisions'] == 0
+    assert len(summary['series']['battery'][0]) == 4
+
+
+def test_ctrl_c_stops_every_node_and_keeps_the_partial_record(tmp_path):
+    out = tmp_path / 'mission'
+    launcher = subprocess.Popen([str(FIREFLEET), 'mission', '--scenario', 'experiment',
+                                 '--drones', '2', '--duration', '60', '--domain-id', '182',
+                                 '--out', str(out)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while not (out / 'monitor_summary.json.started').exists():
+            assert time.monotonic() < deadline and launcher.poll() is None
+            time.sleep(0.2)
+        time.sleep(2.0)
+        launcher.send_signal(signal.SIGINT)
+        _, err = launcher.communicate(timeout=60)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode == 130, err
+    assert 'interrupted' in err
+    assert processes_on_domain(182) == []
+    partial = json.loads((out / 'monitor_summary.json').read_text())
+    assert partial['interrupted'] is True and 0 < partial['duration_s'] < 60
+
+
+def test_bad_arguments_are_refused_before_any_node_starts(tmp_path):
+    for args, why in ((['--drones', '0'], 'must be >= 1'),
+                      (['--set', 'controller.max_speed_mps=-1'], 'controller.max_speed_mps'),
+                      (['--drones', '5'], 'team.start_x_m lists 4 drones')):
+        result = subprocess.run([str(FIREFLEET), 'mission', '--scenario', 'experiment',
+                                 '--out', str(tmp_path), *args], capture_output=True,
+                                text=True, timeout=60)
+        assert result.returncode == 2 and why in result.stderr, result.stderr
+    assert not (tmp_path / 'logs').exists()

@@ -1,0 +1,153 @@
+"""Bad input on every subscribed topic of every node: logged and ignored, never a crash or NaN.
+
+The nodes run in one executor, where an exception raised in any callback would come out of
+``spin_once`` and fail the test.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import OccupancyGrid, Path
+from rclpy.node import Node
+from sensor_msgs.msg import BatteryState, PointCloud2
+from std_msgs.msg import Float32
+
+from fire_env import messages as m
+from fire_env.grid import Grid
+from firefleet.mission_config import mission_nodes
+from firefleet.scenario import load_scenario
+from tests.ros_kit import build, ros_domain, spin
+
+
+def garbage(now):
+    """(topic, type, QoS, message) of every kind of bad message the stack subscribes to."""
+    nan_pose = m.pose_message(now, math.nan, 0.0, 2.0)
+    odom_pose = m.pose_message(now, 0.0, 0.0, 2.0)
+    odom_pose.header.frame_id = 'odom'
+    nan_twist = m.twist_message(now, np.array([math.nan, 0.0]))
+    bad_battery = m.battery_message(now, 0.5, False, False)
+    bad_battery.percentage = math.nan
+    no_temperature = m.make_cloud(now, {'x': [0.0], 'y': [0.0]})
+    short_cloud = m.make_cloud(now, {'x': [0.0], 'y': [0.0], 'temperature': [400.0]})
+    short_cloud.width = 5
+    small = m.unsafe_grid(Grid.square(2.0, 0.1), np.zeros((20, 20)), now)
+    empty_path = Path(header=m.header(now))
+    nan_path = m.path_message(now, np.array([[math.nan, 1.0]]))
+    stream, latched = m.STREAM_QOS, m.LATCHED_QOS
+    return [
+        ('/uav1/pose', PoseStamped, stream, nan_pose),
+        ('/uav1/pose', PoseStamped, stream, odom_pose),
+        ('/uav1/battery', BatteryState, stream, bad_battery),
+        ('/uav1/water', Float32, stream, Float32(data=math.nan)),
+        ('/uav1/water', Float32, stream, Float32(data=7.0)),
+        ('/uav1/thermal', PointCloud2, stream, no_temperature),
+        ('/uav1/thermal', PointCloud2, stream, short_cloud),
+        ('/fire/unsafe_region', OccupancyGrid, latched, small),
+        ('/uav1/charge_path', Path, latched, empty_path),
+        ('/uav1/charge_path', Path, latched, nan_path),
+        ('/uav2/pose', PoseStamped, stream, nan_pose),
+        ('/uav2/cmd_vel', TwistStamped, stream, nan_twist),
+        ('/uav2/water', Float32, stream, Float32(data=-1.0)),
+        ('/uav2/local_map', PointCloud2, stream, short_cloud),      # no certainty either
+        ('/uav1/cmd_vel', TwistStamped, stream, nan_twist),          # to the vehicle
+        ('/uav1/flow_cmd', Float32, stream, Float32(data=math.nan)),
+        ('/uav1/true_pose', PoseStamped, stream, nan_pose),          # to the fire
+        ('/uav1/spray', Float32, stream, Float32(data=-0.5)),
+    ]
+
+
+class Saboteur(Node):
+    def __init__(self):
+        super().__init__('saboteur')
+        self.pubs = {}
+        self.sent = 0
+        self.create_timer(0.02, self.send)
+
+    def send(self):
+        now = self.get_clock().now().nanoseconds * 1e-9
+        for topic, kind, qos, message in garbage(now):
+            key = (topic, kind)
+            if key not in self.pubs:
+                self.pubs[key] = self.create_publisher(kind, topic, qos)
+            self.pubs[key].publish(message)
+        self.sent += 1
+
+
+def record(node, *publishers):
+    """Keep every message the node publishes through the named publishers."""
+    sent = {name: [] for name in publishers}
+    for name in publishers:
+        pub = getattr(node, name)
+        original = pub.publish
+
+        def publish(message, original=original, name=name):
+            sent[name].append(message)
+            original(message)
+        pub.publish = publish
+    return sent
+
+
+@pytest.fixture(scope='module')
+def experiment():
+    return load_scenario('experiment')
+
+
+def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(experiment):
+    specs = {s.label: s for s in mission_nodes(experiment, 2)}
+    with ros_domain(173) as executor:
+        nodes = {label: build(specs[label], experiment)
+                 for label in ('fire_env', 'uav1_vehicle', 'uav1_controller',
+                               'uav1_charger_planner', 'uav2_vehicle')}
+        for node in nodes.values():
+            executor.add_node(node)
+        saboteur = Saboteur()
+        executor.add_node(saboteur)
+        # What the controller itself sends (the saboteur writes on its topics too).
+        sent = record(nodes['uav1_controller'], 'pub_cmd', 'pub_flow')
+        nodes['fire_env'].started = True           # the world runs (no monitor here)
+        for k in ('uav1_vehicle', 'uav2_vehicle'):
+            nodes[k].started = True
+        spin(executor, 4.0)
+        controller, planner = nodes['uav1_controller'], nodes['uav1_charger_planner']
+        rejected = dict(controller.inputs.rejected)
+        planner_rejected = dict(planner.inputs.rejected)
+        steps = controller.steps
+        fire = nodes['fire_env'].field
+        vehicle = nodes['uav1_vehicle']
+
+    assert saboteur.sent > 50
+    for key in ('pose', 'battery', 'water', 'thermal', 'unsafe', 'path', 'pose2', 'cmd2',
+                'water2', 'map2'):
+        assert rejected.get(key, 0) > 0, f'no bad {key} message was refused: {rejected}'
+    assert planner_rejected.get('pose', 0) > 0 and planner_rejected.get('unsafe', 0) > 0
+    assert steps > 20                     # the controller kept computing from good inputs
+    assert sent['pub_cmd'] and sent['pub_flow']
+    assert all(math.isfinite(c.twist.linear.x) and math.isfinite(c.twist.linear.y)
+               and math.isfinite(c.twist.linear.z) for c in sent['pub_cmd'])
+    assert all(math.isfinite(f.data) and f.data >= 0.0 for f in sent['pub_flow'])
+    assert np.isfinite(fire.temperature).all()
+    assert np.isfinite(vehicle.position).all() and math.isfinite(vehicle.state.energy)
+
+
+def test_a_controller_without_battery_or_water_hovers_and_says_which_input_is_stale(experiment):
+    spec = next(s for s in mission_nodes(experiment, 2) if s.label == 'uav1_controller')
+    with ros_domain(174) as executor:
+        controller = build(spec, experiment)
+        executor.add_node(controller)
+        feeder = Node('feeder')
+        executor.add_node(feeder)
+        pose_pub = feeder.create_publisher(PoseStamped, '/uav1/pose', m.STREAM_QOS)
+        sent = record(controller, 'pub_cmd', 'pub_flow')
+        diags = []
+        feeder.create_subscription(m.DiagnosticArray, '/uav1/diagnostics', diags.append,
+                                   m.RECORD_QOS)
+        feeder.create_timer(0.05, lambda: pose_pub.publish(m.pose_message(
+            feeder.get_clock().now().nanoseconds * 1e-9, 0.5, 0.5, 2.0)))
+        spin(executor, 1.5)
+    assert sent['pub_cmd'] and all(c.twist.linear.x == 0.0 and c.twist.linear.y == 0.0
+                                   for c in sent['pub_cmd'])
+    assert all(f.data == 0.0 for f in sent['pub_flow'])
+    texts = {m.diagnostics_values(d)[1][0][2] for d in diags}
+    assert 'stale input: battery, water, unsafe_region' in texts

@@ -1,0 +1,119 @@
+"""The ROS 2 stack in one process over real DDS: a short mission, frames and units, one-hop maps."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import OccupancyGrid, Path
+from rclpy.node import Node
+from sensor_msgs.msg import BatteryState, Image, PointCloud2
+
+from fire_env import messages as m
+from fire_env.regions import deployment_band
+from firefleet.scenario import load_scenario
+from tests.ros_kit import mission, ros_domain, spin
+from uav_density_controller.layers import WORKING_ALTITUDE_M
+
+
+class Probe(Node):
+    """Keeps every message of the topics it is told about."""
+
+    def __init__(self, topics):
+        super().__init__('probe')
+        self.got = {topic: [] for topic, _, _ in topics}
+        for topic, kind, qos in topics:
+            self.create_subscription(kind, topic, lambda msg, t=topic: self.got[t].append(msg),
+                                     qos)
+
+
+@pytest.fixture(scope='module')
+def experiment():
+    return load_scenario('experiment')
+
+
+def test_a_two_drone_mission_over_dds_flies_to_the_fire_sprays_and_stays_out_of_a(experiment):
+    topics = [('/uav2/cmd_vel', TwistStamped, m.STREAM_QOS),
+              ('/uav2/pose', PoseStamped, m.STREAM_QOS),
+              ('/uav2/battery', BatteryState, m.STREAM_QOS),
+              ('/uav2/local_map', PointCloud2, m.STREAM_QOS),
+              ('/uav2/charge_path', Path, m.LATCHED_QOS),
+              ('/uav2/diagnostics', DiagnosticArray, m.RECORD_QOS),
+              ('/fire/temperature', Image, m.STREAM_QOS),
+              ('/fire/unsafe_region', OccupancyGrid, m.LATCHED_QOS)]
+    with ros_domain(171) as executor:
+        nodes = mission(executor, experiment, 2, duration_s=4.0)
+        probe = Probe(topics)
+        executor.add_node(probe)
+        monitor = nodes['mission_monitor']
+        spin(executor, 60.0, until=lambda: monitor.done)
+        assert monitor.done, f'the mission did not finish; missing: {monitor.missing()}'
+        summary = monitor.summary(False)
+        got = probe.got
+
+    assert not summary['not_ready']
+    assert summary['duration_s'] >= 4.0 - 1e-6
+    # Frames and units (REP 103/105): metres, m/s, kelvin, fractions, frame map.
+    for topic in ('/uav2/cmd_vel', '/uav2/pose', '/uav2/battery', '/uav2/local_map',
+                  '/uav2/charge_path', '/fire/temperature', '/fire/unsafe_region'):
+        assert got[topic], f'nothing arrived on {topic}'
+        assert all(msg.header.frame_id == 'map' for msg in got[topic]), topic
+    speeds = [np.hypot(c.twist.linear.x, c.twist.linear.y) for c in got['/uav2/cmd_vel']]
+    assert max(speeds) <= experiment.controller.max_speed_mps + 1e-9 and max(speeds) > 0.05
+    assert all(np.isfinite([c.twist.linear.x, c.twist.linear.y]).all()
+               for c in got['/uav2/cmd_vel'])
+    assert got['/uav2/pose'][-1].pose.position.z == pytest.approx(WORKING_ALTITUDE_M, abs=0.2)
+    energy = [b.percentage for b in got['/uav2/battery']]
+    assert all(0.0 <= e <= 1.0 for e in energy) and energy[-1] < energy[0]
+    grid = experiment.grid
+    _, temperature = m.image_temperature(got['/fire/temperature'][-1], grid)
+    assert 250.0 < temperature.min() and temperature.max() < 3000.0      # kelvin
+    _, path = m.path_waypoints(got['/uav2/charge_path'][-1])
+    assert experiment.charger.contains(*path[-1])
+    assert [f.name for f in got['/uav2/local_map'][0].fields] == ['x', 'y', 'temperature',
+                                                                  'certainty']
+    # Drone 2 starts 0.8 m from the fire: it closes in on the band D and sprays.
+    band = deployment_band(temperature, experiment.regions)
+    cells = np.column_stack([grid.x_centres[np.nonzero(band)[1]],
+                             grid.y_centres[np.nonzero(band)[0]]])
+
+    def gap(pose):
+        return float(np.min(np.hypot(*(cells - [pose.pose.position.x,
+                                                pose.pose.position.y]).T)))
+    assert gap(got['/uav2/pose'][-1]) < gap(got['/uav2/pose'][0])
+    assert summary['water_used'] > 0.0
+    assert summary['a_entries'] == 0 and summary['collisions'] == 0
+    assert summary['energy_violations'] == 0
+    assert summary['controller_ms_median'] is not None
+
+
+def test_a_local_map_reaches_a_neighbour_and_never_a_drone_out_of_range(experiment):
+    # A and B 0.9 m apart (within d = 1.1 m), C 2.5 m away from both, all far from the fire.
+    team = dataclasses.replace(experiment.team, size=3, start_x_m=(1.2, 1.2, -1.3),
+                               start_y_m=(1.3, 0.4, 1.3), start_energy=(0.9, 0.9, 0.9))
+    scenario = dataclasses.replace(experiment, team=team)
+    topics = [(f'/uav{k}/thermal', PointCloud2, m.STREAM_QOS) for k in (1, 2, 3)]
+    with ros_domain(172) as executor:
+        nodes = mission(executor, scenario, 3, duration_s=2.0)
+        probe = Probe(topics)
+        executor.add_node(probe)
+        monitor = nodes['mission_monitor']
+        spin(executor, 60.0, until=lambda: monitor.done)
+        assert monitor.done
+        maps = {k: nodes[f'uav{k}_controller'].map for k in (1, 2, 3)}
+        own = {}
+        for k in (1, 2, 3):
+            cells = set()
+            for cloud in probe.got[f'/uav{k}/thermal']:
+                for scan in m.cloud_scans(cloud, scenario.grid):
+                    cells.update(zip(scan.rows.tolist(), scan.cols.tolist()))
+            own[k] = cells
+
+    def known(k):
+        rows, cols = np.nonzero(np.isfinite(maps[k].temperature))
+        return set(zip(rows.tolist(), cols.tolist()))
+    # B holds cells only A measured; C holds nothing but its own measurements.
+    assert known(2) - own[2] and (known(2) - own[2]) <= own[1]
+    assert known(3) <= own[3]
+    assert not (known(3) & (own[1] - own[3]))
