@@ -4,7 +4,7 @@ Its own process, so replanning (RRT, up to ``planner.max_plan_time_s``) never de
 control loop. At the control rate it runs the planner's policy (``ChargerPlanner.update``:
 replan when there is no path, periodically, or when the drone strays or A moves near the
 path) on the drone's measured pose, the broadcast unsafe region and the teammates within the
-detection radius, and publishes the path whenever it changes (waypoints already reached are
+detection radius, at 10 Hz (or the control rate if slower), and publishes the path whenever it changes (waypoints already reached are
 dropped). Without a fresh pose or unsafe region it does nothing: the controller keeps the
 last path it got.
 
@@ -18,21 +18,21 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Path
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 
 from charger_planner.planner import ChargerPlanner, PlannerParams
 from fire_env import messages as msg
 from fire_env.grid import GridParams
-from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.params import ChargerParams, ControllerParams
 from uav_density_controller.ros_inputs import Inputs
 
 INPUT_TIMEOUT_S = 0.5
+TICK_S = 0.1
 
 
-class PlannerNode(Node):
+class PlannerNode(FleetNode):
     """Drone ``drone``'s path to the charger."""
 
     def __init__(self, **kwargs) -> None:
@@ -62,7 +62,9 @@ class PlannerNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, 'planner_diagnostics',
                                               msg.RECORD_QOS)
         self.published: np.ndarray | None = None
-        self.create_timer(s['run'].dt_s, self._tick,
+        # The policy's fastest reason to replan comes every quarter replan period; 10 Hz
+        # keeps the path and its dropped waypoints current without a tick per pose.
+        self.create_timer(max(s['run'].dt_s, TICK_S), self._tick,
                           callback_group=MutuallyExclusiveCallbackGroup())
 
     def _tick(self) -> None:

@@ -21,7 +21,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from rclpy.node import Node
 from std_msgs.msg import Float32, Header
 
 from fire_env import messages as msg
@@ -29,7 +28,7 @@ from fire_env.fire_model import FireField, FireParams, WindField
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.regions import RegionThresholds, burned_fraction, fire_area_m2, unsafe_weight
-from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams, scan_disc
 
@@ -50,7 +49,7 @@ def drone_namespace(index: int) -> str:
     return f'uav{index + 1}'
 
 
-class FireNode(Node):
+class FireNode(FleetNode):
     """The fire simulator and every drone's thermal sensor."""
 
     def __init__(self, **kwargs) -> None:

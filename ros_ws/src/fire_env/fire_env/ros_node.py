@@ -15,15 +15,39 @@ import sys
 from typing import Any, Callable, Mapping
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from fire_env.params import ParameterError, section_from_mapping
 
+# Executors a node may spin (parameter ``executor``): 'multi' runs the control callback
+# group beside the message callbacks; 'single' costs less per message (docs/ros.md).
+EXECUTORS = ('multi', 'single')
 # Node keyword arguments: every override is a parameter, so scenario files need no schema.
 NODE_OPTIONS = {'automatically_declare_parameters_from_overrides': True,
                 'allow_undeclared_parameters': True}
+
+
+class FleetNode(Node):
+    """A node whose subscriptions and publishers carry no QoS-event handlers.
+
+    rclpy gives every subscription and publisher default event handlers (incompatible QoS,
+    type); each one is added to the executor's wait set on every wake-up, which profiling
+    showed to be the largest cost of a node that takes a few hundred messages a second.
+    Every QoS in this stack is fixed in ``messages``, so the handlers have nothing to report.
+    """
+
+    def create_subscription(self, *args, **kwargs):
+        kwargs.setdefault('event_callbacks',
+                          SubscriptionEventCallbacks(use_default_callbacks=False))
+        return super().create_subscription(*args, **kwargs)
+
+    def create_publisher(self, *args, **kwargs):
+        kwargs.setdefault('event_callbacks', PublisherEventCallbacks(use_default_callbacks=False))
+        return super().create_publisher(*args, **kwargs)
 
 
 def _plain(value: Any) -> Any:
@@ -68,8 +92,9 @@ def run_node(make_node: Callable[[], Node], description: str,
              argv: list[str] | None = None, threads: int = 2) -> int:
     """Main of an executable: ``--help``, start-up checks, spin until SIGINT/SIGTERM.
 
-    ``threads`` > 1 spins a multi-threaded executor, so that a node's control callbacks
-    (their own callback group) never wait behind its message callbacks.
+    ``threads`` > 1 makes a multi-threaded executor the node's default, so that its control
+    callbacks (their own callback group) need not wait behind its message callbacks; the
+    parameter ``executor`` (multi | single) overrides it.
     """
     argv = list(sys.argv if argv is None else argv)
     prog = argv[0].rsplit('/', 1)[-1] if argv else 'node'
@@ -79,14 +104,19 @@ def run_node(make_node: Callable[[], Node], description: str,
                '--params-file scenario.yaml -p drone:=1')
     parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
+    node = None
     try:
         node = make_node()
+        kind = read_param(node, 'executor', 'multi' if threads > 1 else 'single', str,
+                          lambda v: v in EXECUTORS, ' or '.join(EXECUTORS))
     except ParameterError as exc:
         print(f'{prog}: error: {exc}', file=sys.stderr)
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
         return 2
-    executor = MultiThreadedExecutor(threads) if threads > 1 else rclpy.executors.\
-        SingleThreadedExecutor()
+    executor = (MultiThreadedExecutor(max(threads, 2)) if kind == 'multi'
+                else SingleThreadedExecutor())
     executor.add_node(node)
     try:
         executor.spin()

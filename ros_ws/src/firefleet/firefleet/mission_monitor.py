@@ -29,13 +29,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as PathMsg
-from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_msgs.msg import Float32, Header
 
 from fire_env import messages as msg
 from fire_env.regions import unsafe_region
-from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
 from firefleet.scenario import SECTIONS, Scenario
 from firefleet.simulate import (PHYSICAL_SIZE_M, FireTimeline, TeamTimeline, _team_safety,
                                 _team_summary)
@@ -52,7 +51,7 @@ def _float(values: dict, key: str) -> float:
         return math.nan
 
 
-class MissionMonitor(Node):
+class MissionMonitor(FleetNode):
     """Gate, record and summarise one mission."""
 
     def __init__(self, **kwargs) -> None:

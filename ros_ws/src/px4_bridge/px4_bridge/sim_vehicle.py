@@ -23,14 +23,13 @@ import math
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 from std_msgs.msg import Float32, Header
 
 from fire_env import messages as msg
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
-from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.energy import VehicleEnergy, ready, step_energy
@@ -41,7 +40,7 @@ from uav_density_controller.params import ChargerParams, ControllerParams, Energ
 DEFAULT_CMD_TIMEOUT_S = 0.5
 
 
-class SimVehicle(Node):
+class SimVehicle(FleetNode):
     """One simulated drone."""
 
     def __init__(self, **kwargs) -> None:

@@ -25,7 +25,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32
 
@@ -34,7 +33,7 @@ from fire_env.fire_model import FireParams
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.regions import RegionThresholds
-from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.controllers import DecentralizedController, DroneState, StepResult, \
@@ -69,7 +68,7 @@ def level_of(result: StepResult) -> int:
     return 0 if result.status in ('ok', 'docked') else 1
 
 
-class ControllerNode(Node):
+class ControllerNode(FleetNode):
     """Drone ``drone``'s decentralized controller."""
 
     def __init__(self, **kwargs) -> None:

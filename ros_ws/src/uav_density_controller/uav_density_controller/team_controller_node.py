@@ -17,11 +17,10 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from std_msgs.msg import Float32
 
 from fire_env import messages as msg
-from fire_env.ros_node import NODE_OPTIONS, read_param, read_sections, run_node
+from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
 from uav_density_controller.controller_node import (DEFAULT_INPUT_TIMEOUT_S, SECTIONS,
                                                     level_of, step_figures)
 from uav_density_controller.controllers import CentralizedController, DroneState, hover
@@ -30,7 +29,7 @@ from uav_density_controller.layers import climb_rate, in_transit
 from uav_density_controller.ros_inputs import Inputs
 
 
-class TeamControllerNode(Node):
+class TeamControllerNode(FleetNode):
     """The team's centralized controller."""
 
     def __init__(self, **kwargs) -> None:
