@@ -21,11 +21,12 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),ros_ws/src/$(p)/setup.py)
 		--no-build-isolation $(foreach p,$(PKGS),-e ros_ws/src/$(p))
 	touch $@
 
-# The main job: the paper's 4-drone experiment as a decentralized mission in the built-in
-# simulator, beside the same fire with no drones; summaries (with every time series) and plots.
+# The main job: the paper's 4-drone experiment as a decentralized mission over DDS (every node
+# its own process, real time: about 2 minutes) in the built-in simulator, beside the same fire
+# with no drones; summaries (with every time series), plots and each node's log.
 demo: $(STAMP)
-	$(BIN)/firefleet simulate --scenario experiment --controller decentralized \
-		--json $(OUT)/mission.json --plot $(OUT)/mission.png
+	$(BIN)/firefleet mission --scenario experiment --drones 4 --controller decentralized \
+		--out $(OUT) --json $(OUT)/mission.json --plot $(OUT)/mission.png
 	$(BIN)/firefleet simulate --scenario experiment --controller none \
 		--json $(OUT)/baseline.json --plot $(OUT)/baseline.png
 	@echo "results in $(OUT)/"

@@ -150,3 +150,28 @@ def test_diagnostics_carry_the_figures_as_key_values():
     stamp, ((name, level, text, values),) = m.diagnostics_values(msg)
     assert (stamp, name, level, text) == (2.0, 'uav1/controller', 1, 'relaxed')
     assert values == {'solve_ms': '0.25', 'relaxed': 'energy', 'ok': 'True'}
+
+
+def test_merged_own_scans_fuse_into_a_neighbour_as_the_scans_one_by_one(grid):
+    from uav_density_controller.local_map import merge_own_scans
+    rng = np.random.default_rng(3)
+    scans = []
+    for k, x in enumerate((-0.5, -0.4, -0.3, -0.2)):
+        field = 300.0 + 200.0 * rng.random(grid.shape)
+        scans.append(scan_disc(grid, field, x, 0.1, 1.1, 10.0 + 0.05 * k))
+    one_by_one = LocalMap(grid, 5.0)
+    for scan in scans:
+        one_by_one.fuse(scan)
+    rows, cols, temperature, certainty = merge_own_scans(scans, 10.2, 5.0)
+    assert len(rows) == len(set(zip(rows.tolist(), cols.tolist())))      # a cell once
+    cloud = m.make_cloud(10.2, {'x': grid.x_centres[cols], 'y': grid.y_centres[rows],
+                                'temperature': temperature, 'certainty': certainty})
+    merged = LocalMap(grid, 5.0)
+    for scan in m.cloud_scans(cloud, grid, 5.0, 'local_map'):
+        merged.fuse(scan)
+    known = np.isfinite(one_by_one.temperature)
+    np.testing.assert_array_equal(np.isfinite(merged.temperature), known)
+    np.testing.assert_allclose(merged.temperature[known], one_by_one.temperature[known],
+                               rtol=1e-6)
+    np.testing.assert_allclose(merged.certainty(12.0)[known], one_by_one.certainty(12.0)[known],
+                               atol=1e-5)

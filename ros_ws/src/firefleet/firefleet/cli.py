@@ -261,10 +261,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                    bench.CENTRALIZED_SIZES else bench.STUDY_SIZES,
                                    cores=study.default_workers())
         table = bench.format_study_table(result)
+    elif args.target == 'mission':
+        from firefleet import bench_mission
+        scenario = load_scenario(args.scenario, args.overrides)
+        result = bench_mission.bench_mission(scenario, drones=args.drones,
+                                             duration_s=args.duration,
+                                             controller=args.controller)
+        table = bench_mission.format_mission_table(result)
     elif args.target == 'planner':
         result = bench.bench_planner(load_scenario(args.scenario, args.overrides))
         table = bench.format_planner_table(result)
-    else:   # argparse restricts the choices to fire, controller, planner and study
+    else:   # argparse restricts the choices to fire, controller, planner, study, mission
         result = bench.bench_controller(load_scenario(args.scenario, args.overrides),
                                         steps=args.steps, sizes=args.team_sizes,
                                         grids=args.grids, solvers=tuple(args.solvers))
@@ -345,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_study)
 
     p = sub.add_parser('bench', help='print performance figures')
-    p.add_argument('target', choices=('fire', 'controller', 'planner', 'study'),
+    p.add_argument('target', choices=('fire', 'controller', 'planner', 'study', 'mission'),
                    help='what to benchmark')
     _add_scenario(p)
     p.add_argument('--sizes', type=_size_list, default=bench.FIRE_GRID_SIZES, metavar='N,N,...',
@@ -363,6 +370,12 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar='N,N,...', help='grid sizes (cells per side) for the controllers')
     p.add_argument('--sprays', type=int, default=bench.BENCH_SPRAYS, metavar='N',
                    help='drones spraying water in every step')
+    p.add_argument('--drones', type=_positive_int, default=10, metavar='N',
+                   help='team size of the mission benchmark')
+    p.add_argument('--duration', type=_positive_float, default=20.0, metavar='S',
+                   help='mission time of the mission benchmark')
+    p.add_argument('--controller', choices=('decentralized', 'centralized'),
+                   default='decentralized', help='controller of the mission benchmark')
     _add_json(p)
     p.set_defaults(func=_cmd_bench)
     return parser

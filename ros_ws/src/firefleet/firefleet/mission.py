@@ -133,12 +133,17 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     started = time.monotonic()
     failure = ''
     cpu_at_start: list[float | None] | None = None
+    latest_cpu: dict[int, float] = {}      # last reading, kept after a process ends
     mission_started = None
     try:
         for spec in specs:
             processes.append(start(spec, params_file, log_dir, env))
         monitor = processes[-1]
         while monitor.popen.poll() is None:
+            for k, p in enumerate(processes):
+                reading = p.cpu_s()
+                if reading is not None:
+                    latest_cpu[k] = reading
             dead = [p for p in processes[:-1] if p.popen.poll() is not None]
             if dead:
                 p = dead[0]
@@ -156,7 +161,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
             failure = (f'the mission monitor exited with status {monitor.popen.returncode}; '
                        f'its log ends:\n{monitor.tail()}')
     finally:
-        cpu = [p.cpu_s() for p in processes]
+        cpu = [p.cpu_s() or latest_cpu.get(k) for k, p in enumerate(processes)]
         mission_wall = time.monotonic() - mission_started if mission_started else None
         stop(processes)
     wall = time.monotonic() - started

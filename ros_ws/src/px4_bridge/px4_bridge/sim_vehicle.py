@@ -14,7 +14,8 @@ battery untouched, until ``/mission/start``.
 
 Parameters: scenario sections ``run``, ``grid``, ``controller``, ``energy``, ``charger``,
 ``sensing``; ``drone`` (1-based, matches the namespace), ``start_x_m``, ``start_y_m``,
-``start_energy``, ``seed``, ``cmd_timeout_s``.
+``start_energy`` (default: the drone's entry of the scenario's ``team`` lists, else the
+charger's centre and ``energy.initial_energy``), ``seed``, ``cmd_timeout_s``.
 """
 
 from __future__ import annotations
@@ -53,12 +54,15 @@ class SimVehicle(FleetNode):
         self.grid = s['grid'].grid()
         self.drone = read_param(self, 'drone', 1, int, lambda v: v >= 1, 'an int >= 1')
         cx, cy = self.charger.center_m
-        x0 = read_param(self, 'start_x_m', float(cx), float, math.isfinite, 'a finite number')
-        y0 = read_param(self, 'start_y_m', float(cy), float, math.isfinite, 'a finite number')
+        x0 = read_param(self, 'start_x_m', self.team_entry('start_x_m', float(cx)), float,
+                        math.isfinite, 'a finite number')
+        y0 = read_param(self, 'start_y_m', self.team_entry('start_y_m', float(cy)), float,
+                        math.isfinite, 'a finite number')
         if not self.grid.contains(x0, y0):
             raise ParameterError(f'start_x_m, start_y_m: ({x0}, {y0}) is outside the domain '
                                  f'{self.grid.bounds}')
-        e0 = read_param(self, 'start_energy', self.energy.initial_energy, float,
+        e0 = read_param(self, 'start_energy',
+                        self.team_entry('start_energy', self.energy.initial_energy), float,
                         lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
         seed = read_param(self, 'seed', self.run.seed, int, lambda v: v >= 0, 'an int >= 0')
         self.cmd_timeout = read_param(self, 'cmd_timeout_s', DEFAULT_CMD_TIMEOUT_S, float,
@@ -85,6 +89,13 @@ class SimVehicle(FleetNode):
         self.create_subscription(Float32, 'flow_cmd', self._on_flow, msg.STREAM_QOS)
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         self.timer = self.create_timer(self.run.dt_s, self._tick)
+
+    def team_entry(self, name: str, default: float) -> float:
+        """This drone's entry of the scenario's ``team.<name>`` list, if it lists one."""
+        if not self.has_parameter(f'team.{name}'):
+            return default
+        values = list(self.get_parameter(f'team.{name}').value or [])
+        return float(values[self.drone - 1]) if len(values) >= self.drone else default
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -3,7 +3,8 @@
 Subscribes (in its namespace ``uavI``): ``pose``, ``battery``, ``water``, ``thermal``,
 ``charge_path``; ``/fire/unsafe_region``; and every teammate's ``pose``, ``cmd_vel``,
 ``water`` and ``local_map``. Publishes ``cmd_vel``, ``flow_cmd``, ``local_map`` (its own
-scan only: one-hop sharing, SPEC §2.9) and ``diagnostics``.
+scans only, merged every ``map_share_period_s``: one-hop sharing, SPEC §2.9) and
+``diagnostics``.
 
 A step runs when the drone's own pose arrives (so a command follows its pose by the compute
 time, not by a timer's phase), in its own callback group: message callbacks only store.
@@ -14,7 +15,7 @@ diagnostic saying which; a watchdog sends the same when the pose stream stops.
 
 Parameters: scenario sections ``grid``, ``fire``, ``regions``, ``controller``, ``energy``,
 ``charger``, ``sensing``, ``run``; ``drone`` (1-based), ``team_size``, ``input_timeout_s``
-(own inputs), ``neighbour_timeout_s``.
+(own inputs), ``neighbour_timeout_s``, ``map_share_period_s``, ``executor``.
 """
 
 from __future__ import annotations
@@ -40,12 +41,16 @@ from uav_density_controller.controllers import DecentralizedController, DroneSta
     hover
 from uav_density_controller.energy import straight_path
 from uav_density_controller.layers import climb_rate, in_transit
-from uav_density_controller.local_map import LocalMap
+from uav_density_controller.local_map import LocalMap, merge_own_scans
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 from uav_density_controller.ros_inputs import Inputs
 
 DEFAULT_INPUT_TIMEOUT_S = 0.5
 DEFAULT_NEIGHBOUR_TIMEOUT_S = 1.0
+# Own scans are shared merged, this often: 5 Hz instead of every 20 Hz step cuts each
+# teammate's incoming messages by a quarter and the map bytes by ~4, for a delay (0.2 s)
+# that is small beside the certainty's decay (τ = 5 s).
+DEFAULT_SHARE_PERIOD_S = 0.2
 
 SECTIONS = {'run': RunParams, 'grid': GridParams, 'fire': FireParams,
             'regions': RegionThresholds, 'controller': ControllerParams,
@@ -96,6 +101,10 @@ class ControllerNode(FleetNode):
         self.last_velocity = np.zeros(2)
         self.last_step_s = -np.inf
         self.transit_clear = True      # no teammate of the transit layer right above
+        self.share_period = read_param(self, 'map_share_period_s', DEFAULT_SHARE_PERIOD_S,
+                                       float, lambda v: v >= 0, 'a number >= 0')
+        self.to_share = []               # own scans not yet sent on local_map
+        self.shared_at = -np.inf
 
         self.inputs = Inputs(self, MutuallyExclusiveCallbackGroup())
         inp = self.inputs
@@ -157,6 +166,7 @@ class ControllerNode(FleetNode):
                          self.controller.returning)
         for scan in inp.drain('thermal'):
             self.map.measure(scan)
+            self.to_share.append(scan)
         neighbours = self.neighbours(now, xy)
         radius = self.p.collision_radius_m
         self.transit_clear = not any(
@@ -191,6 +201,16 @@ class ControllerNode(FleetNode):
                                 returning=in_transit(zj))
         return out
 
+    def share(self, now: float) -> None:
+        """Publish the own measurements since the last share (one hop: never others')."""
+        rows, cols, temperature, certainty = merge_own_scans(self.to_share, now,
+                                                             self.sensing.certainty_decay_s)
+        self.to_share = []
+        self.shared_at = now
+        self.pub_map.publish(msg.make_cloud(now, {
+            'x': self.grid.x_centres[cols], 'y': self.grid.y_centres[rows],
+            'temperature': temperature, 'certainty': certainty}))
+
     def send(self, now: float, result: StepResult, z: float | None, returning: bool,
              **extra) -> None:
         velocity = np.asarray(result.velocity_mps, dtype=float)
@@ -201,9 +221,8 @@ class ControllerNode(FleetNode):
         self.pub_cmd.publish(msg.twist_message(now, velocity, vz))
         self.pub_flow.publish(Float32(data=float(result.flow_ps)))
         self.last_velocity = velocity
-        if self.map.own_scan is not None and z is not None:
-            self.pub_map.publish(msg.scan_cloud(self.grid, self.map.own_scan, certainty=True))
-            self.map.own_scan = None          # share each scan once
+        if self.to_share and now - self.shared_at >= self.share_period:
+            self.share(now)
         self.steps += 1
         self.pub_diag.publish(msg.diagnostics_message(
             now, f'uav{self.drone}/controller', level_of(result), result.reason or result.status,

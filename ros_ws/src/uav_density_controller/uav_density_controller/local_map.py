@@ -76,3 +76,28 @@ class LocalMap:
         """C = max(0, 1 − (t − stamp)/τ) on the given part of the grid."""
         age = time_s - self.stamp[rows, cols]
         return np.clip(1.0 - age / self.tau_s, 0.0, 1.0)
+
+
+def merge_own_scans(scans: list[ThermalScan], now_s: float, certainty_decay_s: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The drone's own scans since it last shared, as one message's worth of cells.
+
+    Per cell the newest measurement, with its certainty at ``now_s``,
+    c = max(0, 1 − (now − stamp)/τ): a receiver that dates each cell back by (1 − c) τ
+    (``fire_env.messages.cloud_scans``) fuses exactly what it would have fused from every
+    scan, while a drone shares a few times a second instead of at every step. Cells whose
+    certainty has reached 0 are left out. Returns (rows, cols, temperature_K, certainty).
+    """
+    newest: dict[tuple[int, int], tuple[float, float]] = {}
+    for scan in sorted(scans, key=lambda s: s.stamp_s):
+        for r, c, t in zip(np.asarray(scan.rows).tolist(), np.asarray(scan.cols).tolist(),
+                           np.asarray(scan.temperature_K, dtype=float).tolist()):
+            newest[(r, c)] = (t, scan.stamp_s)
+    if not newest:
+        empty = np.zeros(0)
+        return empty.astype(int), empty.astype(int), empty, empty
+    cells = np.array(list(newest.keys()), dtype=int)
+    values = np.array(list(newest.values()), dtype=float)
+    certainty = np.clip(1.0 - (now_s - values[:, 1]) / certainty_decay_s, 0.0, 1.0)
+    keep = certainty > 0.0
+    return cells[keep, 0], cells[keep, 1], values[keep, 0], certainty[keep]
