@@ -86,3 +86,22 @@ def test_colcon_builds_the_workspace_and_installs_runnable_executables(tmp_path)
                        '"import fire_env, firefleet; print(fire_env.__file__, firefleet.__file__)"'],
         cwd=work, env=env, capture_output=True, text=True, timeout=60)
     assert where.stdout.count(str(work / 'install')) == 2, where.stdout + where.stderr
+
+
+# The ROS adapters; every other module is plain Python (numpy, scipy, osqp, ompl) without ROS.
+ROS_MODULES = {'fire_env/messages.py', 'fire_env/ros_node.py', 'fire_env/fire_node.py',
+               'uav_density_controller/ros_inputs.py', 'uav_density_controller/controller_node.py',
+               'uav_density_controller/team_controller_node.py',
+               'charger_planner/planner_node.py', 'px4_bridge/sim_vehicle.py',
+               'firefleet/mission_monitor.py', 'firefleet/bench_mission.py'}
+
+
+def test_the_maths_imports_no_ros():
+    for name in PACKAGES:
+        for path in (SRC / name / name).rglob('*.py'):
+            rel = f'{name}/{path.relative_to(SRC / name / name)}'
+            if rel in ROS_MODULES:
+                continue
+            text = path.read_text()
+            assert 'import rclpy' not in text and 'from rclpy' not in text and '_msgs' not in text, \
+                f'{rel} imports ROS; only the adapters may'

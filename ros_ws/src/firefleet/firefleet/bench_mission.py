@@ -8,7 +8,8 @@ and prints, from that one run:
 * p50 / p95 latency from a pose message's stamp to the command computed from it (as each
   controller reports it in its diagnostics);
 * CPU per node while the mission ran (share of one core; start-up excluded), by kind;
-* DDS payload bytes per second by topic, as received by one listener: a tap node in the
+* DDS payload bytes per second by topic while the mission ran, as received by one
+  listener: a tap node in the
   launcher's process with raw subscriptions (serialized CDR, no decoding) to the world's
   topics and to drone 1's; a drone's topics are scaled by the team size (every drone
   publishes the same streams), which keeps the tap's own load off the figures.
@@ -30,7 +31,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Path as PathMsg
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import BatteryState, Image, PointCloud2
-from std_msgs.msg import Float32
+from std_msgs.msg import Float32, Header
 
 from fire_env import messages as msg
 from fire_env.ros_node import FleetNode
@@ -54,13 +55,21 @@ class Tap(FleetNode):
         self.count = collections.Counter()
         topics = {f'/uav1/{name}': (name, kind) for name, kind in DRONE_TOPICS.items()}
         topics.update({topic: (topic, kind) for topic, kind in WORLD_TOPICS.items()})
+        self.started_s: float | None = None       # counting starts with the mission
+        self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         for topic, (label, kind) in topics.items():
             qos = (msg.LATCHED_QOS if label in ('charge_path', '/fire/unsafe_region')
                    else msg.STREAM_QOS)
             self.create_subscription(kind, topic, lambda data, key=label: self._count(key, data),
                                      qos, raw=True)
 
+    def _on_start(self, _: Header) -> None:
+        if self.started_s is None:
+            self.started_s = time.monotonic()
+
     def _count(self, key: str, data: bytes) -> None:
+        if self.started_s is None:
+            return
         self.bytes[key] += len(data)
         self.count[key] += 1
 
@@ -80,10 +89,10 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
-        started = time.monotonic()
         summary = run_mission(scenario, drones, controller, duration_s, out_dir=out_dir,
                               domain_id=domain_id)
-        tapped_s = time.monotonic() - started
+        # The mission's wall time as the monitor saw it (the tap counted from its start).
+        tapped_s = summary['dds']['wall_time_s']
     finally:
         stop.set()
         thread.join(timeout=2.0)
@@ -113,7 +122,7 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
         # Bytes over the whole run (start-up included) per second of the launcher's run.
         'dds_bytes_per_s': dict(sorted(per_s.items())),
         'dds_bytes_per_s_total': sum(per_s.values()),
-        'dds_messages_per_s_total': messages / tapped_s,
+        'dds_messages_published_per_s': messages / tapped_s,
         'infeasible_share': summary['infeasible_steps']['share'],
         'cores': _cores(),
     }
@@ -138,7 +147,7 @@ def format_mission_table(r: dict[str, Any]) -> str:
         lines.append(f'    {kind:<20} {c["nodes"]:>2} × median {c["median"]:.3f}, max '
                      f'{c["max"]:.3f}')
     lines.append(f'  DDS [kB/s]             total {r["dds_bytes_per_s_total"] / 1e3:.1f} '
-                 f'({r["dds_messages_per_s_total"]:.0f} messages/s)')
+                 f'({r["dds_messages_published_per_s"]:.0f} messages published/s)')
     for topic, b in sorted(r['dds_bytes_per_s'].items(), key=lambda kv: -kv[1]):
         lines.append(f'    {topic:<20} {b / 1e3:8.2f}')
     return '\n'.join(lines)
