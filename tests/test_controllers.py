@@ -8,6 +8,7 @@ import pytest
 from fire_env.regions import unsafe_weight
 from fire_env.sensing import ThermalScan, scan_disc
 from uav_density_controller.coefficients import safety_share_terms, safety_terms
+from uav_density_controller.controllers import DroneState
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import (VehicleEnergy, path_energy, step_energy,
                                            straight_path)
@@ -387,3 +388,23 @@ def test_an_advancing_front_tightens_the_barrier_by_its_rate(paper):
     drift = ctl.safety_drift(0.05, region, w_large, positions, value(w_large), share=True)
     assert drift == pytest.approx((value(w_large) - value(w_small)) / 0.05) and drift < 0
     assert ctl.safety_drift(0.10, region, w_small, positions, value(w_small), share=True) == 0.0
+
+
+def test_with_altitudes_a_drone_climbing_to_the_transit_layer_avoids_both_layers(paper):
+    ctl = decentralized(paper)
+    here = np.array([1.0, 1.0])
+
+    def drone(in_transit=None, returning=False):
+        return DroneState(here, 1.0, 0.5, returning=returning, in_transit=in_transit)
+    working, transit = drone(returning=False), drone(returning=True)
+    # Climbing (committed, still below the transit layer): both layers.
+    assert ctl.shares_airspace(drone(in_transit=False), True, working)
+    assert ctl.shares_airspace(drone(in_transit=False), True, transit)
+    # In the transit layer: only the transit layer; at work: only the working layer.
+    assert ctl.shares_airspace(drone(in_transit=True), True, transit)
+    assert not ctl.shares_airspace(drone(in_transit=True), True, working)
+    assert ctl.shares_airspace(drone(in_transit=False), False, working)
+    assert not ctl.shares_airspace(drone(in_transit=False), False, transit)
+    # Without altitudes (the batch simulator) the commitment is the layer, as before.
+    assert not ctl.shares_airspace(drone(), True, working)
+    assert ctl.shares_airspace(drone(), True, transit)

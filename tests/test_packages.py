@@ -90,7 +90,7 @@ def test_colcon_builds_the_workspace_and_installs_runnable_executables(tmp_path)
 
 # The ROS adapters; every other module is plain Python (numpy, scipy, osqp, ompl) without ROS.
 ROS_MODULES = {'fire_env/messages.py', 'fire_env/ros_node.py', 'fire_env/fire_node.py',
-               'uav_density_controller/ros_inputs.py', 'uav_density_controller/controller_node.py',
+               'fire_env/ros_inputs.py', 'uav_density_controller/controller_node.py',
                'uav_density_controller/team_controller_node.py',
                'charger_planner/planner_node.py', 'px4_bridge/sim_vehicle.py',
                'firefleet/mission_monitor.py', 'firefleet/bench_mission.py'}
@@ -105,3 +105,9 @@ def test_the_maths_imports_no_ros():
             text = path.read_text()
             assert 'import rclpy' not in text and 'from rclpy' not in text and '_msgs' not in text, \
                 f'{rel} imports ROS; only the adapters may'
+
+
+def test_the_launcher_offers_the_executors_the_nodes_have():
+    from fire_env.ros_node import EXECUTORS as nodes
+    from firefleet.mission_config import EXECUTORS as launcher
+    assert launcher == nodes

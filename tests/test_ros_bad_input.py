@@ -21,7 +21,7 @@ from firefleet.scenario import load_scenario
 from tests.ros_kit import build, ros_domain, spin
 
 
-def garbage(now):
+def garbage(now, grid):
     """(topic, type, QoS, message) of every kind of bad message the stack subscribes to."""
     nan_pose = m.pose_message(now, math.nan, 0.0, 2.0)
     odom_pose = m.pose_message(now, 0.0, 0.0, 2.0)
@@ -34,40 +34,69 @@ def garbage(now):
     short_cloud.width = 5
     small = m.unsafe_grid(Grid.square(2.0, 0.1), np.zeros((20, 20)), now)
     empty_path = Path(header=m.header(now))
-    nan_path = m.path_message(now, np.array([[math.nan, 1.0]]))
     stream, latched = m.STREAM_QOS, m.LATCHED_QOS
     return [
         ('/uav1/pose', PoseStamped, stream, nan_pose),
         ('/uav1/pose', PoseStamped, stream, odom_pose),
         ('/uav1/battery', BatteryState, stream, bad_battery),
-        ('/uav1/water', Float32, stream, Float32(data=math.nan)),
         ('/uav1/water', Float32, stream, Float32(data=7.0)),
         ('/uav1/thermal', PointCloud2, stream, no_temperature),
-        ('/uav1/thermal', PointCloud2, stream, short_cloud),
         ('/fire/unsafe_region', OccupancyGrid, latched, small),
         ('/uav1/charge_path', Path, latched, empty_path),
-        ('/uav1/charge_path', Path, latched, nan_path),
         ('/uav2/pose', PoseStamped, stream, nan_pose),
         ('/uav2/cmd_vel', TwistStamped, stream, nan_twist),
         ('/uav2/water', Float32, stream, Float32(data=-1.0)),
         ('/uav2/local_map', PointCloud2, stream, short_cloud),      # no certainty either
-        ('/uav1/cmd_vel', TwistStamped, stream, nan_twist),          # to the vehicle
-        ('/uav1/flow_cmd', Float32, stream, Float32(data=math.nan)),
+        ('/uav2/flow_cmd', Float32, stream, Float32(data=math.nan)),  # to uav2's vehicle
         ('/uav1/true_pose', PoseStamped, stream, nan_pose),          # to the fire
         ('/uav1/spray', Float32, stream, Float32(data=-0.5)),
     ]
 
 
+def good(now, grid):
+    """Good messages on the same topics: the nodes must keep working from these."""
+    stream, latched = m.STREAM_QOS, m.LATCHED_QOS
+    scan = m.make_cloud(now, {'x': [0.55], 'y': [0.55], 'temperature': [400.0]})
+    shared = m.make_cloud(now, {'x': [0.65], 'y': [0.55], 'temperature': [420.0],
+                                'certainty': [1.0]})
+    return [
+        ('/uav1/pose', PoseStamped, stream, m.pose_message(now, 0.5, 0.5, 2.0)),
+        ('/uav1/battery', BatteryState, stream, m.battery_message(now, 0.8, False, False)),
+        ('/uav1/water', Float32, stream, Float32(data=1.0)),
+        ('/uav1/thermal', PointCloud2, stream, scan),
+        ('/fire/unsafe_region', OccupancyGrid, latched,
+         m.unsafe_grid(grid, np.zeros(grid.shape), now)),
+        ('/uav1/charge_path', Path, latched, m.path_message(now, np.array([[-1.2, -1.2]]))),
+        ('/uav2/pose', PoseStamped, stream, m.pose_message(now, 0.9, 0.5, 2.0)),
+        ('/uav2/cmd_vel', TwistStamped, stream, m.twist_message(now, np.zeros(2))),
+        ('/uav2/water', Float32, stream, Float32(data=0.5)),
+        ('/uav2/local_map', PointCloud2, stream, shared),
+        ('/uav1/true_pose', PoseStamped, stream, m.pose_message(now, 0.5, 0.5, 2.0)),
+        ('/uav1/spray', Float32, stream, Float32(data=0.0)),
+    ]
+
+
 class Saboteur(Node):
-    def __init__(self):
+    """Every 20 ms one set of messages, in turn: all bad; bad but for a good own pose (so
+    that the controller steps and takes the bad rest); all good."""
+
+    def __init__(self, grid):
         super().__init__('saboteur')
+        self.grid = grid
         self.pubs = {}
         self.sent = 0
         self.create_timer(0.02, self.send)
 
     def send(self):
         now = self.get_clock().now().nanoseconds * 1e-9
-        for topic, kind, qos, message in garbage(now):
+        phase = self.sent % 3
+        if phase == 2:
+            batch = good(now, self.grid)
+        else:
+            batch = garbage(now, self.grid)
+            if phase == 1:
+                batch = [b for b in batch if b[0] != '/uav1/pose'] + good(now, self.grid)[:1]
+        for topic, kind, qos, message in batch:
             key = (topic, kind)
             if key not in self.pubs:
                 self.pubs[key] = self.create_publisher(kind, topic, qos)
@@ -98,30 +127,33 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
     specs = {s.label: s for s in mission_nodes(experiment, 2)}
     with ros_domain(173) as executor:
         nodes = {label: build(specs[label], experiment)
-                 for label in ('fire_env', 'uav1_vehicle', 'uav1_controller',
-                               'uav1_charger_planner', 'uav2_vehicle')}
+                 for label in ('fire_env', 'uav1_controller', 'uav1_charger_planner',
+                               'uav2_vehicle')}
         for node in nodes.values():
             executor.add_node(node)
-        saboteur = Saboteur()
+        saboteur = Saboteur(experiment.grid)
         executor.add_node(saboteur)
         # What the controller itself sends (the saboteur writes on its topics too).
         sent = record(nodes['uav1_controller'], 'pub_cmd', 'pub_flow')
         nodes['fire_env'].started = True           # the world runs (no monitor here)
-        for k in ('uav1_vehicle', 'uav2_vehicle'):
-            nodes[k].started = True
+        nodes['uav2_vehicle'].started = True
         spin(executor, 4.0)
         controller, planner = nodes['uav1_controller'], nodes['uav1_charger_planner']
         rejected = dict(controller.inputs.rejected)
         planner_rejected = dict(planner.inputs.rejected)
+        fire_rejected = dict(nodes['fire_env'].inputs.rejected)
+        vehicle_rejected = dict(nodes['uav2_vehicle'].inputs.rejected)
         steps = controller.steps
         fire = nodes['fire_env'].field
-        vehicle = nodes['uav1_vehicle']
+        vehicle = nodes['uav2_vehicle']
 
     assert saboteur.sent > 50
     for key in ('pose', 'battery', 'water', 'thermal', 'unsafe', 'path', 'pose2', 'cmd2',
                 'water2', 'map2'):
         assert rejected.get(key, 0) > 0, f'no bad {key} message was refused: {rejected}'
     assert planner_rejected.get('pose', 0) > 0 and planner_rejected.get('unsafe', 0) > 0
+    assert fire_rejected.get('true_pose0', 0) > 0 and fire_rejected.get('spray0', 0) > 0
+    assert vehicle_rejected.get('cmd_vel', 0) > 0 and vehicle_rejected.get('flow_cmd', 0) > 0
     assert steps > 20                     # the controller kept computing from good inputs
     assert sent['pub_cmd'] and sent['pub_flow']
     assert all(math.isfinite(c.twist.linear.x) and math.isfinite(c.twist.linear.y)

@@ -11,6 +11,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, Image, PointCloud2
 
 from fire_env import messages as m
+from fire_env.ros_inputs import SCAN_QOS
 from fire_env.regions import deployment_band
 from firefleet.scenario import load_scenario
 from tests.ros_kit import mission, ros_domain, spin
@@ -93,7 +94,8 @@ def test_a_local_map_reaches_a_neighbour_and_never_a_drone_out_of_range(experime
     team = dataclasses.replace(experiment.team, size=3, start_x_m=(1.2, 1.2, -1.3),
                                start_y_m=(1.3, 0.4, 1.3), start_energy=(0.9, 0.9, 0.9))
     scenario = dataclasses.replace(experiment, team=team)
-    topics = [(f'/uav{k}/thermal', PointCloud2, m.STREAM_QOS) for k in (1, 2, 3)]
+    # Every scan (depth 8, as the controllers take them), so that none is missed here.
+    topics = [(f'/uav{k}/thermal', PointCloud2, SCAN_QOS) for k in (1, 2, 3)]
     with ros_domain(172) as executor:
         nodes = mission(executor, scenario, 3, duration_s=2.0)
         probe = Probe(topics)

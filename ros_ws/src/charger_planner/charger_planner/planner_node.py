@@ -26,7 +26,7 @@ from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.params import ChargerParams, ControllerParams
-from uav_density_controller.ros_inputs import Inputs
+from fire_env.ros_inputs import Inputs
 
 INPUT_TIMEOUT_S = 0.5
 TICK_S = 0.1
@@ -52,7 +52,7 @@ class PlannerNode(FleetNode):
         share = c.safety_epsilon / (1 if centralized else self.team_size)
         self.planner = ChargerPlanner(self.grid, s['charger'], s['planner'],
                                       c.sigma_localization_m, share, seed + self.drone)
-        self.inputs = Inputs(self, MutuallyExclusiveCallbackGroup())
+        self.inputs = Inputs(self)
         self.inputs.pose('pose', 'pose')
         self.inputs.unsafe('unsafe', self.grid)
         self.teammates = [j for j in range(1, self.team_size + 1) if j != self.drone]

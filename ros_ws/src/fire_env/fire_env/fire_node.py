@@ -21,19 +21,19 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from std_msgs.msg import Float32, Header
+from std_msgs.msg import Header
 
 from fire_env import messages as msg
 from fire_env.fire_model import FireField, FireParams, WindField
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.regions import RegionThresholds, burned_fraction, fire_area_m2, unsafe_weight
-from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
+from fire_env.ros_inputs import Inputs
+from fire_env.ros_node import NODE_OPTIONS, AlignedTimer, FleetNode, read_param, read_sections, run_node
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams, scan_disc
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from sensor_msgs.msg import Image, PointCloud2
 
@@ -66,8 +66,7 @@ class FireNode(FleetNode):
         self.started = not self.wait
         self.last_tick: float | None = None
         self.steps = 0
-        self.true_pose: list[tuple[float, np.ndarray] | None] = [None] * self.team_size
-        self.spray: list[tuple[float, float] | None] = [None] * self.team_size
+        self.inputs = Inputs(self)
 
         self.pub_temperature = self.create_publisher(Image, '/fire/temperature', msg.STREAM_QOS)
         self.pub_unsafe = self.create_publisher(OccupancyGrid, '/fire/unsafe_region',
@@ -79,12 +78,10 @@ class FireNode(FleetNode):
             ns = drone_namespace(i)
             self.pub_thermal.append(self.create_publisher(PointCloud2, f'/{ns}/thermal',
                                                           msg.STREAM_QOS))
-            self.create_subscription(PoseStamped, f'/{ns}/true_pose',
-                                     lambda m, i=i: self._on_pose(i, m), msg.STREAM_QOS)
-            self.create_subscription(Float32, f'/{ns}/spray',
-                                     lambda m, i=i: self._on_spray(i, m), msg.STREAM_QOS)
+            self.inputs.pose(f'true_pose{i}', f'/{ns}/true_pose')
+            self.inputs.rate(f'spray{i}', f'/{ns}/spray')
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
-        self.timer = self.create_timer(self.run.dt_s, self._tick)
+        self.timer = AlignedTimer(self, self.run.dt_s, self._tick)
 
     def _wind(self) -> WindField:
         f = self.fire_params
@@ -105,46 +102,36 @@ class FireNode(FleetNode):
             self.get_logger().info('mission start: the fire advances')
         self.started = True
 
-    def _on_pose(self, i: int, m: PoseStamped) -> None:
-        try:
-            _, xy, _ = msg.pose_position(m, 'true_pose')
-        except msg.MessageError as exc:
-            self.get_logger().warning(f'uav{i + 1}: ignored: {exc}', throttle_duration_sec=5.0)
-            return
-        self.true_pose[i] = (self.now_s(), xy)
+    def true_positions(self, now: float) -> list[np.ndarray | None]:
+        """Each vehicle's fresh true position (None when it has gone quiet)."""
+        poses = [self.inputs.get(f'true_pose{i}', now, WORLD_INPUT_TIMEOUT_S)
+                 for i in range(self.team_size)]
+        return [None if p is None else p.value[0] for p in poses]
 
-    def _on_spray(self, i: int, m: Float32) -> None:
-        try:
-            flow = msg.fraction(m.data, 'spray')
-        except msg.MessageError as exc:
-            self.get_logger().warning(f'uav{i + 1}: ignored: {exc}', throttle_duration_sec=5.0)
-            return
-        self.spray[i] = (self.now_s(), flow)
-
-    def sprays(self, now: float) -> np.ndarray:
+    def sprays(self, now: float, positions: list[np.ndarray | None]) -> np.ndarray:
         """(x, y, flow) of each vehicle whose true pose and spray are fresh and inside Ω."""
         rows = []
-        for pose, spray in zip(self.true_pose, self.spray):
-            if pose is None or spray is None or spray[1] <= 0.0:
+        for i, xy in enumerate(positions):
+            spray = self.inputs.get(f'spray{i}', now, WORLD_INPUT_TIMEOUT_S)
+            if xy is None or spray is None or spray.value <= 0.0:
                 continue
-            if now - pose[0] > WORLD_INPUT_TIMEOUT_S or now - spray[0] > WORLD_INPUT_TIMEOUT_S:
-                continue
-            if self.grid.contains(*pose[1]):
-                rows.append((pose[1][0], pose[1][1], spray[1]))
+            if self.grid.contains(*xy):
+                rows.append((xy[0], xy[1], spray.value))
         return np.array(rows, dtype=float).reshape(-1, 3)
 
     def _tick(self) -> None:
         now = self.now_s()
+        positions = self.true_positions(now)
         if self.started:
             elapsed = self.run.dt_s if self.last_tick is None else now - self.last_tick
             elapsed = min(max(elapsed, 0.0), MAX_STEPS_PER_TICK * self.run.dt_s)
             self.last_tick = now
             if elapsed > 0.0:
-                self.field.advance(elapsed, self.sprays(now))
+                self.field.advance(elapsed, self.sprays(now, positions))
                 self.steps += 1
-        self.publish(now)
+        self.publish(now, positions)
 
-    def publish(self, now: float) -> None:
+    def publish(self, now: float, positions: list[np.ndarray | None]) -> None:
         temperature = self.field.temperature
         self.pub_temperature.publish(msg.temperature_image(self.grid, temperature, now))
         self.pub_unsafe.publish(msg.unsafe_grid(self.grid, unsafe_weight(temperature,
@@ -153,11 +140,10 @@ class FireNode(FleetNode):
                                                         'running' if self.started else 'waiting',
                                                         self.figures()))
         d = self.sensing.detection_radius_m
-        for i, pose in enumerate(self.true_pose):
-            if pose is None or now - pose[0] > WORLD_INPUT_TIMEOUT_S:
+        for i, xy in enumerate(positions):
+            if xy is None:
                 continue
-            scan = scan_disc(self.grid, temperature, float(pose[1][0]), float(pose[1][1]), d,
-                             now)
+            scan = scan_disc(self.grid, temperature, float(xy[0]), float(xy[1]), d, now)
             self.pub_thermal[i].publish(msg.scan_cloud(self.grid, scan))
 
     def figures(self) -> dict:

@@ -76,27 +76,27 @@ class Tap(FleetNode):
 
 def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0,
                   controller: str = 'decentralized', out_dir: Path = Path('out/bench/mission'),
-                  domain_id: int = 140) -> dict[str, Any]:
+                  domain_id: int = 140, executor: str | None = None) -> dict[str, Any]:
     rclpy.init(domain_id=domain_id)
     tap = Tap()
-    executor = SingleThreadedExecutor()
-    executor.add_node(tap)
+    tap_executor = SingleThreadedExecutor()
+    tap_executor.add_node(tap)
     stop = threading.Event()
 
     def spin() -> None:
         while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
+            tap_executor.spin_once(timeout_sec=0.05)
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
         summary = run_mission(scenario, drones, controller, duration_s, out_dir=out_dir,
-                              domain_id=domain_id)
+                              domain_id=domain_id, executor=executor)
         # The mission's wall time as the monitor saw it (the tap counted from its start).
         tapped_s = summary['dds']['wall_time_s']
     finally:
         stop.set()
         thread.join(timeout=2.0)
-        executor.shutdown()
+        tap_executor.shutdown()
         tap.destroy_node()
         rclpy.try_shutdown()
     dds = summary['dds']
@@ -111,6 +111,7 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
     messages = sum(c * (drones if k in DRONE_TOPICS else 1) for k, c in tap.count.items())
     return {
         'scenario': scenario.run.name, 'drones': drones, 'controller': controller,
+        'executor': executor or 'each node\'s default',
         'duration_s': summary['duration_s'], 'mission_wall_s': mission_s,
         'target_rate_hz': 1.0 / scenario.run.dt_s,
         'controller_rate_hz': dds['controller_rate_hz'],
@@ -135,7 +136,8 @@ def _cores() -> int:
 def format_mission_table(r: dict[str, Any]) -> str:
     rates = r['controller_rate_hz']
     lines = [f'mission: {r["drones"]} drones, {r["controller"]}, {r["duration_s"]:.1f} s of '
-             f'{r["scenario"]} in {r["mission_wall_s"]:.1f} s, {r["cores"]} cores',
+             f'{r["scenario"]} in {r["mission_wall_s"]:.1f} s, {r["cores"]} cores, executor: '
+             f'{r["executor"]}',
              f'  controller rate [Hz]   min {min(rates):.1f}  median '
              f'{statistics.median(rates):.1f}  max {max(rates):.1f}  '
              f'(target {r["target_rate_hz"]:.0f})',

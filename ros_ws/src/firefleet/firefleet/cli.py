@@ -17,6 +17,7 @@ import numpy as np
 
 from fire_env.params import ParameterError
 from firefleet import bench, study
+from firefleet.mission_config import EXECUTORS
 from firefleet.scenario import DEFAULT_SCENARIO, dump_scenario, load_scenario
 from firefleet.simulate import CONTROLLERS, simulate
 from uav_density_controller.params import QP_SOLVERS
@@ -43,6 +44,11 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--set', action='append', default=[], metavar='SECTION.KEY=VALUE',
                         dest='overrides',
                         help='override one scenario parameter (repeatable), e.g. grid.cell_m=0.05')
+
+
+def _add_executor(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--executor', choices=EXECUTORS, default=None,
+                        help='every node\'s executor (default: each node\'s own; docs/ros.md)')
 
 
 def _size_list(text: str) -> tuple[int, ...]:
@@ -207,7 +213,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     scenario.team.check_size(drones)
     try:
         summary = run_mission(scenario, drones, args.controller, args.duration, args.seed,
-                              Path(args.out), args.domain_id)
+                              Path(args.out), args.domain_id, executor=args.executor)
     except MissionError as exc:
         print(f'firefleet: mission failed: {exc}', file=sys.stderr)
         return 1
@@ -266,7 +272,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario, args.overrides)
         result = bench_mission.bench_mission(scenario, drones=args.drones,
                                              duration_s=args.duration,
-                                             controller=args.controller)
+                                             controller=args.controller,
+                                             executor=args.executor)
         table = bench_mission.format_mission_table(result)
     elif args.target == 'planner':
         result = bench.bench_planner(load_scenario(args.scenario, args.overrides))
@@ -326,6 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='noise seed (default: the scenario\'s run.seed)')
     p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
                    help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one for this mission)')
+    _add_executor(p)
     p.add_argument('--out', default='out/mission', metavar='DIR',
                    help='folder for the parameter file, each node\'s log and the summary')
     p.add_argument('--plot', metavar='PNG', help='write the run\'s plot to PNG')
@@ -376,6 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='mission time of the mission benchmark')
     p.add_argument('--controller', choices=('decentralized', 'centralized'),
                    default='decentralized', help='controller of the mission benchmark')
+    _add_executor(p)
     _add_json(p)
     p.set_defaults(func=_cmd_bench)
     return parser

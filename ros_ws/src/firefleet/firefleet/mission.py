@@ -109,7 +109,8 @@ def stop(processes: list[Process]) -> None:
 def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralized',
                 duration_s: float | None = None, seed: int | None = None,
                 out_dir: Path = Path('out/mission'), domain_id: int | None = None,
-                time_limit_s: float | None = None) -> dict[str, Any]:
+                time_limit_s: float | None = None,
+                executor: str | None = None) -> dict[str, Any]:
     """Run one mission and return its summary (the keys of ``firefleet simulate`` and more).
 
     Raises MissionError when a node dies before the end or the mission overruns
@@ -125,7 +126,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
         stale.unlink(missing_ok=True)
     params_file = write_params_file(scenario, out_dir / 'params.yaml')
     specs = mission_nodes(scenario, drones, controller, seed, duration,
-                          str(summary_path.resolve()))
+                          str(summary_path.resolve()), executor)
     domain = pick_domain_id() if domain_id is None else domain_id
     env = _environment(domain)
     limit = time_limit_s or (READY_TIMEOUT_S + 3.0 * duration + 30.0)

@@ -20,6 +20,8 @@ from firefleet.scenario import Scenario
 from firefleet.team_start import start_energies, start_positions
 
 CONTROLLERS = ('decentralized', 'centralized')
+# The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
+EXECUTORS = ('multi', 'single', 'events')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,8 +64,12 @@ def team_start(scenario: Scenario, n: int) -> tuple[list[tuple[float, float]], l
 
 def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                   seed: int | None = None, duration_s: float | None = None,
-                  summary_path: str = '') -> list[NodeSpec]:
-    """Every node of an ``n``-drone mission under ``controller``."""
+                  summary_path: str = '', executor: str | None = None) -> list[NodeSpec]:
+    """Every node of an ``n``-drone mission under ``controller``.
+
+    ``executor`` (multi | single | events) sets every node's executor; None leaves each
+    node's own default.
+    """
     if controller not in CONTROLLERS:
         raise ValueError(f'controller {controller!r} is not one of {", ".join(CONTROLLERS)}')
     if n < 1:
@@ -96,6 +102,9 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                           {'team_size': n, 'controller': controller,
                            'duration_s': float(duration_s or scenario.run.duration_s),
                            'summary_path': summary_path}))
+    if executor is not None:
+        nodes = [dataclasses.replace(node, parameters={**node.parameters, 'executor': executor})
+                 for node in nodes]
     return nodes
 
 

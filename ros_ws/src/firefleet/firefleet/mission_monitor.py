@@ -27,13 +27,11 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Path as PathMsg
-from sensor_msgs.msg import BatteryState
-from std_msgs.msg import Float32, Header
+from std_msgs.msg import Header
 
 from fire_env import messages as msg
 from fire_env.regions import unsafe_region
+from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
 from firefleet.scenario import SECTIONS, Scenario
 from firefleet.simulate import (PHYSICAL_SIZE_M, FireTimeline, TeamTimeline, _team_safety,
@@ -96,22 +94,17 @@ class MissionMonitor(FleetNode):
         self.done = False
         self.not_ready: list[str] = []
 
+        self.inputs = inp = Inputs(self)
         for i in range(n):
             ns = f'/uav{i + 1}'
-            self.create_subscription(PoseStamped, f'{ns}/true_pose',
-                                     lambda m, i=i: self._on_pose(i, m, True), msg.STREAM_QOS)
-            self.create_subscription(PoseStamped, f'{ns}/pose',
-                                     lambda m, i=i: self._on_pose(i, m, False), msg.STREAM_QOS)
-            self.create_subscription(BatteryState, f'{ns}/battery',
-                                     lambda m, i=i: self._on_battery(i, m), msg.STREAM_QOS)
-            self.create_subscription(Float32, f'{ns}/water',
-                                     lambda m, i=i: self._on_water(i, m), msg.STREAM_QOS)
-            self.create_subscription(DiagnosticArray, f'{ns}/diagnostics',
-                                     lambda m, i=i: self._on_diag(i, m), msg.RECORD_QOS)
-            self.create_subscription(PathMsg, f'{ns}/charge_path',
-                                     lambda m, i=i: self._on_path(i), msg.LATCHED_QOS)
-        self.create_subscription(msg.Image, '/fire/temperature', self._on_temperature,
-                                 msg.STREAM_QOS)
+            inp.pose(f'true_pose{i}', f'{ns}/true_pose')
+            inp.pose(f'pose{i}', f'{ns}/pose')
+            inp.battery(f'battery{i}', f'{ns}/battery')
+            inp.water(f'water{i}', f'{ns}/water')
+            inp.path(f'path{i}', f'{ns}/charge_path')
+            inp.records(f'diagnostics{i}', DiagnosticArray, f'{ns}/diagnostics', msg.RECORD_QOS)
+        inp.temperature('temperature', self.grid)
+        # The fire's step is the monitor's clock: its callback takes every other input.
         self.create_subscription(DiagnosticArray, '/fire/diagnostics', self._on_fire,
                                  msg.RECORD_QOS)
         self.pub_start = self.create_publisher(Header, '/mission/start', msg.LATCHED_QOS)
@@ -119,30 +112,30 @@ class MissionMonitor(FleetNode):
 
     # -- inputs ---------------------------------------------------------------------------------
 
-    def _on_pose(self, i: int, m: PoseStamped, true: bool) -> None:
-        try:
-            _, xy, z = msg.pose_position(m)
-        except msg.MessageError:
-            return
-        if true:
-            self.true_pos[i] = xy
-            self.altitude[i] = z
-            self.heard['vehicle'][i] = True
-        else:
-            self.measured[i] = xy
-
-    def _on_battery(self, i: int, m: BatteryState) -> None:
-        try:
-            _, self.battery[i], self.docked[i] = msg.battery_state(m)
-        except msg.MessageError:
-            pass
-
-    def _on_water(self, i: int, m: Float32) -> None:
-        if math.isfinite(m.data):
-            self.water[i] = m.data
-
-    def _on_path(self, i: int) -> None:
-        self.heard['planner'][i] = True
+    def refresh(self) -> None:
+        """Take the newest of every input (and every controller diagnostic since the last)."""
+        inp, now = self.inputs, self.inputs.now_s()
+        for i in range(self.n):
+            true = inp.get(f'true_pose{i}', now)
+            if true is not None:
+                self.true_pos[i], self.altitude[i] = true.value
+                self.heard['vehicle'][i] = True
+            pose = inp.get(f'pose{i}', now)
+            if pose is not None:
+                self.measured[i] = pose.value[0]
+            battery = inp.get(f'battery{i}', now)
+            if battery is not None:
+                self.battery[i], self.docked[i] = battery.value
+            water = inp.get(f'water{i}', now)
+            if water is not None:
+                self.water[i] = water.value
+            if inp.get(f'path{i}', now) is not None:
+                self.heard['planner'][i] = True
+            for m in inp.take(f'diagnostics{i}'):
+                self._on_diag(i, m)
+        temperature = inp.get('temperature', now)
+        if temperature is not None:
+            self.temperature = temperature.value
 
     def _on_diag(self, i: int, m: DiagnosticArray) -> None:
         _, statuses = msg.diagnostics_values(m)
@@ -160,12 +153,6 @@ class MissionMonitor(FleetNode):
                 self.latency_ms[i].append(latency)
             self.step_count[i] += 1
 
-    def _on_temperature(self, m) -> None:
-        try:
-            _, self.temperature = msg.image_temperature(m, self.grid)
-        except msg.MessageError:
-            pass
-
     # -- gate -----------------------------------------------------------------------------------
 
     def missing(self) -> list[str]:
@@ -177,6 +164,7 @@ class MissionMonitor(FleetNode):
     def _check_ready(self) -> None:
         if self.started_at is not None:
             return
+        self.refresh()
         missing = self.missing()
         waited = time.monotonic() - self.created
         if missing and waited < self.ready_timeout:
@@ -199,7 +187,10 @@ class MissionMonitor(FleetNode):
 
     def _on_fire(self, m: DiagnosticArray) -> None:
         self.fire_heard = True
-        if self.started_at is None or self.done or self.temperature is None:
+        if self.started_at is None or self.done:
+            return
+        self.refresh()
+        if self.temperature is None:
             return
         _, statuses = msg.diagnostics_values(m)
         values = statuses[0][3] if statuses else {}

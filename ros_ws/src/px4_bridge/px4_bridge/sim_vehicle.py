@@ -23,14 +23,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, TwistStamped
+from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import BatteryState
 from std_msgs.msg import Float32, Header
 
 from fire_env import messages as msg
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
-from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
+from fire_env.ros_inputs import Inputs
+from fire_env.ros_node import NODE_OPTIONS, AlignedTimer, FleetNode, read_param, read_sections, run_node
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.energy import VehicleEnergy, ready, step_energy
@@ -75,8 +76,6 @@ class SimVehicle(FleetNode):
                                       self.p.motion_diffusion_m2ps)
                        if self.sensing.position_filter else None)
         self.velocity = np.zeros(2)        # applied over the last step
-        self.command: tuple[float, np.ndarray, float] | None = None   # (received, u, v_z)
-        self.flow_cmd: tuple[float, float] | None = None
         self.started = False
         self.last_tick: float | None = None
 
@@ -85,10 +84,11 @@ class SimVehicle(FleetNode):
         self.pub_battery = self.create_publisher(BatteryState, 'battery', msg.STREAM_QOS)
         self.pub_water = self.create_publisher(Float32, 'water', msg.STREAM_QOS)
         self.pub_spray = self.create_publisher(Float32, 'spray', msg.STREAM_QOS)
-        self.create_subscription(TwistStamped, 'cmd_vel', self._on_cmd, msg.STREAM_QOS)
-        self.create_subscription(Float32, 'flow_cmd', self._on_flow, msg.STREAM_QOS)
+        self.inputs = Inputs(self)
+        self.inputs.velocity('cmd_vel', 'cmd_vel', vertical=True)
+        self.inputs.rate('flow_cmd', 'flow_cmd')
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
-        self.timer = self.create_timer(self.run.dt_s, self._tick)
+        self.timer = AlignedTimer(self, self.run.dt_s, self._tick)
 
     def team_entry(self, name: str, default: float) -> float:
         """This drone's entry of the scenario's ``team.<name>`` list, if it lists one."""
@@ -103,30 +103,18 @@ class SimVehicle(FleetNode):
     def _on_start(self, _: Header) -> None:
         self.started = True
 
-    def _on_cmd(self, m: TwistStamped) -> None:
-        try:
-            _, u, vz = msg.twist_velocity(m)
-        except msg.MessageError as exc:
-            self.get_logger().warning(f'ignored: {exc}', throttle_duration_sec=5.0)
-            return
-        self.command = (self.now_s(), u, vz)
-
-    def _on_flow(self, m: Float32) -> None:
-        try:
-            self.flow_cmd = (self.now_s(), msg.fraction(m.data, 'flow_cmd'))
-        except msg.MessageError as exc:
-            self.get_logger().warning(f'ignored: {exc}', throttle_duration_sec=5.0)
-
     def commanded(self, now: float) -> tuple[np.ndarray, float, float]:
         """(u, v_z, f) now: the last fresh command, clipped to the vehicle's limits; else hover."""
         u, vz, f = np.zeros(2), 0.0, 0.0
-        if self.command is not None and now - self.command[0] <= self.cmd_timeout:
-            u, vz = self.command[1], self.command[2]
+        command = self.inputs.get('cmd_vel', now, self.cmd_timeout)
+        if command is not None:
+            u, vz = command.value
             speed = float(np.hypot(*u))
             if speed > self.p.max_speed_mps:
                 u = u * (self.p.max_speed_mps / speed)
-        if self.flow_cmd is not None and now - self.flow_cmd[0] <= self.cmd_timeout:
-            f = min(self.flow_cmd[1], self.p.max_flow_ps)
+        flow = self.inputs.get('flow_cmd', now, self.cmd_timeout)
+        if flow is not None:
+            f = min(flow.value, self.p.max_flow_ps)
         return u, max(-MAX_CLIMB_MPS, min(MAX_CLIMB_MPS, vz)), f
 
     def _tick(self) -> None:

@@ -43,7 +43,7 @@ from uav_density_controller.energy import straight_path
 from uav_density_controller.layers import climb_rate, in_transit
 from uav_density_controller.local_map import LocalMap, merge_own_scans
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
-from uav_density_controller.ros_inputs import Inputs
+from fire_env.ros_inputs import Inputs
 
 DEFAULT_INPUT_TIMEOUT_S = 0.5
 DEFAULT_NEIGHBOUR_TIMEOUT_S = 1.0
@@ -106,7 +106,7 @@ class ControllerNode(FleetNode):
         self.to_share = []               # own scans not yet sent on local_map
         self.shared_at = -np.inf
 
-        self.inputs = Inputs(self, MutuallyExclusiveCallbackGroup())
+        self.inputs = Inputs(self)
         inp = self.inputs
         inp.battery('battery', 'battery')
         inp.water('water', 'water')
@@ -127,7 +127,8 @@ class ControllerNode(FleetNode):
         self.pub_flow = self.create_publisher(Float32, 'flow_cmd', msg.STREAM_QOS)
         self.pub_map = self.create_publisher(PointCloud2, 'local_map', msg.STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', msg.RECORD_QOS)
-        self.watchdog = self.create_timer(self.dt, self._watchdog, callback_group=control)
+        self.watchdog = self.create_timer(0.5 * self.input_timeout, self._watchdog,
+                                          callback_group=control)
         self.steps = 0
 
     def now_s(self) -> float:
@@ -163,7 +164,7 @@ class ControllerNode(FleetNode):
             return hover('stale input: ' + ', '.join(missing)), self.controller.returning
         energy, docked = battery.value
         own = DroneState(xy, water.value, energy, self.last_velocity, docked,
-                         self.controller.returning)
+                         self.controller.returning, in_transit=in_transit(z))
         for scan in inp.drain('thermal'):
             self.map.measure(scan)
             self.to_share.append(scan)
@@ -231,7 +232,7 @@ class ControllerNode(FleetNode):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(ControllerNode, 'Decentralized density controller of one quadcopter '
-                    '(CLF/CBF program, OSQP/Clarabel).', args, threads=2)
+                    '(CLF/CBF program, OSQP/Clarabel).', args, threads=1)
 
 
 if __name__ == '__main__':

@@ -72,6 +72,9 @@ class DroneState:
     returning : bool
         Committed to flying home (``_Program.return_velocity``): it travels in the transit
         layer (``_Program.same_layer``).
+    in_transit : bool or None
+        Where a vehicle reports its altitude (over DDS): whether it is in the transit layer
+        now. None in the batch simulator, where a drone changes layer the moment it commits.
     """
 
     position_m: np.ndarray
@@ -80,6 +83,7 @@ class DroneState:
     velocity_mps: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
     docked: bool = False
     returning: bool = False
+    in_transit: bool | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -457,7 +461,7 @@ class DecentralizedController(_Program):
         for other in neighbours:
             if k == rows:
                 break
-            if not self.same_layer(own, returning, other, other.returning):
+            if not self.shares_airspace(own, returning, other):
                 continue
             x_j = np.asarray(other.position_m, dtype=float)
             coll_d[k] = collision_gradient(x, x_j)
@@ -465,6 +469,23 @@ class DecentralizedController(_Program):
                 collision_value(x, x_j, p.collision_radius_m))
             k += 1
         return coll_d, coll_rhs
+
+    def shares_airspace(self, own: DroneState, returning: bool, other: DroneState) -> bool:
+        """Whether this drone must avoid ``other`` (``same_layer``, with real altitudes).
+
+        With altitudes (``own.in_transit`` known), a drone that has committed to flying home
+        but is still climbing to the transit layer is in both layers: it avoids the drones
+        at work, which still count it as one of theirs, and the drones in transit, which do
+        not count it yet. Without the overlap, two drones could close in while one of them
+        climbs, each holding the other to a different layer.
+        """
+        if own.in_transit is None:
+            return self.same_layer(own, returning, other, other.returning)
+        if self.below_traffic(own) or self.below_traffic(other):
+            return False
+        if returning and not own.in_transit:
+            return True
+        return bool(own.in_transit) == bool(other.returning)
 
     def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> list[DroneState]:
         """N_i: teammates with finite data within the detection radius, nearest first."""

@@ -26,7 +26,7 @@ from uav_density_controller.controller_node import (DEFAULT_INPUT_TIMEOUT_S, SEC
 from uav_density_controller.controllers import CentralizedController, DroneState, hover
 from uav_density_controller.energy import straight_path
 from uav_density_controller.layers import climb_rate, in_transit
-from uav_density_controller.ros_inputs import Inputs
+from fire_env.ros_inputs import Inputs
 
 
 class TeamControllerNode(FleetNode):
@@ -44,7 +44,7 @@ class TeamControllerNode(FleetNode):
         self.controller = CentralizedController(
             self.n, self.grid, s['regions'], fire.ambient_temperature_K, fire.spray_sigma_m,
             s['controller'], s['energy'], self.charger, s['sensing'])
-        self.inputs = Inputs(self, MutuallyExclusiveCallbackGroup())
+        self.inputs = Inputs(self)
         self.inputs.temperature('temperature', self.grid)
         self.inputs.unsafe('unsafe', self.grid)
         self.pub_cmd, self.pub_flow, self.pub_diag = [], [], []
@@ -128,7 +128,7 @@ class TeamControllerNode(FleetNode):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(TeamControllerNode, 'Centralized density controller of the whole team.',
-                    args, threads=2)
+                    args, threads=1)
 
 
 if __name__ == '__main__':

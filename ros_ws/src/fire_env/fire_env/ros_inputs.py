@@ -1,0 +1,179 @@
+"""A node's inputs, taken when its loop needs them rather than delivered one callback at a time.
+
+The subscriptions live on a companion node that no executor spins, so a message never wakes
+the process: each control step (or planner tick, or world tick) takes the newest samples of
+its streams from DDS — what rclcpp's ``Subscription::take`` does for wait-set based control
+loops. rclpy spends ~0.4 ms of CPU on each message it dispatches to a callback; a drone
+hears ~4 messages per teammate per step, so dispatching them made the message handling, not
+the control, what a team of 10 on one 2-core machine could not afford (docs/ros.md). The
+control loop itself never waits on a message callback: there are none left to wait on.
+
+Each input keeps the last good value with the time it was first taken (at most one loop
+period after it arrived) and its header stamp. A message that fails its check is logged
+(throttled), counted and dropped: the last good value stands and ages, and the step treats an
+input older than its timeout as missing.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from typing import Any, Callable
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import BatteryState, PointCloud2
+from std_msgs.msg import Float32
+
+from fire_env import messages as msg
+from fire_env.grid import Grid
+from fire_env.ros_node import FleetNode
+from fire_env.sensing import ThermalScan
+
+# Scans are fused, not replaced: keep every one that arrives between two steps.
+SCAN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=8,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclasses.dataclass(frozen=True)
+class Stamped:
+    """A decoded input: when it was taken (node clock), its header stamp, its value."""
+
+    received_s: float
+    stamp_s: float
+    value: Any
+
+    def fresh(self, now_s: float, timeout_s: float) -> bool:
+        return now_s - self.received_s <= timeout_s
+
+
+class Inputs:
+    """Named inputs of ``node``, taken on demand (``get``, ``drain``)."""
+
+    def __init__(self, node: FleetNode) -> None:
+        self.node = node
+        self.source: Node = node.companion('inputs')
+        self.latest: dict[str, Stamped] = {}
+        self.streams: dict[str, tuple[Any, Callable]] = {}
+        self.queues: dict[str, tuple[Any, Callable]] = {}
+        self.rejected = collections.Counter()
+
+    def now_s(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def _take_all(self, subscription) -> list[Any]:
+        """Every message waiting in the subscription's history, oldest first."""
+        out = []
+        with subscription.handle:
+            while True:
+                taken = subscription.handle.take_message(subscription.msg_type, False)
+                if taken is None:
+                    return out
+                out.append(taken[0])
+
+    def get(self, key: str, now_s: float, timeout_s: float | None = None) -> Stamped | None:
+        """The newest good value of a stream, or None (never seen, or older than timeout)."""
+        subscription, decode = self.streams[key]
+        for message in reversed(self._take_all(subscription)):
+            try:
+                stamp, value = decode(message)
+            except msg.MessageError as exc:
+                self._reject(key, exc)
+                continue
+            self.latest[key] = Stamped(now_s, stamp, value)
+            break
+        item = self.latest.get(key)
+        if item is None or (timeout_s is not None and not item.fresh(now_s, timeout_s)):
+            return None
+        return item
+
+    def records(self, key: str, kind: type, topic: str, qos) -> None:
+        """A topic whose every message matters (diagnostics), taken undecoded."""
+        self.queues[key] = (self._subscribe(kind, topic, qos), None)
+
+    def take(self, key: str) -> list[Any]:
+        """Every message of a ``records`` topic since the last take, oldest first."""
+        return self._take_all(self.queues[key][0])
+
+    def drain(self, key: str) -> list[ThermalScan]:
+        """Every good scan that arrived on a cloud topic since the last drain."""
+        subscription, decode = self.queues[key]
+        scans = []
+        for message in self._take_all(subscription):
+            try:
+                scans.extend(decode(message))
+            except msg.MessageError as exc:
+                self._reject(key, exc)
+        return scans
+
+    def _reject(self, key: str, exc: Exception) -> None:
+        self.rejected[key] += 1
+        self.node.get_logger().warning(f'{key}: ignored: {exc}', throttle_duration_sec=5.0)
+
+    def _subscribe(self, kind: type, topic: str, qos):
+        return self.source.create_subscription(kind, topic, _unused, qos)
+
+    def subscribe(self, key: str, kind: type, topic: str, decode: Callable, qos) -> None:
+        self.streams[key] = (self._subscribe(kind, topic, qos), decode)
+
+    # -- the topics of SPEC §4 -----------------------------------------------------------------
+
+    def pose(self, key: str, topic: str) -> None:
+        def decode(m: PoseStamped):
+            stamp, xy, z = msg.pose_position(m)
+            return stamp, (xy, z)
+        self.subscribe(key, PoseStamped, topic, decode, msg.STREAM_QOS)
+
+    def velocity(self, key: str, topic: str, vertical: bool = False) -> None:
+        """A velocity command: (u_x, u_y), or ((u_x, u_y), v_z) with ``vertical``."""
+        def decode(m: TwistStamped):
+            stamp, u, vz = msg.twist_velocity(m)
+            return stamp, ((u, vz) if vertical else u)
+        self.subscribe(key, TwistStamped, topic, decode, msg.STREAM_QOS)
+
+    def water(self, key: str, topic: str) -> None:
+        def decode(m: Float32):
+            value = msg.fraction(m.data, 'water')
+            if value > 1.0:
+                raise msg.MessageError(f'water: {value} is above a full tank (1)')
+            return self.now_s(), value
+        self.subscribe(key, Float32, topic, decode, msg.STREAM_QOS)
+
+    def rate(self, key: str, topic: str) -> None:
+        """A flow rate (``flow_cmd``, ``spray``): finite and >= 0."""
+        self.subscribe(key, Float32, topic,
+                       lambda m: (self.now_s(), msg.fraction(m.data, key)), msg.STREAM_QOS)
+
+    def battery(self, key: str, topic: str) -> None:
+        def decode(m: BatteryState):
+            stamp, energy, docked = msg.battery_state(m)
+            return stamp, (energy, docked)
+        self.subscribe(key, BatteryState, topic, decode, msg.STREAM_QOS)
+
+    def path(self, key: str, topic: str) -> None:
+        self.subscribe(key, Path, topic, msg.path_waypoints, msg.LATCHED_QOS)
+
+    def unsafe(self, key: str, grid: Grid) -> None:
+        self.subscribe(key, msg.OccupancyGrid, '/fire/unsafe_region',
+                       lambda m: msg.grid_unsafe(m, grid), msg.LATCHED_QOS)
+
+    def temperature(self, key: str, grid: Grid) -> None:
+        self.subscribe(key, msg.Image, '/fire/temperature',
+                       lambda m: msg.image_temperature(m, grid), msg.STREAM_QOS)
+
+    def scans(self, key: str, topic: str, grid: Grid, certainty_decay_s: float | None) -> None:
+        """A cloud topic whose every scan is kept (thermal, or a teammate's local_map)."""
+        self.queues[key] = (self._subscribe(PointCloud2, topic, SCAN_QOS),
+                            lambda m: msg.cloud_scans(m, grid, certainty_decay_s, key))
+
+
+def _unused(_message) -> None:
+    """The companion node is never spun: its subscriptions are only taken from."""
+
+
+def position_of(item: Stamped | None) -> np.ndarray | None:
+    return None if item is None else item.value[0]
