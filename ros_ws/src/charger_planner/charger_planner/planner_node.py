@@ -95,8 +95,7 @@ class PlannerNode(FleetNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(PlannerNode, 'Safe path to the charger for one quadcopter (OMPL RRT).',
-                    args, threads=1)
+    return run_node(PlannerNode, 'Safe path to the charger for one quadcopter (OMPL RRT).', args)
 
 
 if __name__ == '__main__':

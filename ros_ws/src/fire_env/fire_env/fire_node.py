@@ -157,7 +157,7 @@ class FireNode(FleetNode):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(FireNode, 'Fire-field simulator: temperature grids, the unsafe region and '
-                    'each drone\'s thermal scan.', args, threads=1)
+                    'each drone\'s thermal scan.', args)
 
 
 if __name__ == '__main__':

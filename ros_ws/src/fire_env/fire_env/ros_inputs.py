@@ -65,12 +65,15 @@ class Inputs:
     def now_s(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
-    def _take_all(self, subscription) -> list[Any]:
-        """Every message waiting in the subscription's history, oldest first."""
+    def _take_all(self, subscription, raw: bool = False) -> list[Any]:
+        """Every message waiting in the subscription's history, oldest first (``raw``:
+        serialized bytes, without building the Python message)."""
         out = []
+        if not self.source.context.ok():      # shutting down: nothing more to take
+            return out
         with subscription.handle:
             while True:
-                taken = subscription.handle.take_message(subscription.msg_type, False)
+                taken = subscription.handle.take_message(subscription.msg_type, raw)
                 if taken is None:
                     return out
                 out.append(taken[0])
@@ -90,6 +93,11 @@ class Inputs:
         if item is None or (timeout_s is not None and not item.fresh(now_s, timeout_s)):
             return None
         return item
+
+    def discard(self, key: str) -> int:
+        """Drop what waits on a queued topic unread (a teammate's map while it is out of
+        range must not be fused later); returns how many messages were dropped."""
+        return len(self._take_all(self.queues[key][0], raw=True))
 
     def records(self, key: str, kind: type, topic: str, qos) -> None:
         """A topic whose every message matters (diagnostics), taken undecoded."""

@@ -23,9 +23,10 @@ from rclpy.parameter import Parameter
 
 from fire_env.params import ParameterError, section_from_mapping
 
-# Executors a node may spin (parameter ``executor``): 'multi' runs the control callback
-# group beside the message callbacks; 'single' costs less per message (docs/ros.md).
-EXECUTORS = ('multi', 'single', 'events')
+# Executors a node may spin (parameter ``executor``, docs/ros.md). rclpy's experimental
+# EventsExecutor is not offered: in one 10-drone mission here a controller under it never
+# ran a callback, and its spin() ignores SIGINT.
+EXECUTORS = ('single', 'multi')
 # Node keyword arguments: every override is a parameter, so scenario files need no schema.
 NODE_OPTIONS = {'automatically_declare_parameters_from_overrides': True,
                 'allow_undeclared_parameters': True}
@@ -132,12 +133,11 @@ def parameter_list(flat: Mapping[str, Any]) -> list[Parameter]:
 
 
 def run_node(make_node: Callable[[], Node], description: str,
-             argv: list[str] | None = None, threads: int = 2) -> int:
+             argv: list[str] | None = None) -> int:
     """Main of an executable: ``--help``, start-up checks, spin until SIGINT/SIGTERM.
 
-    ``threads`` > 1 makes a multi-threaded executor the node's default, so that its control
-    callbacks (their own callback group) need not wait behind its message callbacks; the
-    parameter ``executor`` (multi | single) overrides it.
+    The parameter ``executor`` (single | multi) picks the executor; single by default, as
+    no node dispatches messages to callbacks that could hold up its loop (``ros_inputs``).
     """
     argv = list(sys.argv if argv is None else argv)
     prog = argv[0].rsplit('/', 1)[-1] if argv else 'node'
@@ -150,32 +150,26 @@ def run_node(make_node: Callable[[], Node], description: str,
     node = None
     try:
         node = make_node()
-        kind = read_param(node, 'executor', 'multi' if threads > 1 else 'single', str,
-                          lambda v: v in EXECUTORS, ' or '.join(EXECUTORS))
+        kind = read_param(node, 'executor', 'single', str, lambda v: v in EXECUTORS,
+                          ' or '.join(EXECUTORS))
     except ParameterError as exc:
         print(f'{prog}: error: {exc}', file=sys.stderr)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         return 2
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-    elif kind == 'multi':
-        executor = MultiThreadedExecutor(max(threads, 2))
-    else:
-        executor = SingleThreadedExecutor()
+    executor = MultiThreadedExecutor(2) if kind == 'multi' else SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        if kind == 'events':
-            # spin_once returns to the interpreter between events, so SIGINT/SIGTERM reach
-            # rclpy's handlers (EventsExecutor.spin() never returns to run them).
-            while rclpy.ok(context=node.context):
-                executor.spin_once(timeout_sec=0.1)
-        else:
-            executor.spin()
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # A callback that was running when SIGINT/SIGTERM shut the context down may fail on
+        # handles being torn down: that is the end of the node, not an error of it.
+        if rclpy.ok(context=node.context):
+            raise
+        node.get_logger().debug('a callback failed while shutting down', once=True)
     finally:
         close = getattr(node, 'close', None)
         if close is not None:

@@ -95,7 +95,8 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
         tapped_s = summary['dds']['wall_time_s']
     finally:
         stop.set()
-        thread.join(timeout=2.0)
+        thread.join()          # spin_once returns within its 0.05 s timeout
+        tap_executor.remove_node(tap)
         tap_executor.shutdown()
         tap.destroy_node()
         rclpy.try_shutdown()

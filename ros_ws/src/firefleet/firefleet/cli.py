@@ -398,6 +398,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         print(f'firefleet: error: {exc}', file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader of our output went away (`firefleet … | head`): nothing left to say.
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == '__main__':

@@ -72,6 +72,10 @@ def _environment(domain_id: int) -> dict[str, str]:
     env = dict(os.environ)
     env.update({'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                 'PYTHONUNBUFFERED': '1', 'RCUTILS_COLORIZED_OUTPUT': '0'})
+    # Fast DDS sends from its own thread instead of inside publish(): a control step does not
+    # wait while a busy machine delivers its command to every reader (a profile of a 10-drone
+    # mission found much of a controller's busy time inside publish()).
+    env.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
     return env
 
 

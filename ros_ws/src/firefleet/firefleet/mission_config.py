@@ -21,7 +21,7 @@ from firefleet.team_start import start_energies, start_positions
 
 CONTROLLERS = ('decentralized', 'centralized')
 # The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
-EXECUTORS = ('multi', 'single', 'events')
+EXECUTORS = ('single', 'multi')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +67,7 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                   summary_path: str = '', executor: str | None = None) -> list[NodeSpec]:
     """Every node of an ``n``-drone mission under ``controller``.
 
-    ``executor`` (multi | single | events) sets every node's executor; None leaves each
+    ``executor`` (single | multi) sets every node's executor; None leaves each
     node's own default.
     """
     if controller not in CONTROLLERS:

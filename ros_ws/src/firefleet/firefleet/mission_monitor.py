@@ -346,7 +346,7 @@ def finite(value):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(MissionMonitor, 'Mission monitor: start gate, recording and summary of a '
-                    'DDS mission.', args, threads=1)
+                    'DDS mission.', args)
 
 
 if __name__ == '__main__':

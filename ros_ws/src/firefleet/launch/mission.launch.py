@@ -13,7 +13,8 @@ import tempfile
 from pathlib import Path
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import (DeclareLaunchArgument, EmitEvent, OpaqueFunction,
+                            RegisterEventHandler, SetEnvironmentVariable)
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -55,5 +56,7 @@ def generate_launch_description():
         DeclareLaunchArgument('seed', default_value='', description='noise seed'),
         DeclareLaunchArgument('summary', default_value='mission_summary.json',
                               description='where the monitor writes the summary'),
+        # As firefleet mission: Fast DDS sends from its own thread (docs/ros.md).
+        SetEnvironmentVariable('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS'),
         OpaqueFunction(function=_nodes),
     ])

@@ -167,7 +167,7 @@ class SimVehicle(FleetNode):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(SimVehicle, 'Simulated quadcopter of the built-in simulator (kinematics, '
-                    'localisation noise, battery, tank).', args, threads=1)
+                    'localisation noise, battery, tank).', args)
 
 
 if __name__ == '__main__':

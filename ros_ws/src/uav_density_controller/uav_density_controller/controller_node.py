@@ -7,10 +7,11 @@ scans only, merged every ``map_share_period_s``: one-hop sharing, SPEC §2.9) an
 ``diagnostics``.
 
 A step runs when the drone's own pose arrives (so a command follows its pose by the compute
-time, not by a timer's phase), in its own callback group: message callbacks only store.
-Teammates are neighbours when their pose is fresh and within the detection radius; a
-teammate's map is fused only while it is a neighbour. A stale or missing own input (pose,
-battery, water, unsafe region) gives the safe hover (zero velocity, no spray) and a
+time, not by a timer's phase), in the node's control callback group; every other input is
+taken from DDS by the step itself (``fire_env.ros_inputs``), so no message callback can hold
+the loop up. Teammates are neighbours when their pose is fresh and within the detection
+radius; a teammate's map is fused only while it is a neighbour. A stale or missing own input
+(battery, water, unsafe region) gives the safe hover (zero velocity, no spray) and a
 diagnostic saying which; a watchdog sends the same when the pose stream stops.
 
 Parameters: scenario sections ``grid``, ``fire``, ``regions``, ``controller``, ``energy``,
@@ -174,10 +175,11 @@ class ControllerNode(FleetNode):
             n.returning and float(np.hypot(*(n.position_m - xy))) < radius
             for n in neighbours.values())
         for j in self.teammates:
-            scans = inp.drain(f'map{j}')
             if j in neighbours:
-                for scan in scans:
+                for scan in inp.drain(f'map{j}'):
                     self.map.fuse(scan)
+            else:
+                inp.discard(f'map{j}')       # one hop, in range only: never fused later
         path_item = inp.get('path', now)
         path = path_item.value if path_item is not None else straight_path(self.charger)
         result = self.controller.step(now, own, list(neighbours.values()), self.map,
@@ -232,7 +234,7 @@ class ControllerNode(FleetNode):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(ControllerNode, 'Decentralized density controller of one quadcopter '
-                    '(CLF/CBF program, OSQP/Clarabel).', args, threads=1)
+                    '(CLF/CBF program, OSQP/Clarabel).', args)
 
 
 if __name__ == '__main__':

@@ -127,8 +127,7 @@ class TeamControllerNode(FleetNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(TeamControllerNode, 'Centralized density controller of the whole team.',
-                    args, threads=1)
+    return run_node(TeamControllerNode, 'Centralized density controller of the whole team.', args)
 
 
 if __name__ == '__main__':
