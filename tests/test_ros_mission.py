@@ -11,7 +11,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, Image, PointCloud2
 
 from fire_env import messages as m
-from fire_env.ros_inputs import SCAN_QOS
 from fire_env.regions import deployment_band
 from firefleet.scenario import load_scenario
 from tests.ros_kit import mission, ros_domain, spin
@@ -94,23 +93,24 @@ def test_a_local_map_reaches_a_neighbour_and_never_a_drone_out_of_range(experime
     team = dataclasses.replace(experiment.team, size=3, start_x_m=(1.2, 1.2, -1.3),
                                start_y_m=(1.3, 0.4, 1.3), start_energy=(0.9, 0.9, 0.9))
     scenario = dataclasses.replace(experiment, team=team)
-    # Every scan (depth 8, as the controllers take them), so that none is missed here.
-    topics = [(f'/uav{k}/thermal', PointCloud2, SCAN_QOS) for k in (1, 2, 3)]
     with ros_domain(172) as executor:
         nodes = mission(executor, scenario, 3, duration_s=2.0)
-        probe = Probe(topics)
-        executor.add_node(probe)
+        # Every scan the fire sends each drone, recorded where it is published (a listener
+        # could miss one under load; the controllers must not fuse anything else).
+        own = {k: set() for k in (1, 2, 3)}
+        fire = nodes['fire_env']
+        for k in (1, 2, 3):
+            publisher = fire.pub_thermal[k - 1]
+
+            def publish(cloud, k=k, original=publisher.publish):
+                for scan in m.cloud_scans(cloud, scenario.grid):
+                    own[k].update(zip(scan.rows.tolist(), scan.cols.tolist()))
+                original(cloud)
+            publisher.publish = publish
         monitor = nodes['mission_monitor']
         spin(executor, 60.0, until=lambda: monitor.done)
         assert monitor.done
         maps = {k: nodes[f'uav{k}_controller'].map for k in (1, 2, 3)}
-        own = {}
-        for k in (1, 2, 3):
-            cells = set()
-            for cloud in probe.got[f'/uav{k}/thermal']:
-                for scan in m.cloud_scans(cloud, scenario.grid):
-                    cells.update(zip(scan.rows.tolist(), scan.cols.tolist()))
-            own[k] = cells
 
     def known(k):
         rows, cols = np.nonzero(np.isfinite(maps[k].temperature))

@@ -20,7 +20,6 @@ import collections
 import dataclasses
 from typing import Any, Callable
 
-import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
@@ -181,7 +180,3 @@ class Inputs:
 
 def _unused(_message) -> None:
     """The companion node is never spun: its subscriptions are only taken from."""
-
-
-def position_of(item: Stamped | None) -> np.ndarray | None:
-    return None if item is None else item.value[0]

@@ -1,4 +1,4 @@
-"""What every node of the stack shares: scenario parameters from ROS, and the executable's main.
+"""What every node of the stack shares: scenario parameters, FleetNode, aligned ticks, its main.
 
 Nodes are created with ``automatically_declare_parameters_from_overrides``: the scenario YAML
 given with ``--params-file`` (nested sections become dotted names, ``fire.diffusivity_m2ps``)

@@ -94,8 +94,13 @@ class SimVehicle(FleetNode):
         """This drone's entry of the scenario's ``team.<name>`` list, if it lists one."""
         if not self.has_parameter(f'team.{name}'):
             return default
-        values = list(self.get_parameter(f'team.{name}').value or [])
-        return float(values[self.drone - 1]) if len(values) >= self.drone else default
+        values = self.get_parameter(f'team.{name}').value
+        try:
+            values = list(values or [])
+            return float(values[self.drone - 1]) if len(values) >= self.drone else default
+        except (TypeError, ValueError):
+            raise ParameterError(f'team.{name} must be a list of numbers, got {values!r}') \
+                from None
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
