@@ -46,6 +46,20 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
                         help='override one scenario parameter (repeatable), e.g. grid.cell_m=0.05')
 
 
+def _add_run(parser: argparse.ArgumentParser) -> None:
+    """What a simulated run and a mission both take: team, seed, length, plot, JSON."""
+    parser.add_argument('--drones', type=_positive_int, metavar='N',
+                        help='team size (default: the scenario\'s team.size)')
+    parser.add_argument('--seed', type=_non_negative_int, metavar='S',
+                        help='noise seed (default: the scenario\'s run.seed)')
+    parser.add_argument('--duration', type=_positive_float, metavar='S',
+                        help='simulated time (default: the scenario\'s run.duration_s)')
+    parser.add_argument('--plot', metavar='PNG',
+                        help='write the run\'s plot to PNG (fire area; with a team also '
+                             'batteries, tanks and safety)')
+    _add_json(parser)
+
+
 def _add_executor(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--executor', choices=EXECUTORS, default=None,
                         help='every node\'s executor (default: each node\'s own; docs/ros.md)')
@@ -193,13 +207,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                            seed=args.seed, duration_s=args.duration)
     except ValueError as exc:
         raise ParameterError(str(exc)) from exc
+    _report_run(args, summary)
+    return 0
+
+
+def _report_run(args: argparse.Namespace, summary: dict[str, Any]) -> bool:
+    """A run's summary to --json and --plot, and as a table unless the JSON went to standard
+    output; returns whether the table was printed."""
     if args.json is not None:
         _write_json(args.json, summary)
     if args.plot:
         _plot_fire_area(summary, args.plot)
-    if args.json != '-':
-        _print_summary(summary)
-    return 0
+    if args.json == '-':
+        return False
+    _print_summary(summary)
+    return True
 
 
 def _cmd_mission(args: argparse.Namespace) -> int:
@@ -224,12 +246,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         return 130
     except ValueError as exc:
         raise ParameterError(str(exc)) from exc
-    if args.json is not None:
-        _write_json(args.json, summary)
-    if args.plot:
-        _plot_fire_area(summary, args.plot)
-    if args.json != '-':
-        _print_summary(summary)
+    if _report_run(args, summary):
         dds = summary['dds']
         rates = ', '.join(f'{r:.1f}' for r in dds['controller_rate_hz'])
         print(f'  {"controller_rate_hz":<27} {rates}')
@@ -308,36 +325,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario(p)
     p.add_argument('--controller', choices=CONTROLLERS, default='none',
                    help='team controller (none: the fire alone, the no-drone baseline)')
-    p.add_argument('--drones', type=_positive_int, metavar='N',
-                   help='team size (default: the scenario\'s team.size)')
-    p.add_argument('--seed', type=_non_negative_int, metavar='S',
-                   help='noise seed (default: the scenario\'s run.seed)')
-    p.add_argument('--duration', type=_positive_float, metavar='S', help='override run.duration_s')
-    p.add_argument('--plot', metavar='PNG', help='write the fire-area plot to PNG')
-    _add_json(p)
+    _add_run(p)
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser('mission', help='run a mission over DDS: every node its own process '
                                        '(the ROS 2 stack, built-in simulator)')
     _add_scenario(p)
-    p.add_argument('--drones', type=_positive_int, metavar='N',
-                   help='team size (default: the scenario\'s team.size)')
     p.add_argument('--controller', choices=('decentralized', 'centralized'),
                    default='decentralized', help='one controller node per drone, or one for '
                                                  'the team')
-    p.add_argument('--duration', type=_positive_float, metavar='S',
-                   help='mission time (default: the scenario\'s run.duration_s)')
+    _add_run(p)
     p.add_argument('--rate', type=_positive_float, metavar='HZ',
                    help='control and simulation rate (default: 1 / run.dt_s, 20 Hz)')
-    p.add_argument('--seed', type=_non_negative_int, metavar='S',
-                   help='noise seed (default: the scenario\'s run.seed)')
     p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
                    help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one for this mission)')
     _add_executor(p)
     p.add_argument('--out', default='out/mission', metavar='DIR',
                    help='folder for the parameter file, each node\'s log and the summary')
-    p.add_argument('--plot', metavar='PNG', help='write the run\'s plot to PNG')
-    _add_json(p)
     p.set_defaults(func=_cmd_mission)
 
     p = sub.add_parser('study', help='the paper\'s simulation study (Fig. 4): a resumable '
