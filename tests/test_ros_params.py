@@ -40,21 +40,16 @@ def test_a_vehicle_started_with_the_shipped_scenario_takes_its_drone_s_start(con
         vehicle.destroy_node()
 
 
-def test_a_bad_value_in_the_parameter_file_is_refused_with_its_name(context_with, tmp_path):
-    text = (SCENARIO_DIR / 'experiment.yaml').read_text().replace(
-        'max_speed_mps: 0.5', 'max_speed_mps: -0.5')
+@pytest.mark.parametrize('edit, domain_id, why', [
+    ('max_speed_mps: -0.5', 177, 'controller.max_speed_mps must be > 0'),               # bad value
+    ('max_speed_mps: 0.5\n      max_sped_mps: 0.5', 178,
+     'controller.max_sped_mps is not a known'),                                        # a typo
+])
+def test_a_bad_parameter_file_is_refused_with_the_parameter_s_name(context_with, tmp_path,
+                                                                    edit, domain_id, why):
+    text = (SCENARIO_DIR / 'experiment.yaml').read_text().replace('max_speed_mps: 0.5', edit)
     bad = tmp_path / 'bad.yaml'
     bad.write_text(text)
-    context = context_with(bad, 177)
-    with pytest.raises(ParameterError, match='controller.max_speed_mps must be > 0'):
-        ControllerNode(context=context, namespace='uav1')
-
-
-def test_an_unknown_parameter_in_a_section_is_refused_with_its_name(context_with, tmp_path):
-    text = (SCENARIO_DIR / 'experiment.yaml').read_text().replace(
-        'max_speed_mps: 0.5', 'max_speed_mps: 0.5\n      max_sped_mps: 0.5')
-    bad = tmp_path / 'typo.yaml'
-    bad.write_text(text)
-    context = context_with(bad, 178)
-    with pytest.raises(ParameterError, match='controller.max_sped_mps is not a known'):
+    context = context_with(bad, domain_id)
+    with pytest.raises(ParameterError, match=why):
         ControllerNode(context=context, namespace='uav1')

@@ -223,6 +223,13 @@ def cloud_scans(msg: PointCloud2, grid: Grid, certainty_decay_s: float | None = 
 
 # --- vehicle state --------------------------------------------------------------------------
 
+def _finite_xyz(vector, what: str, quantity: str) -> None:
+    """Refuse a Point or Vector3 with a non-finite component."""
+    if not all(math.isfinite(c) for c in (vector.x, vector.y, vector.z)):
+        raise MessageError(f'{what}: {quantity} ({vector.x}, {vector.y}, {vector.z}) is not '
+                           f'finite')
+
+
 def pose_message(stamp_s: float, x: float, y: float, z: float) -> PoseStamped:
     msg = PoseStamped(header=header(stamp_s))
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = float(x), float(y), float(z)
@@ -234,8 +241,7 @@ def pose_position(msg: PoseStamped, what: str = 'pose') -> tuple[float, np.ndarr
     """(stamp, (x, y), z) of a pose in ``map``; raises for non-finite values."""
     stamp = _check_frame(msg.header, what)
     p = msg.pose.position
-    if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
-        raise MessageError(f'{what}: position ({p.x}, {p.y}, {p.z}) is not finite')
+    _finite_xyz(p, what, 'position')
     return stamp, np.array([p.x, p.y]), float(p.z)
 
 
@@ -251,8 +257,7 @@ def twist_velocity(msg: TwistStamped, what: str = 'cmd_vel') -> tuple[float, np.
     """(stamp, (v_x, v_y), v_z) of a velocity command in ``map``."""
     stamp = _check_frame(msg.header, what)
     v = msg.twist.linear
-    if not all(math.isfinite(c) for c in (v.x, v.y, v.z)):
-        raise MessageError(f'{what}: velocity ({v.x}, {v.y}, {v.z}) is not finite')
+    _finite_xyz(v, what, 'velocity')
     return stamp, np.array([v.x, v.y]), float(v.z)
 
 
