@@ -17,7 +17,7 @@ import yaml
 from fire_env.regions import unsafe_region
 from fire_env.fire_model import FireField
 from firefleet.scenario import Scenario
-from firefleet.team_start import start_energies, start_positions
+from firefleet.team_start import scenario_start_positions, start_energies
 
 CONTROLLERS = ('decentralized', 'centralized')
 # The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
@@ -55,9 +55,7 @@ def team_start(scenario: Scenario, n: int) -> tuple[list[tuple[float, float]], l
     """True start positions and batteries of the team, as the batch simulator places them."""
     sc = scenario
     unsafe0 = unsafe_region(FireField(sc.grid, sc.fire, sc.wind()).temperature, sc.regions)
-    points = start_positions(sc.team, n, sc.grid, sc.charger.center_m,
-                             sc.controller.collision_radius_m + 0.1,
-                             sc.controller.geofence_margin_m + 0.1, unsafe0)
+    points = scenario_start_positions(sc, n, unsafe0)
     return ([(float(x), float(y)) for x, y in points],
             start_energies(sc.team, n, sc.energy.initial_energy))
 

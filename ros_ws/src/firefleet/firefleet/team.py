@@ -29,7 +29,7 @@ from fire_env.regions import unsafe_region, unsafe_weight
 from fire_env.sensing import scan_disc
 from charger_planner.planner import ChargerPlanner
 from firefleet.scenario import Scenario
-from firefleet.team_start import start_energies, start_positions
+from firefleet.team_start import scenario_start_positions, start_energies
 from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
                                                 DroneState, StepResult)
 from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
@@ -78,9 +78,7 @@ class TeamRun:
             self.team = CentralizedController(n, *args)
         unsafe0 = unsafe_region(self.fire.temperature, sc.regions)
         self.position = (np.array(start, dtype=float).reshape(n, 2) if start is not None else
-                         start_positions(sc.team, n, self.grid, sc.charger.center_m,
-                                         sc.controller.collision_radius_m + 0.1,
-                                         sc.controller.geofence_margin_m + 0.1, unsafe0))
+                         scenario_start_positions(sc, n, unsafe0))
         e0 = (start_energies(sc.team, n, sc.energy.initial_energy) if energy is None
               else list(energy))
         self.vehicles = [VehicleEnergy(float(e), 1.0, False) for e in e0]

@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from fire_env.grid import Grid
 from fire_env.params import ParameterError, param
+
+if TYPE_CHECKING:      # scenario.py imports this module
+    from firefleet.scenario import Scenario
 
 LAYOUTS = ('spread', 'charger')
 
@@ -133,3 +136,15 @@ def start_energies(params: TeamParams, n: int, initial_energy: float) -> list[fl
     if params.start_energy:
         return [float(e) for e in params.start_energy[:n]]
     return [initial_energy] * n
+
+
+def scenario_start_positions(scenario: 'Scenario', n: int, unsafe0: np.ndarray) -> np.ndarray:
+    """The team's true start positions (n, 2) for a scenario.
+
+    Drones start a little more than the collision radius apart and a little inside the
+    geofence margin, clear of the unsafe region at t = 0 (``unsafe0``). The batch simulator
+    and the DDS mission both place their teams here.
+    """
+    c = scenario.controller
+    return start_positions(scenario.team, n, scenario.grid, scenario.charger.center_m,
+                           c.collision_radius_m + 0.1, c.geofence_margin_m + 0.1, unsafe0)
