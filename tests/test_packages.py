@@ -103,8 +103,8 @@ def test_the_maths_imports_no_ros():
             if rel in ROS_MODULES:
                 continue
             text = path.read_text()
-            assert 'import rclpy' not in text and 'from rclpy' not in text and '_msgs' not in text, \
-                f'{rel} imports ROS; only the adapters may'
+            ros = 'import rclpy' in text or 'from rclpy' in text or '_msgs' in text
+            assert not ros, f'{rel} imports ROS; only the adapters may'
 
 
 def test_the_launcher_offers_the_executors_the_nodes_have():

@@ -1,4 +1,4 @@
-"""The ROS 2 stack in one process over real DDS: a short mission, frames and units, one-hop maps."""
+"""The ROS 2 stack in one process over real DDS: a short mission, frames, units, one-hop maps."""
 
 import dataclasses
 

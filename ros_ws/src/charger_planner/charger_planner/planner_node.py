@@ -1,11 +1,11 @@
 """The charger planner node: one per quadcopter, keeps ``charge_path`` (nav_msgs/Path, latched).
 
 Its own process, so replanning (RRT, up to ``planner.max_plan_time_s``) never delays the
-control loop. At the control rate it runs the planner's policy (``ChargerPlanner.update``:
-replan when there is no path, periodically, or when the drone strays or A moves near the
-path) on the drone's measured pose, the broadcast unsafe region and the teammates within the
-detection radius, at 10 Hz (or the control rate if slower), and publishes the path whenever it changes (waypoints already reached are
-dropped). Without a fresh pose or unsafe region it does nothing: the controller keeps the
+control loop. At 10 Hz (or the control rate if slower) it runs the planner's policy
+(``ChargerPlanner.update``: replan when there is no path, periodically, or when the drone
+strays or A moves near the path) on the drone's measured pose, the broadcast unsafe region
+and the teammates within the detection radius, and publishes the path whenever it changes
+(waypoints already reached are dropped). Without a fresh pose or unsafe region it does nothing: the controller keeps the
 last path it got.
 
 Parameters: scenario sections ``run``, ``grid``, ``controller``, ``charger``, ``planner``,
@@ -22,7 +22,8 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from charger_planner.planner import ChargerPlanner, PlannerParams
 from fire_env import messages as msg
 from fire_env.grid import GridParams
-from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
+from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
+                             read_seed, read_team_size, run_node)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.params import ChargerParams, ControllerParams
@@ -42,9 +43,9 @@ class PlannerNode(FleetNode):
                                  'planner': PlannerParams, 'sensing': SensingParams})
         self.grid = s['grid'].grid()
         self.sensing = s['sensing']
-        self.drone = read_param(self, 'drone', 1, int, lambda v: v >= 1, 'an int >= 1')
-        self.team_size = read_param(self, 'team_size', 1, int, lambda v: v >= 1, 'an int >= 1')
-        seed = read_param(self, 'seed', s['run'].seed, int, lambda v: v >= 0, 'an int >= 0')
+        self.drone = read_drone(self)
+        self.team_size = read_team_size(self)
+        seed = read_seed(self, s['run'].seed)
         centralized = read_param(self, 'centralized', False, bool)
         c = s['controller']
         # The path is checked against the drone's share of the barrier, as its controller

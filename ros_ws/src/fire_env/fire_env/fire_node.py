@@ -29,7 +29,8 @@ from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.regions import RegionThresholds, burned_fraction, fire_area_m2, unsafe_weight
 from fire_env.ros_inputs import Inputs
-from fire_env.ros_node import NODE_OPTIONS, AlignedTimer, FleetNode, read_param, read_sections, run_node
+from fire_env.ros_node import (NODE_OPTIONS, AlignedTimer, FleetNode, read_param, read_sections,
+                             run_node)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams, scan_disc
 
@@ -39,9 +40,6 @@ from sensor_msgs.msg import Image, PointCloud2
 
 # A vehicle's true pose or spray older than this is not used (the vehicle is gone).
 WORLD_INPUT_TIMEOUT_S = 0.5
-# One tick advances the fire by the time since the last one, at most this many steps (a
-# stalled process must not make the fire jump).
-MAX_STEPS_PER_TICK = 4
 
 
 def drone_namespace(index: int) -> str:
@@ -64,7 +62,6 @@ class FireNode(FleetNode):
         self.wait = read_param(self, 'wait_for_start', True, bool)
         self.field = FireField(self.grid, self.fire_params, self._wind())
         self.started = not self.wait
-        self.last_tick: float | None = None
         self.steps = 0
         self.inputs = Inputs(self)
 
@@ -123,9 +120,7 @@ class FireNode(FleetNode):
         now = self.now_s()
         positions = self.true_positions(now)
         if self.started:
-            elapsed = self.run.dt_s if self.last_tick is None else now - self.last_tick
-            elapsed = min(max(elapsed, 0.0), MAX_STEPS_PER_TICK * self.run.dt_s)
-            self.last_tick = now
+            elapsed = self.timer.step_length(now)
             if elapsed > 0.0:
                 self.field.advance(elapsed, self.sprays(now, positions))
                 self.steps += 1

@@ -27,6 +27,8 @@ from fire_env.params import ParameterError, section_from_mapping
 # EventsExecutor is not offered: in one 10-drone mission here a controller under it never
 # ran a callback, and its spin() ignores SIGINT.
 EXECUTORS = ('single', 'multi')
+# A world tick advances at most this many periods (AlignedTimer.step_length).
+MAX_STEPS_PER_TICK = 4
 # Node keyword arguments: every override is a parameter, so scenario files need no schema.
 NODE_OPTIONS = {'automatically_declare_parameters_from_overrides': True,
                 'allow_undeclared_parameters': True}
@@ -46,6 +48,10 @@ class FleetNode(Node):
                           SubscriptionEventCallbacks(use_default_callbacks=False))
         return super().create_subscription(*args, **kwargs)
 
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._companions: list[FleetNode] = []
+
     def companion(self, suffix: str) -> 'FleetNode':
         """A node in this one's namespace and context that no executor spins
         (``fire_env.ros_inputs`` takes its subscriptions' messages);
@@ -53,12 +59,12 @@ class FleetNode(Node):
         other = FleetNode(f'{self.get_name()}_{suffix}', namespace=self.get_namespace(),
                           context=self.context, start_parameter_services=False,
                           enable_rosout=False)
-        self.__dict__.setdefault('_companions', []).append(other)
+        self._companions.append(other)
         return other
 
     def destroy_node(self) -> None:
-        for other in self.__dict__.pop('_companions', []):
-            other.destroy_node()
+        while self._companions:
+            self._companions.pop().destroy_node()
         super().destroy_node()
 
     def create_publisher(self, *args, **kwargs):
@@ -80,11 +86,21 @@ class AlignedTimer:
         self.node, self.period_s, self.callback = node, period_s, callback
         self.group = callback_group
         self.timer = None
+        self._last_step_s: float | None = None
         period_ns = int(round(period_s * 1e9))
         now_ns = node.get_clock().now().nanoseconds
         delay_s = ((period_ns - now_ns % period_ns) % period_ns) / 1e9
         self._first = node.create_timer(max(delay_s, 1e-4), self._start,
                                         callback_group=callback_group)
+
+    def step_length(self, now_s: float) -> float:
+        """Simulated time to advance at this tick: the time since the last call (one period
+        the first time), at most ``MAX_STEPS_PER_TICK`` periods, so that a stalled process
+        never makes its world jump."""
+        last, self._last_step_s = self._last_step_s, now_s
+        if last is None:
+            return self.period_s
+        return min(max(now_s - last, 0.0), MAX_STEPS_PER_TICK * self.period_s)
 
     def _start(self) -> None:
         self._first.cancel()
@@ -124,6 +140,21 @@ def read_param(node: Node, name: str, default: Any, kind: type,
             or not check(value):
         raise ParameterError(f'{name} must be {need or kind.__name__}, got {value!r}')
     return value
+
+
+def read_drone(node: Node) -> int:
+    """``drone``: the drone's number, 1-based, as in its namespace uavI."""
+    return read_param(node, 'drone', 1, int, lambda v: v >= 1, 'an int >= 1')
+
+
+def read_team_size(node: Node, default: int = 1) -> int:
+    """``team_size``: how many drones fly (uav1 … uavN)."""
+    return read_param(node, 'team_size', default, int, lambda v: v >= 1, 'an int >= 1')
+
+
+def read_seed(node: Node, default: int) -> int:
+    """``seed``: the node's random numbers (default: the scenario's run.seed)."""
+    return read_param(node, 'seed', default, int, lambda v: v >= 0, 'an int >= 0')
 
 
 def parameter_list(flat: Mapping[str, Any]) -> list[Parameter]:

@@ -1,4 +1,4 @@
-"""Which nodes make a mission, with which parameters: one source for the launcher and the launch file.
+"""Which nodes make a mission, with which parameters: one source for launcher and launch file.
 
 ``mission_nodes`` lists every node as ``ros2 launch`` would start it (package, executable,
 namespace, per-node parameters); both ``firefleet mission`` (``firefleet.mission``) and

@@ -32,7 +32,8 @@ from std_msgs.msg import Header
 from fire_env import messages as msg
 from fire_env.regions import unsafe_region
 from fire_env.ros_inputs import Inputs
-from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
+from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_param, read_sections, read_team_size,
+                             run_node)
 from firefleet.scenario import SECTIONS, Scenario
 from firefleet.simulate import (PHYSICAL_SIZE_M, FireTimeline, TeamTimeline, _team_safety,
                                 _team_summary)
@@ -61,8 +62,7 @@ class MissionMonitor(FleetNode):
                                       sensing=s['sensing'], planner=s['planner'],
                                       team=s['team'])
         self.grid = sc.grid
-        self.n = read_param(self, 'team_size', sc.team.size, int, lambda v: v >= 1,
-                            'an int >= 1')
+        self.n = read_team_size(self, sc.team.size)
         self.mode = read_param(self, 'controller', 'decentralized', str,
                                lambda v: v in CONTROLLERS, ' or '.join(CONTROLLERS))
         self.duration = read_param(self, 'duration_s', sc.run.duration_s, float,

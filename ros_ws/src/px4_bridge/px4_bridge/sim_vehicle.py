@@ -31,7 +31,8 @@ from fire_env import messages as msg
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.ros_inputs import Inputs
-from fire_env.ros_node import NODE_OPTIONS, AlignedTimer, FleetNode, read_param, read_sections, run_node
+from fire_env.ros_node import (NODE_OPTIONS, AlignedTimer, FleetNode, read_drone, read_param,
+                             read_sections, read_seed, run_node)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.energy import VehicleEnergy, ready, step_energy
@@ -53,7 +54,7 @@ class SimVehicle(FleetNode):
         self.run, self.p, self.energy = s['run'], s['controller'], s['energy']
         self.charger, self.sensing = s['charger'], s['sensing']
         self.grid = s['grid'].grid()
-        self.drone = read_param(self, 'drone', 1, int, lambda v: v >= 1, 'an int >= 1')
+        self.drone = read_drone(self)
         cx, cy = self.charger.center_m
         x0 = read_param(self, 'start_x_m', self.team_entry('start_x_m', float(cx)), float,
                         math.isfinite, 'a finite number')
@@ -65,7 +66,7 @@ class SimVehicle(FleetNode):
         e0 = read_param(self, 'start_energy',
                         self.team_entry('start_energy', self.energy.initial_energy), float,
                         lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
-        seed = read_param(self, 'seed', self.run.seed, int, lambda v: v >= 0, 'an int >= 0')
+        seed = read_seed(self, self.run.seed)
         self.cmd_timeout = read_param(self, 'cmd_timeout_s', DEFAULT_CMD_TIMEOUT_S, float,
                                       lambda v: v > 0, 'a number > 0')
         self.rng = np.random.default_rng([seed, self.drone])
@@ -77,7 +78,6 @@ class SimVehicle(FleetNode):
                        if self.sensing.position_filter else None)
         self.velocity = np.zeros(2)        # applied over the last step
         self.started = False
-        self.last_tick: float | None = None
 
         self.pub_pose = self.create_publisher(PoseStamped, 'pose', msg.STREAM_QOS)
         self.pub_true = self.create_publisher(PoseStamped, 'true_pose', msg.STREAM_QOS)
@@ -126,9 +126,7 @@ class SimVehicle(FleetNode):
         now = self.now_s()
         released = 0.0
         if self.started:
-            dt = self.run.dt_s if self.last_tick is None else min(max(now - self.last_tick, 0.0),
-                                                                   4 * self.run.dt_s)
-            self.last_tick = now
+            dt = self.timer.step_length(now)
             if dt > 0.0:
                 released = self.advance(now, dt)
         self.publish(now, released)

@@ -35,7 +35,8 @@ from fire_env.fire_model import FireParams
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.regions import RegionThresholds
-from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
+from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
+                             read_team_size, run_node)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.controllers import DecentralizedController, DroneState, StepResult, \
@@ -83,8 +84,8 @@ class ControllerNode(FleetNode):
         self.p, self.sensing, self.charger = s['controller'], s['sensing'], s['charger']
         self.dt = s['run'].dt_s
         self.grid = s['grid'].grid()
-        self.drone = read_param(self, 'drone', 1, int, lambda v: v >= 1, 'an int >= 1')
-        self.team_size = read_param(self, 'team_size', 1, int, lambda v: v >= 1, 'an int >= 1')
+        self.drone = read_drone(self)
+        self.team_size = read_team_size(self)
         if self.drone > self.team_size:
             raise ParameterError(f'drone ({self.drone}) must not exceed team_size '
                                  f'({self.team_size})')

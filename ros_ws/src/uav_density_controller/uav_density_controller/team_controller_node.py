@@ -20,7 +20,8 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from std_msgs.msg import Float32
 
 from fire_env import messages as msg
-from fire_env.ros_node import NODE_OPTIONS, FleetNode, read_param, read_sections, run_node
+from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_param, read_sections, read_team_size,
+                             run_node)
 from uav_density_controller.controller_node import (DEFAULT_INPUT_TIMEOUT_S, SECTIONS,
                                                     level_of, step_figures)
 from uav_density_controller.controllers import CentralizedController, DroneState, hover
@@ -37,7 +38,7 @@ class TeamControllerNode(FleetNode):
         s = read_sections(self, SECTIONS)
         self.grid = s['grid'].grid()
         self.charger = s['charger']
-        self.n = read_param(self, 'team_size', 1, int, lambda v: v >= 1, 'an int >= 1')
+        self.n = read_team_size(self)
         self.input_timeout = read_param(self, 'input_timeout_s', DEFAULT_INPUT_TIMEOUT_S, float,
                                         lambda v: v > 0, 'a number > 0')
         fire = s['fire']
