@@ -42,7 +42,7 @@ from fire_env.sensing import SensingParams
 from uav_density_controller.controllers import DecentralizedController, DroneState, StepResult, \
     hover
 from uav_density_controller.energy import straight_path
-from uav_density_controller.layers import climb_rate, in_transit
+from uav_density_controller.layers import climb_rate, in_transit, transit_clear
 from uav_density_controller.local_map import LocalMap, merge_own_scans
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 from fire_env.ros_inputs import Inputs
@@ -171,10 +171,10 @@ class ControllerNode(FleetNode):
             self.map.measure(scan)
             self.to_share.append(scan)
         neighbours = self.neighbours(now, xy)
-        radius = self.p.collision_radius_m
-        self.transit_clear = not any(
-            n.returning and float(np.hypot(*(n.position_m - xy))) < radius
-            for n in neighbours.values())
+        # A neighbour's ``returning`` is read from its altitude: in the transit layer.
+        self.transit_clear = transit_clear(
+            xy, [(n.position_m, n.returning) for n in neighbours.values()],
+            self.p.collision_radius_m)
         for j in self.teammates:
             if j in neighbours:
                 for scan in inp.drain(f'map{j}'):

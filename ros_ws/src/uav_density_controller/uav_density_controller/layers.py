@@ -9,6 +9,9 @@ the others hold the working layer, and a drone on a pad sits at 0.
 
 from __future__ import annotations
 
+import math
+from typing import Iterable
+
 WORKING_ALTITUDE_M = 2.0
 TRANSIT_ALTITUDE_M = 3.0
 # A pose above this is in the transit layer.
@@ -37,3 +40,12 @@ def climb_rate(altitude_m: float, returning: bool, transit_clear: bool = True) -
     else:
         target = TRANSIT_ALTITUDE_M if returning else WORKING_ALTITUDE_M
     return max(-MAX_CLIMB_MPS, min(MAX_CLIMB_MPS, ALTITUDE_GAIN_PS * (target - altitude_m)))
+
+
+def transit_clear(position_m, others: Iterable[tuple[object, bool]], radius_m: float) -> bool:
+    """Whether no drone of the transit layer is within ``radius_m`` (horizontally) of
+    ``position_m`` (``climb_rate``); ``others``: (position, in the transit layer) of the
+    other drones."""
+    x, y = (float(v) for v in position_m)
+    return not any(up and math.hypot(float(p[0]) - x, float(p[1]) - y) < radius_m
+                   for p, up in others)

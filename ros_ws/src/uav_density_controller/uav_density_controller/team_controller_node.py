@@ -26,7 +26,7 @@ from uav_density_controller.controller_node import (DEFAULT_INPUT_TIMEOUT_S, SEC
                                                     level_of, step_figures)
 from uav_density_controller.controllers import CentralizedController, DroneState, hover
 from uav_density_controller.energy import straight_path
-from uav_density_controller.layers import climb_rate, in_transit
+from uav_density_controller.layers import climb_rate, in_transit, transit_clear
 from fire_env.ros_inputs import Inputs
 
 
@@ -105,8 +105,12 @@ class TeamControllerNode(FleetNode):
             if not np.isfinite(velocity).all():
                 result, velocity = hover('non-finite command replaced by hover'), np.zeros(2)
             z = altitudes[k]
-            vz = 0.0 if z is None else climb_rate(z, self.controller.returning[k],
-                                                  self.transit_clear(k, states, altitudes))
+            others = [(states[j].position_m, in_transit(a)) for j, a in enumerate(altitudes)
+                      if j != k and a is not None]
+            vz = 0.0 if z is None else climb_rate(
+                z, self.controller.returning[k],
+                transit_clear(states[k].position_m, others,
+                              self.controller.p.collision_radius_m))
             self.pub_cmd[k].publish(msg.twist_message(now, velocity, vz))
             self.pub_flow[k].publish(Float32(data=float(result.flow_ps)))
             self.velocity[k] = velocity
@@ -117,14 +121,6 @@ class TeamControllerNode(FleetNode):
             self.pub_diag[k].publish(msg.diagnostics_message(
                 now, f'uav{k + 1}/controller', level_of(result),
                 result.reason or result.status, step_figures(result, **extra)))
-
-
-    def transit_clear(self, k: int, states: list[DroneState], altitudes: list) -> bool:
-        """No other drone in the transit layer within the collision radius of drone k."""
-        radius = self.controller.p.collision_radius_m
-        return not any(j != k and z is not None and in_transit(z)
-                       and float(np.hypot(*(states[j].position_m - states[k].position_m)))
-                       < radius for j, z in enumerate(altitudes))
 
 
 def main(args: list[str] | None = None) -> int:

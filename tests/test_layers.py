@@ -1,0 +1,25 @@
+"""Flight layers as altitudes: climbing to the transit layer only where it is clear."""
+
+import pytest
+
+from uav_density_controller.layers import (MAX_CLIMB_MPS, TRANSIT_ALTITUDE_M,
+                                           WORKING_ALTITUDE_M, climb_rate, in_transit,
+                                           transit_clear)
+
+
+def test_a_drone_climbs_to_its_layer_and_holds_it():
+    assert climb_rate(WORKING_ALTITUDE_M, returning=True) == pytest.approx(MAX_CLIMB_MPS)
+    assert climb_rate(TRANSIT_ALTITUDE_M, returning=True) == 0.0
+    assert climb_rate(WORKING_ALTITUDE_M, returning=False) == 0.0
+    assert climb_rate(TRANSIT_ALTITUDE_M, returning=False) < 0.0
+    assert in_transit(TRANSIT_ALTITUDE_M) and not in_transit(WORKING_ALTITUDE_M)
+
+
+def test_a_drone_flying_home_waits_below_a_teammate_of_the_transit_layer():
+    above = [((0.3, 0.0), True)]
+    assert not transit_clear((0.0, 0.0), above, radius_m=0.7)
+    assert transit_clear((0.0, 0.0), [((0.3, 0.0), False)], radius_m=0.7)   # working layer
+    assert transit_clear((0.0, 0.0), [((0.8, 0.0), True)], radius_m=0.7)    # far enough
+    assert climb_rate(WORKING_ALTITUDE_M, True, transit_clear=False) == 0.0
+    # Once in the transit layer it stays there, clear or not.
+    assert climb_rate(TRANSIT_ALTITUDE_M, True, transit_clear=False) == 0.0
