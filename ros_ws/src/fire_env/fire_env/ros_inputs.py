@@ -84,7 +84,7 @@ class Inputs:
             try:
                 stamp, value = decode(message)
             except msg.MessageError as exc:
-                self._reject(key, exc)
+                self.reject(key, exc)
                 continue
             self.latest[key] = Stamped(now_s, stamp, value)
             break
@@ -114,10 +114,11 @@ class Inputs:
             try:
                 scans.extend(decode(message))
             except msg.MessageError as exc:
-                self._reject(key, exc)
+                self.reject(key, exc)
         return scans
 
-    def _reject(self, key: str, exc: Exception) -> None:
+    def reject(self, key: str, exc: Exception) -> None:
+        """Count and log (throttled) a message of ``key`` that could not be used."""
         self.rejected[key] += 1
         self.node.get_logger().warning(f'{key}: ignored: {exc}', throttle_duration_sec=5.0)
 

@@ -141,7 +141,7 @@ class ControllerNode(FleetNode):
         try:
             stamp, xy, z = msg.pose_position(m)
         except msg.MessageError as exc:
-            self.inputs._reject('pose', exc)
+            self.inputs.reject('pose', exc)
             return
         now = self.now_s()
         result, returning = self.step(now, xy, z)
