@@ -3,7 +3,7 @@
 PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
-PKGS   := fire_env uav_density_controller charger_planner px4_bridge firefleet
+PKGS   := fire_env uav_density_controller charger_planner px4_bridge ground_station firefleet
 STAMP  := $(VENV)/.installed
 OUT    ?= out/demo
 # The rerun CLI and SDK would ask for anonymous usage data on first use; this stack never sends it.

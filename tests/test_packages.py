@@ -11,11 +11,13 @@ from catkin_pkg.package import parse_package
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / 'ros_ws' / 'src'
-PACKAGES = ['fire_env', 'uav_density_controller', 'charger_planner', 'px4_bridge', 'firefleet']
+PACKAGES = ['fire_env', 'uav_density_controller', 'charger_planner', 'px4_bridge',
+            'ground_station', 'firefleet']
 NODE_EXECUTABLES = [('fire_env', 'fire_node'), ('px4_bridge', 'sim_vehicle'),
                     ('uav_density_controller', 'controller_node'),
                     ('uav_density_controller', 'team_controller_node'),
-                    ('charger_planner', 'planner_node'), ('firefleet', 'mission_monitor')]
+                    ('charger_planner', 'planner_node'), ('firefleet', 'mission_monitor'),
+                    ('ground_station', 'ground_station')]
 
 
 @pytest.mark.parametrize('name', PACKAGES)
@@ -93,7 +95,8 @@ ROS_MODULES = {'fire_env/messages.py', 'fire_env/ros_node.py', 'fire_env/fire_no
                'fire_env/ros_inputs.py', 'uav_density_controller/controller_node.py',
                'uav_density_controller/team_controller_node.py',
                'charger_planner/planner_node.py', 'px4_bridge/sim_vehicle.py',
-               'firefleet/mission_monitor.py', 'firefleet/bench_mission.py'}
+               'firefleet/mission_monitor.py', 'firefleet/bench_mission.py',
+               'ground_station/node.py'}
 
 
 def test_the_maths_imports_no_ros():

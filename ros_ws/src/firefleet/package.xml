@@ -15,6 +15,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
 
   <exec_depend>px4_bridge</exec_depend>
+  <exec_depend>ground_station</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -60,6 +60,34 @@ def _add_run(parser: argparse.ArgumentParser) -> None:
     _add_json(parser)
 
 
+def _add_pictures(parser: argparse.ArgumentParser) -> None:
+    """What a simulated run and a mission both record for viewing (ground_station)."""
+    parser.add_argument('--record', metavar='RRD',
+                        help='write a rerun recording of the run (.rrd; firefleet view RRD)')
+    parser.add_argument('--snapshots', metavar='DIR',
+                        help='write PNG maps of the run to DIR (at --snapshot-times)')
+    parser.add_argument('--snapshot-times', type=_time_list, metavar='T,T,...',
+                        help='mission times of the snapshots [s] (default: 4 from start to end)')
+    parser.add_argument('--local-map-of', type=_non_negative_int, default=1, metavar='I',
+                        help='drone whose fused local map is recorded (default 1; 0: none)')
+
+
+def _time_list(text: str) -> tuple[float, ...]:
+    try:
+        times = tuple(float(s) for s in text.split(','))
+    except ValueError:
+        times = ()
+    if not times or not all(math.isfinite(t) and t >= 0 for t in times):
+        raise argparse.ArgumentTypeError(f'expected times >= 0 like 0,10,20, got {text!r}')
+    return times
+
+
+def _check_local_map_of(args: argparse.Namespace, drones: int) -> None:
+    if args.local_map_of > drones:
+        raise ParameterError(f'--local-map-of {args.local_map_of}: the team has {drones} '
+                             'drones')
+
+
 def _add_executor(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--executor', choices=EXECUTORS, default=None,
                         help='every node\'s executor (default: each node\'s own; docs/ros.md)')
@@ -202,13 +230,46 @@ def _plot_team_run(summary: dict[str, Any], path: str, plt) -> None:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
+    recording = None
+    if args.record or args.snapshots:
+        from firefleet.record_run import RunRecording
+        drones = 0 if args.controller == 'none' else (args.drones or scenario.team.size)
+        if drones:
+            _check_local_map_of(args, drones)
+        # Only the decentralized drones build local maps (the centralized one sees the field).
+        selected = (args.local_map_of - 1 if args.local_map_of and drones
+                    and args.controller == 'decentralized' else None)
+        try:
+            recording = RunRecording(
+                scenario, drones, args.duration or scenario.run.duration_s, args.record,
+                args.snapshots, args.snapshot_times, selected=selected,
+                title=f'{scenario.run.name}, {args.controller}')
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from exc
     try:
         summary = simulate(scenario, controller=args.controller, drones=args.drones,
-                           seed=args.seed, duration_s=args.duration)
+                           seed=args.seed, duration_s=args.duration,
+                           observers=[recording] if recording else ())
     except ValueError as exc:
         raise ParameterError(str(exc)) from exc
-    _report_run(args, summary)
+    finally:
+        if recording is not None:
+            recording.close()
+    if recording is not None:
+        summary['recording'] = {'rrd': args.record, 'frames': len(recording.log_s),
+                                'snapshots': [str(p) for p in recording.written]}
+    if _report_run(args, summary) and recording is not None:
+        _print_recording(summary['recording'])
     return 0
+
+
+def _print_recording(recording: dict[str, Any]) -> None:
+    if recording.get('rrd'):
+        frames = f'{recording["frames"]} frames; ' if recording.get('frames') else ''
+        print(f'  recording                   {recording["rrd"]} ({frames}'
+              f'firefleet view {recording["rrd"]})')
+    for path in recording.get('snapshots', []):
+        print(f'  snapshot                    {path}')
 
 
 def _report_run(args: argparse.Namespace, summary: dict[str, Any]) -> bool:
@@ -233,9 +294,20 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, overrides)
     drones = scenario.team.size if args.drones is None else args.drones
     scenario.team.check_size(drones)
+    station = None
+    if args.record or args.snapshots:
+        from firefleet.mission_config import GroundStationSpec
+        _check_local_map_of(args, drones)
+        if args.record and not args.record.endswith('.rrd'):
+            raise ParameterError(f'--record {args.record!r} must end in .rrd')
+        station = GroundStationSpec(recording_path=args.record or '',
+                                    snapshots_dir=args.snapshots or '',
+                                    snapshot_times_s=args.snapshot_times or (),
+                                    selected_drone=args.local_map_of)
     try:
         summary = run_mission(scenario, drones, args.controller, args.duration, args.seed,
-                              Path(args.out), args.domain_id, executor=args.executor)
+                              Path(args.out), args.domain_id, executor=args.executor,
+                              ground_station=station)
     except MissionError as exc:
         print(f'firefleet: mission failed: {exc}', file=sys.stderr)
         return 1
@@ -253,7 +325,38 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         print(f'  {"latency_ms p50 / p95":<27} {dds["latency_ms_median"]:.3g} / '
               f'{dds["latency_ms_p95"]:.3g}' if dds['latency_ms_median'] is not None else '')
         print(f'  logs in {Path(args.out) / "logs"}, ROS_DOMAIN_ID {summary["domain_id"]}')
+        if station is not None:
+            snaps = sorted(str(p) for p in Path(args.snapshots).glob('map_t*.png')) \
+                if args.snapshots else []
+            _print_recording({'rrd': args.record, 'snapshots': snaps})
     return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from firefleet import view
+
+    common = {'serve': args.serve, 'bind': args.bind, 'grpc_port': args.port,
+              'web_port': args.web_port, 'analytics': args.analytics}
+    try:
+        if args.target != 'live':
+            return view.view_file(Path(args.target), **common)
+        if args.domain_id is None:
+            raise ParameterError('view live needs --domain-id: the mission\'s ROS_DOMAIN_ID '
+                                 '(firefleet mission prints it)')
+        scenario = load_scenario(args.scenario, args.overrides)
+        drones = scenario.team.size if args.drones is None else args.drones
+        scenario.team.check_size(drones)
+        _check_local_map_of(args, drones)
+        if args.record and not args.record.endswith('.rrd'):
+            raise ParameterError(f'--record {args.record!r} must end in .rrd')
+        return view.view_live(scenario, drones, args.domain_id, record=args.record or '',
+                              local_map_of=args.local_map_of, out_dir=Path(args.out),
+                              duration_s=args.seconds, **common)
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from exc
+    except RuntimeError as exc:
+        print(f'firefleet: view failed: {exc}', file=sys.stderr)
+        return 1
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
@@ -326,6 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--controller', choices=CONTROLLERS, default='none',
                    help='team controller (none: the fire alone, the no-drone baseline)')
     _add_run(p)
+    _add_pictures(p)
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser('mission', help='run a mission over DDS: every node its own process '
@@ -340,9 +444,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
                    help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one for this mission)')
     _add_executor(p)
+    _add_pictures(p)
     p.add_argument('--out', default='out/mission', metavar='DIR',
                    help='folder for the parameter file, each node\'s log and the summary')
     p.set_defaults(func=_cmd_mission)
+
+    p = sub.add_parser('view', help='show a recording (.rrd) or a live mission in the rerun '
+                                    'viewer, natively or served to a web browser')
+    p.add_argument('target', metavar='FILE|live',
+                   help='a .rrd recording, or "live": the mission running on --domain-id')
+    p.add_argument('--serve', action='store_true',
+                   help='no window: serve gRPC and the web viewer for browsers on the network')
+    p.add_argument('--bind', default='0.0.0.0', metavar='IP',
+                   help='address the served ports listen on (default 0.0.0.0: every '
+                        'interface; 127.0.0.1: this machine only)')
+    p.add_argument('--port', type=_whole_number_at_least(1), default=9876, metavar='PORT',
+                   help='gRPC port of the viewer (default 9876)')
+    p.add_argument('--web-port', type=_whole_number_at_least(1), default=9090, metavar='PORT',
+                   help='HTTP port of the web viewer with --serve (default 9090)')
+    p.add_argument('--analytics', action='store_true',
+                   help='let rerun collect anonymous usage data (off by default)')
+    _add_scenario(p)
+    p.add_argument('--drones', type=_positive_int, metavar='N',
+                   help='live: team size of the mission (default: the scenario\'s team.size)')
+    p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
+                   help='live: the mission\'s ROS_DOMAIN_ID')
+    p.add_argument('--record', metavar='RRD', help='live: also save the stream to RRD')
+    p.add_argument('--local-map-of', type=_non_negative_int, default=1, metavar='I',
+                   help='live: drone whose fused local map is shown (default 1; 0: none)')
+    p.add_argument('--seconds', type=_positive_float, metavar='S',
+                   help='live: stop after S seconds (default: at Ctrl-C)')
+    p.add_argument('--out', default='out/view', metavar='DIR',
+                   help='live: folder for the logs and the parameter file')
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser('study', help='the paper\'s simulation study (Fig. 4): a resumable '
                                      'sweep of team sizes, seeds and controllers')

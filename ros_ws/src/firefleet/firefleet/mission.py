@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from firefleet.mission_config import NodeSpec, mission_nodes, write_params_file
+from firefleet.mission_config import (GroundStationSpec, NodeSpec, mission_nodes,
+                                      write_params_file)
 from firefleet.scenario import Scenario
 
 # Seconds a node gets to stop after SIGINT, and after SIGTERM, before its group is killed.
@@ -113,9 +114,11 @@ def stop(processes: list[Process]) -> None:
 def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralized',
                 duration_s: float | None = None, seed: int | None = None,
                 out_dir: Path = Path('out/mission'), domain_id: int | None = None,
-                time_limit_s: float | None = None,
-                executor: str | None = None) -> dict[str, Any]:
+                time_limit_s: float | None = None, executor: str | None = None,
+                ground_station: GroundStationSpec | None = None) -> dict[str, Any]:
     """Run one mission and return its summary (the keys of ``firefleet simulate`` and more).
+
+    With ``ground_station``, a ground-station node records it (rerun, PNG maps).
 
     Raises MissionError when a node dies before the end or the mission overruns
     ``time_limit_s`` (default: ready timeout + 3 × duration + 30 s of wall time).
@@ -130,7 +133,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
         stale.unlink(missing_ok=True)
     params_file = write_params_file(scenario, out_dir / 'params.yaml')
     specs = mission_nodes(scenario, drones, controller, seed, duration,
-                          str(summary_path.resolve()), executor)
+                          str(summary_path.resolve()), executor, ground_station)
     domain = pick_domain_id() if domain_id is None else domain_id
     env = _environment(domain)
     limit = time_limit_s or (READY_TIMEOUT_S + 3.0 * duration + 30.0)

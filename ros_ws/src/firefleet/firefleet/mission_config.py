@@ -60,13 +60,36 @@ def team_start(scenario: Scenario, n: int) -> tuple[list[tuple[float, float]], l
             start_energies(sc.team, n, sc.energy.initial_energy))
 
 
+@dataclasses.dataclass(frozen=True)
+class GroundStationSpec:
+    """What the mission's ground-station node records (ground_station.node parameters)."""
+
+    recording_path: str = ''
+    snapshots_dir: str = ''
+    snapshot_times_s: tuple[float, ...] = ()
+    selected_drone: int = 1
+    viewer_url: str = ''
+
+    def parameters(self, n: int, duration_s: float) -> dict[str, Any]:
+        out = {'team_size': n, 'duration_s': duration_s, 'selected_drone': self.selected_drone}
+        for key in ('recording_path', 'snapshots_dir', 'viewer_url'):
+            value = getattr(self, key)
+            if value:
+                out[key] = str(Path(value).resolve()) if key != 'viewer_url' else value
+        if self.snapshot_times_s:
+            out['snapshot_times_s'] = [float(t) for t in self.snapshot_times_s]
+        return out
+
+
 def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                   seed: int | None = None, duration_s: float | None = None,
-                  summary_path: str = '', executor: str | None = None) -> list[NodeSpec]:
-    """Every node of an ``n``-drone mission under ``controller``.
+                  summary_path: str = '', executor: str | None = None,
+                  ground_station: GroundStationSpec | None = None) -> list[NodeSpec]:
+    """Every node of an ``n``-drone mission under ``controller``, the monitor last.
 
     ``executor`` (single | multi) sets every node's executor; None leaves each
-    node's own default.
+    node's own default. With ``ground_station``, a ground-station node records the mission
+    and the monitor waits for it before the start.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f'controller {controller!r} is not one of {", ".join(CONTROLLERS)}')
@@ -95,11 +118,15 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
         nodes.append(NodeSpec('uav_density_controller', 'team_controller_node',
                               'uav_density_controller.team_controller_node', 'team_controller',
                               '', {'team_size': n}))
+    duration = float(duration_s or scenario.run.duration_s)
+    if ground_station is not None:
+        nodes.append(NodeSpec('ground_station', 'ground_station', 'ground_station.node',
+                              'ground_station', '', ground_station.parameters(n, duration)))
     nodes.append(NodeSpec('firefleet', 'mission_monitor', 'firefleet.mission_monitor',
                           'mission_monitor', '',
                           {'team_size': n, 'controller': controller,
-                           'duration_s': float(duration_s or scenario.run.duration_s),
-                           'summary_path': summary_path}))
+                           'duration_s': duration, 'summary_path': summary_path,
+                           'ground_station': ground_station is not None}))
     if executor is not None:
         nodes = [dataclasses.replace(node, parameters={**node.parameters, 'executor': executor})
                  for node in nodes]

@@ -13,7 +13,8 @@ beside what the drones publish, and samples the team once per fire step, on
    (SIGINT/SIGTERM), it writes what it has, marked ``interrupted``.
 
 Parameters: every scenario section; ``team_size``, ``controller`` (decentralized |
-centralized), ``duration_s``, ``summary_path``, ``ready_timeout_s``, ``exit_when_done``.
+centralized), ``duration_s``, ``summary_path``, ``ready_timeout_s``, ``exit_when_done``,
+``ground_station`` (wait for ``/ground_station/ready`` too).
 """
 
 from __future__ import annotations
@@ -72,6 +73,9 @@ class MissionMonitor(FleetNode):
                                         lambda v: v > 0, 'a number > 0')
         # The process ends with the mission (the launcher stops the rest then).
         self.exit_when_done = read_param(self, 'exit_when_done', True, bool)
+        # Wait for the ground station too, so that its recording holds the whole mission.
+        self.wait_for_ground_station = read_param(self, 'ground_station', False, bool)
+        self.ground_station_ready = False
         n = self.n
         self.true_pos = np.full((n, 2), np.nan)
         self.measured = np.full((n, 2), np.nan)
@@ -104,6 +108,8 @@ class MissionMonitor(FleetNode):
             inp.path(f'path{i}', f'{ns}/charge_path')
             inp.records(f'diagnostics{i}', DiagnosticArray, f'{ns}/diagnostics', msg.RECORD_QOS)
         inp.temperature('temperature', self.grid)
+        inp.subscribe('ground_station', Header, '/ground_station/ready',
+                      lambda m: (msg.seconds(m.stamp), True), msg.LATCHED_QOS)
         # The fire's step is the monitor's clock: its callback takes every other input.
         self.create_subscription(DiagnosticArray, '/fire/diagnostics', self._on_fire,
                                  msg.RECORD_QOS)
@@ -136,6 +142,8 @@ class MissionMonitor(FleetNode):
         temperature = inp.get('temperature', now)
         if temperature is not None:
             self.temperature = temperature.value
+        if inp.get('ground_station', now) is not None:
+            self.ground_station_ready = True
 
     def _on_diag(self, i: int, m: DiagnosticArray) -> None:
         _, statuses = msg.diagnostics_values(m)
@@ -159,6 +167,8 @@ class MissionMonitor(FleetNode):
         out = [] if self.fire_heard and self.temperature is not None else ['fire_env']
         for key, flags in self.heard.items():
             out += [f'uav{i + 1}/{key}' for i, ok in enumerate(flags) if not ok]
+        if self.wait_for_ground_station and not self.ground_station_ready:
+            out.append('ground_station')
         return out
 
     def _check_ready(self) -> None:

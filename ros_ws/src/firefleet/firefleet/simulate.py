@@ -35,7 +35,7 @@ import dataclasses
 import math
 import statistics
 import time
-from typing import Any
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -122,8 +122,15 @@ def _percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
+# Called after the initial state and after every step with (fire, team run or None for a
+# fire-only run, A_f, team h on the true positions (nan without a team), each controller
+# call's wall time [s] or None): what firefleet.record_run records.
+StepObserver = Callable[[FireField, Any, float, float, Sequence[float] | None], None]
+
+
 def simulate(scenario: Scenario, controller: str = 'none', drones: int | None = None,
-             seed: int | None = None, duration_s: float | None = None) -> dict[str, Any]:
+             seed: int | None = None, duration_s: float | None = None,
+             observers: Sequence[StepObserver] = ()) -> dict[str, Any]:
     """Run a scenario and return its summary with the time series.
 
     Parameters
@@ -138,6 +145,8 @@ def simulate(scenario: Scenario, controller: str = 'none', drones: int | None = 
         Seeds the localisation and motion noise (default ``run.seed``).
     duration_s : float, optional
         Overrides ``run.duration_s``.
+    observers : sequence of StepObserver
+        Each sees every step (recordings, snapshots); they do not change the run.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f'controller {controller!r} is not available; choose from '
@@ -158,9 +167,11 @@ def simulate(scenario: Scenario, controller: str = 'none', drones: int | None = 
         field = FireField(scenario.grid, scenario.fire, scenario.wind())
         timeline = FireTimeline()
         timeline.record(field, scenario)
+        _notify(observers, field, None, timeline, None, None)
         for _ in range(steps):
             field.advance(dt)
             timeline.record(field, scenario)
+            _notify(observers, field, None, timeline, None, None)
         team, n = None, 0
     else:
         from firefleet.team import TeamRun
@@ -168,11 +179,13 @@ def simulate(scenario: Scenario, controller: str = 'none', drones: int | None = 
         timeline, team = FireTimeline(), TeamTimeline(charge_visits=[0] * n)
         timeline.record(run.fire, scenario)
         _record_team(team, run, scenario, None)
+        _notify(observers, run.fire, run, timeline, team, None)
         for _ in range(steps):
             before = [v for v in run.vehicles]
             call_s = run.step()
             timeline.record(run.fire, scenario)
             _record_team(team, run, scenario, call_s, before)
+            _notify(observers, run.fire, run, timeline, team, call_s)
     wall = time.perf_counter() - started
     summary = {
         'scenario': scenario.run.name,
@@ -193,6 +206,14 @@ def simulate(scenario: Scenario, controller: str = 'none', drones: int | None = 
                        'h_measured': team.h_measured, 'controller_ms': team.controller_ms})
     summary['series'] = series
     return summary
+
+
+def _notify(observers: Sequence[StepObserver], field: FireField, run,
+            timeline: FireTimeline, team: 'TeamTimeline | None',
+            call_s: list[float] | None) -> None:
+    h_true = team.h_true[-1] if team is not None else math.nan
+    for observer in observers:
+        observer(field, run, timeline.fire_area_m2[-1], h_true, call_s)
 
 
 def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float] | None,

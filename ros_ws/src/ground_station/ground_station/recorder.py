@@ -1,0 +1,297 @@
+"""Mission frames to rerun (rerun-sdk 0.41): the one logging module of the batch simulator and
+the ground-station node (SPEC §6).
+
+Entities, all on the ``mission_time`` time line (seconds of mission time, the fire's clock):
+
+=========================  ==============================================================
+``map/temperature``        the temperature field T [K], a colour-mapped depth image with a
+                           fixed range (ambient .. ignition temperature)
+``map/regions``            D (cyan), F (pink), A (red) as a segmentation overlay, logged
+                           when a cell changed region
+``map/charger``            the charging disc C (static)
+``map/drones``             each drone at its reported position, labelled with id, E_i, w_i
+``map/density``            its density ρ_i = N(x̂_i, σ_l² I) as two translucent discs whose
+                           edges are its 1σ and 2σ contours
+``map/velocity``           its commanded velocity, drawn as one second of travel
+``map/paths``              its planned path to the charger (a colour per drone), logged
+                           when some path changed
+``map/truth``              true positions (simulators only)
+``local/temperature``      the selected drone's fused local map, alpha = certainty, every
+                           ``LOCAL_MAP_PERIOD_S`` (the drones share maps at that rate)
+``series/fire_area_m2``    A_f(t)
+``series/battery``         E_i(t), one line per drone
+``series/water``           w_i(t)
+``series/h_s``             the team's h and each drone's h_s,i
+``series/controller_ms``   each drone's controller step (or the team's program) [ms]
+=========================  ==============================================================
+
+The map entities live in grid-cell units (x right, y down from the domain's top-left
+corner: ``MapFrame``) because rerun's 2-D views place an image at pixel coordinates; labels
+carry metres. A blueprint lays out the map big with the series beside it.
+
+Sinks (``Sinks``): a .rrd file, a viewer or proxy to stream to (``rerun+http://…/proxy``,
+e.g. one that ``firefleet view live`` started), or both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from matplotlib import colormaps
+
+from fire_env.grid import Grid
+from fire_env.regions import RegionThresholds, active_fire, deployment_band, unsafe_region
+from ground_station.frame import DroneView, MapScene, MissionFrame, check_frame
+
+APPLICATION_ID = 'firefleet'
+TIMELINE = 'mission_time'
+# Region classes of map/regions, drawn in this order of precedence (A over F over D).
+REGION_CLASSES = ((1, 'D: deployment band', (0, 220, 255)),
+                  (2, 'F: active fire', (255, 130, 200)),
+                  (3, 'A: unsafe', (230, 20, 20)))
+TEMPERATURE_COLORMAP = 'inferno'
+# The selected drone's local map is logged at most this often [s]: controllers share their
+# maps every 0.2 s, and the image is a third of a frame's logging cost.
+LOCAL_MAP_PERIOD_S = 0.2
+# The velocity arrow shows where the drone would be after this long [s].
+ARROW_SECONDS = 1.0
+
+
+def drone_colours(n: int) -> np.ndarray:
+    """One RGB colour per drone (tab10, repeating), uint8 (n, 3)."""
+    table = colormaps['tab10'].colors
+    return (np.array([table[i % len(table)] for i in range(n)]) * 255).astype(np.uint8)
+
+
+@dataclasses.dataclass(frozen=True)
+class MapFrame:
+    """World metres to the map's cell units (rerun's 2-D image space)."""
+
+    grid: Grid
+
+    def points(self, xy: np.ndarray) -> np.ndarray:
+        x_min, _, _, y_max = self.grid.bounds
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return np.column_stack([(xy[:, 0] - x_min) / self.grid.cell_m,
+                                (y_max - xy[:, 1]) / self.grid.cell_m])
+
+    def length(self, metres: float) -> float:
+        return metres / self.grid.cell_m
+
+    @staticmethod
+    def image(field: np.ndarray) -> np.ndarray:
+        """A field with row 0 = lowest y, as an image with row 0 at the top."""
+        return np.ascontiguousarray(np.flipud(field))
+
+
+def circle(centre: np.ndarray, radius: float, segments: int = 32) -> np.ndarray:
+    a = np.linspace(0.0, 2.0 * math.pi, segments + 1)
+    return np.column_stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)])
+
+
+def region_classes(temperature: np.ndarray, thresholds: RegionThresholds) -> np.ndarray:
+    """0 outside every region, else the class id of the highest-precedence region."""
+    out = np.zeros(temperature.shape, dtype=np.uint8)
+    out[deployment_band(temperature, thresholds)] = 1
+    out[active_fire(temperature, thresholds)] = 2
+    out[unsafe_region(temperature, thresholds)] = 3
+    return out
+
+
+def drone_label(d: DroneView) -> str:
+    def pct(v: float) -> str:
+        return f'{v:.2f}' if math.isfinite(v) else '?'
+    state = ' docked' if d.docked else (' home' if d.returning else '')
+    return f'{d.name} E {pct(d.battery)} w {pct(d.water)}{state}'
+
+
+@dataclasses.dataclass(frozen=True)
+class Sinks:
+    """Where a recording goes: a .rrd file, a viewer/proxy URL, or both (at least one)."""
+
+    path: str | None = None
+    connect: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.path and not self.connect:
+            raise ValueError('a recording needs a sink: a .rrd path or a viewer URL')
+        if self.path and not str(self.path).endswith('.rrd'):
+            raise ValueError(f'recording path {self.path!r} must end in .rrd')
+        if self.connect and not self.connect.startswith(('rerun://', 'rerun+http://',
+                                                         'rerun+https://')):
+            raise ValueError(f'viewer URL {self.connect!r} must start with rerun+http:// '
+                             '(e.g. rerun+http://127.0.0.1:9876/proxy)')
+
+    def log_sinks(self) -> list:
+        out = []
+        if self.path:
+            out.append(rr.FileSink(str(self.path)))
+        if self.connect:
+            out.append(rr.GrpcSink(self.connect))
+        return out
+
+
+def blueprint(drones: int, selected: str | None) -> rrb.Blueprint:
+    """The ground station's layout: the map big, the local map under it, series beside."""
+    left = [rrb.Spatial2DView(origin='map', name='mission map')]
+    if selected is not None:
+        left.append(rrb.Spatial2DView(origin='local', name=f'local map of {selected}'))
+    series = [rrb.TimeSeriesView(origin='series/fire_area_m2', name='fire area [m²]')]
+    if drones:
+        series += [rrb.TimeSeriesView(origin='series/battery', name='battery E_i'),
+                   rrb.TimeSeriesView(origin='series/water', name='water w_i'),
+                   rrb.TimeSeriesView(origin='series/h_s', name='spatial safety h'),
+                   rrb.TimeSeriesView(origin='series/controller_ms',
+                                      name='controller step [ms]')]
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 1][:len(left)]),
+                       rrb.Vertical(*series), column_shares=[3, 2]),
+        collapse_panels=True)
+
+
+class Recorder:
+    """Logs mission frames of a team of ``names`` in ``scene`` to ``sinks``.
+
+    ``names`` are the drones' ids ('uav1', ...) in frame order (empty: a fire-only run);
+    ``selected`` the drone whose local map is logged (None: none).
+    """
+
+    def __init__(self, scene: MapScene, names: list[str], sinks: Sinks,
+                 selected: str | None = None, recording_id: str | None = None) -> None:
+        if selected is not None and selected not in names:
+            raise ValueError(f'selected drone {selected!r} is not one of {names}')
+        self.scene = scene
+        self.grid, self.thresholds = scene.grid, scene.thresholds
+        self.range = tuple(float(v) for v in scene.temperature_range_K)
+        self.map = MapFrame(scene.grid)
+        self.names = list(names)
+        self.selected = selected
+        self.sigma = scene.sigma_localization_m
+        self.colours = drone_colours(len(names))
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+        self.rec.set_sinks(*sinks.log_sinks(),
+                           default_blueprint=blueprint(len(names), selected))
+        self.closed = False
+        self.frames = 0
+        self.logged_paths: list[bytes] | None = None
+        self.logged_regions: np.ndarray | None = None
+        self.local_logged_s = -math.inf
+        # The colour map as a lookup table: indexing it is ~50x cheaper than calling it.
+        self.lut = (colormaps[TEMPERATURE_COLORMAP](np.linspace(0, 1, 256)) * 255
+                    ).astype(np.uint8)
+        self._log_static(scene.charger_centre_m, scene.charger_radius_m)
+
+    def _log_static(self, centre: tuple[float, float], radius: float) -> None:
+        log = self.rec.log
+        log('map', rr.AnnotationContext([(cid, label, colour)
+                                         for cid, label, colour in REGION_CLASSES]),
+            static=True)
+        ring = self.map.points(circle(np.asarray(centre, float), radius))
+        log('map/charger', rr.LineStrips2D([ring], colors=[(60, 220, 60)], radii=0.15,
+                                           labels=['C: charger'], draw_order=5.0), static=True)
+        log('series/fire_area_m2', rr.SeriesLines(names=['A_f'], colors=[(230, 80, 20)]),
+            static=True)
+        if not self.names:
+            return
+        colours = [tuple(int(v) for v in c) for c in self.colours]
+        for entity in ('battery', 'water', 'controller_ms'):
+            log(f'series/{entity}', rr.SeriesLines(names=self.names, colors=colours),
+                static=True)
+        log('series/h_s', rr.SeriesLines(names=['team'] + self.names,
+                                          colors=[(0, 0, 0)] + colours), static=True)
+
+    def log(self, frame: MissionFrame) -> None:
+        """Log one frame at its mission time."""
+        if self.closed:
+            raise RuntimeError('the recording is closed')
+        check_frame(frame, self.grid)
+        rec, m = self.rec, self.map
+        rec.set_time(TIMELINE, duration=float(frame.time_s))
+        t = frame.temperature_K
+        rec.log('map/temperature', rr.DepthImage(
+            m.image(t).astype(np.float32), meter=1.0, colormap=TEMPERATURE_COLORMAP,
+            depth_range=self.range, draw_order=0.0))
+        classes = m.image(region_classes(t, self.thresholds))
+        if self.logged_regions is None or not np.array_equal(classes, self.logged_regions):
+            self.logged_regions = classes
+            rec.log('map/regions', rr.SegmentationImage(classes, opacity=0.35, draw_order=1.0))
+        rec.log('series/fire_area_m2', rr.Scalars([frame.fire_area_m2]))
+        if self.names:
+            self._log_team(frame)
+        self.frames += 1
+
+    def _log_team(self, frame: MissionFrame) -> None:
+        rec, m = self.rec, self.map
+        drones = frame.drones
+        if len(drones) != len(self.names):
+            raise ValueError(f'frame has {len(drones)} drones, the recording {len(self.names)}')
+        known = [i for i, d in enumerate(drones) if d.known]
+        colours = self.colours[known]
+        centres = m.points(np.array([drones[i].position for i in known]).reshape(-1, 2))
+        rec.log('map/drones', rr.Points2D(centres, radii=m.length(0.08), colors=colours,
+                                          labels=[drone_label(drones[i]) for i in known],
+                                          show_labels=True, draw_order=10.0))
+        # Discs, not contour lines: one batch of points costs a tenth of 2n line strips.
+        rec.log('map/density', rr.Points2D(
+            np.repeat(centres, 2, axis=0),
+            radii=np.tile([m.length(self.sigma), m.length(2 * self.sigma)], len(known)),
+            colors=np.column_stack([np.repeat(colours, 2, axis=0),
+                                    np.tile([70, 35], len(known))]).astype(np.uint8),
+            draw_order=8.0))
+        moving = [(c, drones[i].velocity, self.colours[i]) for c, i in zip(centres, known)
+                  if drones[i].velocity is not None]
+        rec.log('map/velocity', rr.Arrows2D(
+            origins=[c for c, _, _ in moving],
+            vectors=[np.array([v[0], -v[1]]) * m.length(ARROW_SECONDS) for _, v, _ in moving],
+            colors=[col for _, _, col in moving], radii=0.06, draw_order=9.0))
+        routes = [(d.route(), self.colours[i]) for i, d in enumerate(drones)]
+        routes = [(m.points(r), c) for r, c in routes if r is not None]
+        key = [(p.round(1).tobytes()) for p, _ in routes]     # a tenth of a cell
+        if key != self.logged_paths:
+            self.logged_paths = key
+            rec.log('map/paths', rr.LineStrips2D([p for p, _ in routes],
+                                                 colors=[c for _, c in routes], radii=0.06,
+                                                 draw_order=7.0))
+        truth = [d.true_position for d in drones if d.true_position is not None
+                 and np.isfinite(d.true_position).all()]
+        if truth:
+            rec.log('map/truth', rr.Points2D(m.points(np.array(truth)), radii=m.length(0.03),
+                                             colors=[(255, 255, 255)], draw_order=11.0))
+        rec.log('series/battery', rr.Scalars([d.battery for d in drones]))
+        rec.log('series/water', rr.Scalars([d.water for d in drones]))
+        rec.log('series/h_s', rr.Scalars([frame.h_team] + [d.h_s for d in drones]))
+        ms = [d.controller_ms for d in drones]
+        if math.isfinite(frame.team_ms):           # one program for the team
+            ms = [frame.team_ms] * len(drones)
+        rec.log('series/controller_ms', rr.Scalars(ms))
+        if (frame.local_map is not None and frame.local_map.drone == self.selected
+                and frame.time_s - self.local_logged_s >= LOCAL_MAP_PERIOD_S - 1e-9):
+            self.local_logged_s = frame.time_s
+            self._log_local_map(frame, drones[self.names.index(self.selected)])
+
+    def _log_local_map(self, frame: MissionFrame, drone: DroneView) -> None:
+        lm, m = frame.local_map, self.map
+        low, high = self.range
+        scaled = np.clip((np.nan_to_num(lm.temperature_K, nan=low) - low) / (high - low), 0, 1)
+        rgba = self.lut[m.image((scaled * 255).astype(np.uint8))]
+        rgba[..., 3] = (m.image(np.where(np.isfinite(lm.temperature_K), lm.certainty, 0.0))
+                        * 255).astype(np.uint8)
+        self.rec.log('local/temperature', rr.Image(rgba, draw_order=0.0))
+        if drone.known:
+            self.rec.log('local/drone', rr.Points2D(m.points(drone.position),
+                                                    radii=m.length(0.08),
+                                                    colors=self.colours[
+                                                        self.names.index(drone.name)],
+                                                    labels=[drone.name], draw_order=10.0))
+
+    def close(self) -> None:
+        """Flush every sink and close the file (its footer written); idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        self.rec.flush()
+        self.rec.disconnect()
