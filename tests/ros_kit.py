@@ -19,7 +19,9 @@ from rclpy.node import Node
 from charger_planner.planner_node import PlannerNode
 from fire_env.fire_node import FireNode
 from fire_env.ros_node import parameter_list
-from firefleet.mission_config import NodeSpec, mission_nodes, parameters_document
+from ground_station.node import GroundStation
+from firefleet.mission_config import (GroundStationSpec, NodeSpec, mission_nodes,
+                                      parameters_document)
 from firefleet.mission_monitor import MissionMonitor
 from firefleet.scenario import Scenario
 from px4_bridge.sim_vehicle import SimVehicle
@@ -30,7 +32,8 @@ NODE_CLASSES = {'fire_env.fire_node': FireNode, 'px4_bridge.sim_vehicle': SimVeh
                 'uav_density_controller.controller_node': ControllerNode,
                 'uav_density_controller.team_controller_node': TeamControllerNode,
                 'charger_planner.planner_node': PlannerNode,
-                'firefleet.mission_monitor': MissionMonitor}
+                'firefleet.mission_monitor': MissionMonitor,
+                'ground_station.node': GroundStation}
 
 
 def scenario_parameters(scenario: Scenario) -> dict:
@@ -67,10 +70,12 @@ def ros_domain(domain_id: int) -> Iterator[SingleThreadedExecutor]:
 
 
 def mission(executor: SingleThreadedExecutor, scenario: Scenario, n: int,
-            controller: str = 'decentralized', duration_s: float = 3.0) -> dict[str, Node]:
+            controller: str = 'decentralized', duration_s: float = 3.0,
+            ground_station: GroundStationSpec | None = None) -> dict[str, Node]:
     """Every node of a mission, added to ``executor``, by label (``uav1_controller``...)."""
     nodes = {}
-    for spec in mission_nodes(scenario, n, controller, duration_s=duration_s):
+    for spec in mission_nodes(scenario, n, controller, duration_s=duration_s,
+                              ground_station=ground_station):
         node = build(spec, scenario)
         executor.add_node(node)
         nodes[spec.label] = node

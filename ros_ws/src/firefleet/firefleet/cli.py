@@ -395,10 +395,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                              controller=args.controller,
                                              executor=args.executor)
         table = bench_mission.format_mission_table(result)
+    elif args.target == 'viewer':
+        from firefleet import bench_viewer
+        scenario = load_scenario(args.scenario, args.overrides)
+        result = bench_viewer.bench_viewer(scenario, drones=args.drones,
+                                           duration_s=args.duration,
+                                           controller=args.controller)
+        table = bench_viewer.format_viewer_table(result)
     elif args.target == 'planner':
         result = bench.bench_planner(load_scenario(args.scenario, args.overrides))
         table = bench.format_planner_table(result)
-    else:   # argparse restricts the choices to fire, controller, planner, study, mission
+    else:   # argparse restricts the choices to the targets above and controller
         result = bench.bench_controller(load_scenario(args.scenario, args.overrides),
                                         steps=args.steps, sizes=args.team_sizes,
                                         grids=args.grids, solvers=tuple(args.solvers))
@@ -498,7 +505,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_study)
 
     p = sub.add_parser('bench', help='print performance figures')
-    p.add_argument('target', choices=('fire', 'controller', 'planner', 'study', 'mission'),
+    p.add_argument('target', choices=('fire', 'controller', 'planner', 'study', 'mission',
+                                      'viewer'),
                    help='what to benchmark')
     _add_scenario(p)
     p.add_argument('--sizes', type=_size_list, default=bench.FIRE_GRID_SIZES, metavar='N,N,...',
@@ -517,11 +525,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--sprays', type=int, default=bench.BENCH_SPRAYS, metavar='N',
                    help='drones spraying water in every step')
     p.add_argument('--drones', type=_positive_int, default=10, metavar='N',
-                   help='team size of the mission benchmark')
+                   help='team size of the mission and viewer benchmarks')
     p.add_argument('--duration', type=_positive_float, default=20.0, metavar='S',
-                   help='mission time of the mission benchmark')
+                   help='mission time of the mission and viewer benchmarks')
     p.add_argument('--controller', choices=('decentralized', 'centralized'),
-                   default='decentralized', help='controller of the mission benchmark')
+                   default='decentralized', help='controller of the mission and viewer '
+                                                 'benchmarks')
     _add_executor(p)
     _add_json(p)
     p.set_defaults(func=_cmd_bench)

@@ -13,12 +13,12 @@ Entities, all on the ``mission_time`` time line (seconds of mission time, the fi
 ``map/density``            its density ρ_i = N(x̂_i, σ_l² I) as two translucent discs whose
                            edges are its 1σ and 2σ contours
 ``map/velocity``           its commanded velocity, drawn as one second of travel
-``map/paths``              its planned path to the charger (a colour per drone), logged
-                           when some path changed
+``map/paths``              its planned path to the charger, from the drone through its
+                           waypoints (a colour per drone)
 ``map/truth``              true positions (simulators only)
 ``local/temperature``      the selected drone's fused local map, alpha = certainty, every
                            ``LOCAL_MAP_PERIOD_S`` (the drones share maps at that rate)
-``series/fire_area_m2``    A_f(t)
+``series/fire_area_m2``    A_f(t) (every series sent in columns of ``SERIES_BATCH_FRAMES``)
 ``series/battery``         E_i(t), one line per drone
 ``series/water``           w_i(t)
 ``series/h_s``             the team's h and each drone's h_s,i
@@ -57,6 +57,10 @@ TEMPERATURE_COLORMAP = 'inferno'
 # The selected drone's local map is logged at most this often [s]: controllers share their
 # maps every 0.2 s, and the image is a third of a frame's logging cost.
 LOCAL_MAP_PERIOD_S = 0.2
+# Time series are sent in columns of this many frames (rr.send_columns): one call per
+# series per 10 frames instead of one per frame, a third of a 10-drone frame's logging cost.
+# A live viewer's plots run this far (0.5 s at 20 Hz) behind its map.
+SERIES_BATCH_FRAMES = 10
 # The velocity arrow shows where the drone would be after this long [s].
 ARROW_SECONDS = 1.0
 
@@ -177,7 +181,9 @@ class Recorder:
                            default_blueprint=blueprint(len(names), selected))
         self.closed = False
         self.frames = 0
-        self.logged_paths: list[bytes] | None = None
+        self.series_times: list[float] = []
+        self.series_rows: dict[str, list[list[float]]] = {}
+        self.drawn: tuple | None = None       # which drones the colours were logged for
         self.logged_regions: np.ndarray | None = None
         self.local_logged_s = -math.inf
         # The colour map as a lookup table: indexing it is ~50x cheaper than calling it.
@@ -186,17 +192,43 @@ class Recorder:
         self._log_static(scene.charger_centre_m, scene.charger_radius_m)
 
     def _log_static(self, centre: tuple[float, float], radius: float) -> None:
-        log = self.rec.log
-        log('map', rr.AnnotationContext([(cid, label, colour)
-                                         for cid, label, colour in REGION_CLASSES]),
+        """What never changes, once: the charger, the legends, and every entity's style.
+
+        Rerun joins an entity's components at each time (latest-at), so a frame logs only
+        what moves — positions, labels, pixels — and the radii, draw orders, colour maps
+        and opacities logged here apply to every frame: a third of the cost per frame.
+        """
+        log, m = self.rec.log, self.map
+        # Class 0 (no region) must be transparent: an id without a colour gets a random one.
+        log('map', rr.AnnotationContext([(0, 'none', (0, 0, 0, 0))]
+                                        + [(cid, label, colour)
+                                           for cid, label, colour in REGION_CLASSES]),
             static=True)
-        ring = self.map.points(circle(np.asarray(centre, float), radius))
+        ring = m.points(circle(np.asarray(centre, float), radius))
         log('map/charger', rr.LineStrips2D([ring], colors=[(60, 220, 60)], radii=0.15,
                                            labels=['C: charger'], draw_order=5.0), static=True)
+        log('map/temperature', rr.DepthImage.from_fields(
+            meter=1.0, colormap=TEMPERATURE_COLORMAP, depth_range=self.range, draw_order=0.0),
+            static=True)
+        log('map/regions', rr.SegmentationImage.from_fields(opacity=0.35, draw_order=1.0),
+            static=True)
         log('series/fire_area_m2', rr.SeriesLines(names=['A_f'], colors=[(230, 80, 20)]),
             static=True)
         if not self.names:
             return
+        log('map/drones', rr.Points2D.from_fields(radii=m.length(0.08), show_labels=True,
+                                                  draw_order=10.0), static=True)
+        log('map/density', rr.Points2D.from_fields(draw_order=8.0), static=True)
+        log('map/velocity', rr.Arrows2D.from_fields(radii=0.06, draw_order=9.0), static=True)
+        log('map/paths', rr.LineStrips2D.from_fields(radii=0.06, draw_order=7.0), static=True)
+        log('map/truth', rr.Points2D.from_fields(radii=m.length(0.03), colors=[(255, 255, 255)],
+                                                 draw_order=11.0), static=True)
+        if self.selected is not None:
+            k = self.names.index(self.selected)
+            log('local/temperature', rr.Image.from_fields(draw_order=0.0), static=True)
+            log('local/drone', rr.Points2D.from_fields(
+                radii=m.length(0.08), colors=self.colours[k], labels=[self.selected],
+                draw_order=10.0), static=True)
         colours = [tuple(int(v) for v in c) for c in self.colours]
         for entity in ('battery', 'water', 'controller_ms'):
             log(f'series/{entity}', rr.SeriesLines(names=self.names, colors=colours),
@@ -209,65 +241,83 @@ class Recorder:
         if self.closed:
             raise RuntimeError('the recording is closed')
         check_frame(frame, self.grid)
+        if len(frame.drones) != len(self.names):
+            raise ValueError(f'frame has {len(frame.drones)} drones; the recording has '
+                             f'{len(self.names)}')
         rec, m = self.rec, self.map
         rec.set_time(TIMELINE, duration=float(frame.time_s))
         t = frame.temperature_K
-        rec.log('map/temperature', rr.DepthImage(
-            m.image(t).astype(np.float32), meter=1.0, colormap=TEMPERATURE_COLORMAP,
-            depth_range=self.range, draw_order=0.0))
+        rec.log('map/temperature', rr.DepthImage(m.image(t).astype(np.float32)))
         classes = m.image(region_classes(t, self.thresholds))
         if self.logged_regions is None or not np.array_equal(classes, self.logged_regions):
             self.logged_regions = classes
-            rec.log('map/regions', rr.SegmentationImage(classes, opacity=0.35, draw_order=1.0))
-        rec.log('series/fire_area_m2', rr.Scalars([frame.fire_area_m2]))
+            rec.log('map/regions', rr.SegmentationImage(classes))
+        self.series_times.append(float(frame.time_s))
+        self._add_series('fire_area_m2', [frame.fire_area_m2])
         if self.names:
             self._log_team(frame)
         self.frames += 1
+        if len(self.series_times) >= SERIES_BATCH_FRAMES:
+            self._send_series()
+
+    def _add_series(self, name: str, values: list[float]) -> None:
+        self.series_rows.setdefault(name, []).append(values)
+
+    def _send_series(self) -> None:
+        """The buffered rows of every series, as one column per series."""
+        if not self.series_times:
+            return
+        times = rr.TimeColumn(TIMELINE, duration=self.series_times)
+        for name, rows in self.series_rows.items():
+            values = np.asarray(rows, dtype=float)
+            self.rec.send_columns(
+                f'series/{name}', indexes=[times],
+                columns=rr.Scalars.columns(scalars=values.ravel()).partition(
+                    [values.shape[1]] * values.shape[0]))
+        self.series_times = []
+        self.series_rows = {}
 
     def _log_team(self, frame: MissionFrame) -> None:
         rec, m = self.rec, self.map
         drones = frame.drones
-        if len(drones) != len(self.names):
-            raise ValueError(f'frame has {len(drones)} drones, the recording {len(self.names)}')
         known = [i for i, d in enumerate(drones) if d.known]
-        colours = self.colours[known]
+        moving = [i for i in known if drones[i].velocity is not None]
+        routes = [(i, d.route()) for i, d in enumerate(drones)]
+        routes = [(i, r) for i, r in routes if r is not None]
+        # Colours follow the drones drawn: logged again only when that set changes.
+        drawn = (tuple(known), tuple(moving), tuple(i for i, _ in routes))
+        if drawn != self.drawn:
+            self.drawn = drawn
+            c = self.colours
+            rec.log('map/drones', rr.Points2D.from_fields(colors=c[known]))
+            rec.log('map/density', rr.Points2D.from_fields(
+                radii=np.tile([m.length(self.sigma), m.length(2 * self.sigma)], len(known)),
+                colors=np.column_stack([np.repeat(c[known], 2, axis=0),
+                                        np.tile([70, 35], len(known))]).astype(np.uint8)))
+            rec.log('map/velocity', rr.Arrows2D.from_fields(colors=c[moving]))
+            rec.log('map/paths', rr.LineStrips2D.from_fields(colors=c[[i for i, _ in routes]]))
         centres = m.points(np.array([drones[i].position for i in known]).reshape(-1, 2))
-        rec.log('map/drones', rr.Points2D(centres, radii=m.length(0.08), colors=colours,
-                                          labels=[drone_label(drones[i]) for i in known],
-                                          show_labels=True, draw_order=10.0))
-        # Discs, not contour lines: one batch of points costs a tenth of 2n line strips.
-        rec.log('map/density', rr.Points2D(
-            np.repeat(centres, 2, axis=0),
-            radii=np.tile([m.length(self.sigma), m.length(2 * self.sigma)], len(known)),
-            colors=np.column_stack([np.repeat(colours, 2, axis=0),
-                                    np.tile([70, 35], len(known))]).astype(np.uint8),
-            draw_order=8.0))
-        moving = [(c, drones[i].velocity, self.colours[i]) for c, i in zip(centres, known)
-                  if drones[i].velocity is not None]
-        rec.log('map/velocity', rr.Arrows2D(
-            origins=[c for c, _, _ in moving],
-            vectors=[np.array([v[0], -v[1]]) * m.length(ARROW_SECONDS) for _, v, _ in moving],
-            colors=[col for _, _, col in moving], radii=0.06, draw_order=9.0))
-        routes = [(d.route(), self.colours[i]) for i, d in enumerate(drones)]
-        routes = [(m.points(r), c) for r, c in routes if r is not None]
-        key = [(p.round(1).tobytes()) for p, _ in routes]     # a tenth of a cell
-        if key != self.logged_paths:
-            self.logged_paths = key
-            rec.log('map/paths', rr.LineStrips2D([p for p, _ in routes],
-                                                 colors=[c for _, c in routes], radii=0.06,
-                                                 draw_order=7.0))
+        rec.log('map/drones', rr.Points2D.from_fields(
+            positions=centres, labels=[drone_label(drones[i]) for i in known]))
+        # Discs, not contour lines: one batch of points costs a tenth of 2n line strips; the
+        # discs' edges are the density's 1σ and 2σ contours.
+        rec.log('map/density', rr.Points2D.from_fields(positions=np.repeat(centres, 2, axis=0)))
+        vectors = np.array([drones[i].velocity for i in moving]).reshape(-1, 2)
+        rec.log('map/velocity', rr.Arrows2D.from_fields(
+            origins=m.points(np.array([drones[i].position for i in moving]).reshape(-1, 2)),
+            vectors=np.column_stack([vectors[:, 0], -vectors[:, 1]]) * m.length(ARROW_SECONDS)))
+        rec.log('map/paths', rr.LineStrips2D.from_fields(strips=[m.points(r) for _, r in routes]))
         truth = [d.true_position for d in drones if d.true_position is not None
                  and np.isfinite(d.true_position).all()]
         if truth:
-            rec.log('map/truth', rr.Points2D(m.points(np.array(truth)), radii=m.length(0.03),
-                                             colors=[(255, 255, 255)], draw_order=11.0))
-        rec.log('series/battery', rr.Scalars([d.battery for d in drones]))
-        rec.log('series/water', rr.Scalars([d.water for d in drones]))
-        rec.log('series/h_s', rr.Scalars([frame.h_team] + [d.h_s for d in drones]))
+            rec.log('map/truth', rr.Points2D.from_fields(positions=m.points(np.array(truth))))
+        self._add_series('battery', [d.battery for d in drones])
+        self._add_series('water', [d.water for d in drones])
+        self._add_series('h_s', [frame.h_team] + [d.h_s for d in drones])
         ms = [d.controller_ms for d in drones]
         if math.isfinite(frame.team_ms):           # one program for the team
             ms = [frame.team_ms] * len(drones)
-        rec.log('series/controller_ms', rr.Scalars(ms))
+        self._add_series('controller_ms', ms)
         if (frame.local_map is not None and frame.local_map.drone == self.selected
                 and frame.time_s - self.local_logged_s >= LOCAL_MAP_PERIOD_S - 1e-9):
             self.local_logged_s = frame.time_s
@@ -280,18 +330,16 @@ class Recorder:
         rgba = self.lut[m.image((scaled * 255).astype(np.uint8))]
         rgba[..., 3] = (m.image(np.where(np.isfinite(lm.temperature_K), lm.certainty, 0.0))
                         * 255).astype(np.uint8)
-        self.rec.log('local/temperature', rr.Image(rgba, draw_order=0.0))
+        self.rec.log('local/temperature', rr.Image(rgba))
         if drone.known:
-            self.rec.log('local/drone', rr.Points2D(m.points(drone.position),
-                                                    radii=m.length(0.08),
-                                                    colors=self.colours[
-                                                        self.names.index(drone.name)],
-                                                    labels=[drone.name], draw_order=10.0))
+            self.rec.log('local/drone', rr.Points2D.from_fields(
+                positions=m.points(drone.position)))
 
     def close(self) -> None:
         """Flush every sink and close the file (its footer written); idempotent."""
         if self.closed:
             return
         self.closed = True
+        self._send_series()
         self.rec.flush()
         self.rec.disconnect()
