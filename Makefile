@@ -23,10 +23,12 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),ros_ws/src/$(p)/setup.py)
 
 # The main job: the paper's 4-drone experiment as a decentralized mission over DDS (every node
 # its own process, real time: about 2 minutes) in the built-in simulator, beside the same fire
-# with no drones; summaries (with every time series), plots and each node's log.
+# with no drones; summaries (with every time series), plots, each node's log, the ground
+# station's rerun recording (firefleet view $(OUT)/mission.rrd) and PNG maps.
 demo: $(STAMP)
 	$(BIN)/firefleet mission --scenario experiment --drones 4 --controller decentralized \
-		--out $(OUT) --json $(OUT)/mission.json --plot $(OUT)/mission.png
+		--out $(OUT) --json $(OUT)/mission.json --plot $(OUT)/mission.png \
+		--record $(OUT)/mission.rrd --snapshots $(OUT)/maps --snapshot-times 0,10,30,60,110
 	$(BIN)/firefleet simulate --scenario experiment --controller none \
 		--json $(OUT)/baseline.json --plot $(OUT)/baseline.png
 	@echo "results in $(OUT)/"

@@ -13,17 +13,21 @@ import urllib.request
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import PoseStamped
 from matplotlib.image import imread
+from rclpy.node import Node
 from rerun.chunk import RrdReader
 
+from fire_env import messages as m
 from firefleet.cli import main
-from firefleet.mission_config import GroundStationSpec
+from firefleet.mission_config import GroundStationSpec, NodeSpec
 from firefleet.record_run import RunRecording, map_scene
 from firefleet.scenario import load_scenario
 from firefleet.simulate import simulate
 from ground_station.frame import DroneView, MapScene, MissionFrame
 from ground_station.recorder import LOCAL_MAP_PERIOD_S, TIMELINE, Recorder, Sinks
-from tests.ros_kit import mission, ros_domain, spin
+from firefleet.view import rerun_command, viewer_environment
+from tests.ros_kit import build, mission, ros_domain, spin
 
 SERIES = {'/series/fire_area_m2', '/series/battery', '/series/water', '/series/h_s',
           '/series/controller_ms'}
@@ -204,7 +208,6 @@ def test_the_ground_station_records_a_live_mission_to_a_file_and_a_viewer(tmp_pa
     experiment = load_scenario('experiment')
     # A headless rerun server that saves what it is sent: the stand-in for a viewer.
     port = free_port()
-    from firefleet.view import rerun_command, viewer_environment
     receiver = subprocess.Popen([*rerun_command(), '--serve-grpc', '--bind', '127.0.0.1',
                                  '--port', str(port), '--save', str(tmp_path / 'live.rrd')],
                                 env=viewer_environment(), start_new_session=True,
@@ -285,3 +288,40 @@ def viewers_on(port: int) -> list[int]:
         if b'rerun_cli' in args and str(port).encode() in args:
             found.append(int(entry))
     return found
+
+
+def test_without_a_fire_node_the_station_records_the_team_on_its_own_clock(tmp_path):
+    """A field mission with no simulated fire: the map is unknown (NaN), the team drawn."""
+    experiment = load_scenario('experiment')
+    station = GroundStationSpec(recording_path=str(tmp_path / 'field.rrd'))
+    spec = NodeSpec('ground_station', 'ground_station', 'ground_station.node',
+                    'ground_station', '', station.parameters(2, 10.0))
+    with ros_domain(185) as executor:
+        node = build(spec, experiment, fire_timeout_s=0.3)
+        executor.add_node(node)
+        talker = Node('uav1_talker')
+        executor.add_node(talker)
+        pub = talker.create_publisher(PoseStamped, '/uav1/pose', m.STREAM_QOS)
+        talker.create_timer(0.05, lambda: pub.publish(m.pose_message(
+            talker.get_clock().now().nanoseconds * 1e-9, 0.3, -0.2, 2.0)))
+        spin(executor, 2.0)
+        node.close()
+    times, positions = column(tmp_path / 'field.rrd', '/map/drones', 'Points2D:positions')
+    assert len(times) >= 10 and times[0] >= 0.3 - 1e-6 and np.all(np.diff(times) > 0)
+    assert all(len(p) == 1 for p in positions[5:])          # uav1 only: uav2 is silent
+    _, buffers = column(tmp_path / 'field.rrd', '/map/temperature', 'DepthImage:buffer')
+    assert np.isnan(np.frombuffer(bytes(buffers[-1][0]), dtype=np.float32)).all()
+
+
+def test_bench_viewer_prints_and_writes_the_same_figures(tmp_path, capsys):
+    out = tmp_path / 'viewer.json'
+    assert main(['bench', 'viewer', '--drones', '2', '--duration', '0.5', '--repeats', '2',
+                 '--json', str(out)]) == 0
+    printed = capsys.readouterr().out
+    result = json.loads(out.read_text())
+    assert result['frames'] == 11 and result['repeats'] == 2
+    assert len(result['cpu_ms_per_step_added_runs']) == 2
+    assert 0 < result['log_ms_median'] <= result['log_ms_p95'] <= result['log_ms_max']
+    assert result['rrd_bytes'] > 0 and result['wall_ratio'] > 0
+    assert f'median {result["log_ms_median"]:.2f}' in printed
+    assert f'{result["rrd_mb_per_simulated_min"]:.2f} MB per simulated minute' in printed

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from rerun.chunk import RrdReader
+
 from firefleet.scenario import load_scenario
 from firefleet.simulate import simulate
 
@@ -33,13 +35,16 @@ def test_a_four_drone_mission_runs_every_node_as_a_process_and_leaves_nothing_be
     out = tmp_path / 'mission'
     result = subprocess.run([str(FIREFLEET), 'mission', '--scenario', 'experiment',
                              '--drones', '4', '--duration', '20', '--domain-id', '181',
-                             '--out', str(out), '--json', str(out / 'summary.json')],
+                             '--out', str(out), '--json', str(out / 'summary.json'),
+                             '--record', str(out / 'mission.rrd'),
+                             '--snapshots', str(out / 'maps'), '--snapshot-times', '0,10,20'],
                             capture_output=True, text=True, timeout=240)
     assert result.returncode == 0, result.stdout + result.stderr
     summary = json.loads((out / 'summary.json').read_text())
     assert processes_on_domain(181) == []
     labels = [n['node'] for n in summary['nodes']]
-    assert len(labels) == 1 + 4 * 3 + 1       # fire, 4 × (vehicle, controller, planner), monitor
+    # fire, 4 × (vehicle, controller, planner), ground station, monitor
+    assert len(labels) == 1 + 4 * 3 + 1 + 1 and 'ground_station' in labels
     assert all(n['exit_status'] == 0 for n in summary['nodes']), summary['nodes']
     assert all(Path(n['log']).stat().st_size > 0 for n in summary['nodes'])
     # The same summary as `firefleet simulate`, for the same scenario.
@@ -53,6 +58,15 @@ def test_a_four_drone_mission_runs_every_node_as_a_process_and_leaves_nothing_be
     assert summary['a_entries'] == 0
     assert isinstance(summary['collisions'], int)
     assert len(summary['series']['battery'][0]) == 4
+    # The ground station recorded the whole mission (the monitor waited for it).
+    # The first frame at or after each chosen time (the fire steps in real time).
+    shots = sorted(float(p.name[5:-5]) for p in (out / 'maps').iterdir())
+    assert len(shots) == 3 and shots[0] == 0.0 and 10.0 <= shots[1] <= 10.15
+    times = [t for chunk in RrdReader(out / 'mission.rrd').stream()
+             if chunk.entity_path == '/map/temperature' and not chunk.is_static
+             for t in chunk.to_record_batch().column('mission_time').cast('int64').to_pylist()]
+    assert min(times) == 0 and max(times) >= (20.0 - 1e-6) * 1e9
+    assert len(times) >= 20.0 / 0.05
 
 
 def test_ctrl_c_stops_every_node_and_keeps_the_partial_record(tmp_path):

@@ -16,7 +16,9 @@ from std_msgs.msg import Float32
 
 from fire_env import messages as m
 from fire_env.grid import Grid
-from firefleet.mission_config import mission_nodes
+from rerun.chunk import RrdReader
+
+from firefleet.mission_config import GroundStationSpec, mission_nodes
 from firefleet.scenario import load_scenario
 from tests.ros_kit import build, ros_domain, spin
 
@@ -123,12 +125,14 @@ def experiment():
     return load_scenario('experiment')
 
 
-def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(experiment):
-    specs = {s.label: s for s in mission_nodes(experiment, 2)}
+def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(experiment,
+                                                                          tmp_path):
+    station = GroundStationSpec(recording_path=str(tmp_path / 'bad.rrd'))
+    specs = {s.label: s for s in mission_nodes(experiment, 2, ground_station=station)}
     with ros_domain(173) as executor:
         nodes = {label: build(specs[label], experiment)
                  for label in ('fire_env', 'uav1_controller', 'uav1_charger_planner',
-                               'uav2_vehicle')}
+                               'uav2_vehicle', 'ground_station')}
         for node in nodes.values():
             executor.add_node(node)
         saboteur = Saboteur(experiment.grid)
@@ -144,6 +148,9 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
         fire_rejected = dict(nodes['fire_env'].inputs.rejected)
         vehicle_rejected = dict(nodes['uav2_vehicle'].inputs.rejected)
         steps = controller.steps
+        station_rejected = dict(nodes['ground_station'].inputs.rejected)
+        nodes['ground_station'].close()
+        frames = nodes['ground_station'].frames
         fire = nodes['fire_env'].field
         vehicle = nodes['uav2_vehicle']
 
@@ -161,6 +168,17 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
     assert all(math.isfinite(f.data) and f.data >= 0.0 for f in sent['pub_flow'])
     assert np.isfinite(fire.temperature).all()
     assert np.isfinite(vehicle.position).all() and math.isfinite(vehicle.state.energy)
+    # The ground station refused the same garbage and drew only what was good.
+    for key in ('pose0', 'battery0', 'water0', 'path0', 'true_pose0', 'pose1', 'cmd1',
+                'water1', 'map1'):
+        assert station_rejected.get(key, 0) > 0, f'{key}: {station_rejected}'
+    assert frames > 20
+    drawn = [p for chunk in RrdReader(tmp_path / 'bad.rrd').stream()
+             if chunk.entity_path == '/map/drones' and not chunk.is_static
+             and 'Points2D:positions' in chunk.to_record_batch().schema.names
+             for row in chunk.to_record_batch().column('Points2D:positions').to_pylist()
+             if row is not None for p in row]
+    assert drawn and np.isfinite(np.array(drawn)).all()
 
 
 def test_a_controller_without_battery_or_water_hovers_and_says_which_input_is_stale(experiment):

@@ -400,7 +400,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario, args.overrides)
         result = bench_viewer.bench_viewer(scenario, drones=args.drones,
                                            duration_s=args.duration,
-                                           controller=args.controller)
+                                           controller=args.controller, repeats=args.repeats)
         table = bench_viewer.format_viewer_table(result)
     elif args.target == 'planner':
         result = bench.bench_planner(load_scenario(args.scenario, args.overrides))
@@ -531,6 +531,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--controller', choices=('decentralized', 'centralized'),
                    default='decentralized', help='controller of the mission and viewer '
                                                  'benchmarks')
+    p.add_argument('--repeats', type=_positive_int, default=3, metavar='K',
+                   help='runs each way (plain, recording) of the viewer benchmark')
     _add_executor(p)
     _add_json(p)
     p.set_defaults(func=_cmd_bench)

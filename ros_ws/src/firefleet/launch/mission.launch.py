@@ -2,6 +2,7 @@
 
     colcon build && . install/setup.bash
     ros2 launch firefleet mission.launch.py drones:=4 scenario:=experiment
+    ros2 launch firefleet mission.launch.py drones:=4 record:=mission.rrd snapshots:=maps
 
 Built from the same configuration code as ``firefleet mission`` (``firefleet.mission_config``):
 the same nodes, namespaces and parameters, one resolved scenario file for every node. The
@@ -20,7 +21,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from firefleet.mission_config import mission_nodes, write_params_file
+from firefleet.mission_config import GroundStationSpec, mission_nodes, write_params_file
 from firefleet.scenario import load_scenario
 
 
@@ -32,9 +33,15 @@ def _nodes(context):
     seed = int(value('seed')) if value('seed') else None
     params_file = write_params_file(scenario, Path(tempfile.mkdtemp(prefix='firefleet_'))
                                     / 'params.yaml')
+    station = None
+    if value('record') or value('snapshots') or value('viewer_url'):
+        station = GroundStationSpec(recording_path=value('record'),
+                                    snapshots_dir=value('snapshots'),
+                                    viewer_url=value('viewer_url'))
     actions = []
     for spec in mission_nodes(scenario, drones, value('controller'), seed, duration,
-                              str(Path(value('summary')).resolve())):
+                              str(Path(value('summary')).resolve()),
+                              ground_station=station):
         node = Node(package=spec.package, executable=spec.executable, name=spec.name,
                     namespace=spec.namespace or None, output='screen',
                     parameters=[str(params_file), spec.parameters])
@@ -56,6 +63,13 @@ def generate_launch_description():
         DeclareLaunchArgument('seed', default_value='', description='noise seed'),
         DeclareLaunchArgument('summary', default_value='mission_summary.json',
                               description='where the monitor writes the summary'),
+        DeclareLaunchArgument('record', default_value='',
+                              description='ground station: rerun recording (.rrd)'),
+        DeclareLaunchArgument('snapshots', default_value='',
+                              description='ground station: folder for PNG maps'),
+        DeclareLaunchArgument('viewer_url', default_value='',
+                              description='ground station: stream to this rerun viewer, '
+                                          'e.g. rerun+http://127.0.0.1:9876/proxy'),
         # As firefleet mission: Fast DDS sends from its own thread (docs/ros.md).
         SetEnvironmentVariable('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS'),
         OpaqueFunction(function=_nodes),

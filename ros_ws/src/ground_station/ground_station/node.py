@@ -12,8 +12,9 @@ with the mission time counted from its start.
 The selected drone's local map is rebuilt as that drone builds it (SPEC §2.9): its own
 shared measurements, and its teammates' while they are within the detection radius of it.
 
-It publishes one latched ``/ground_station/ready`` when it can record (the mission monitor
-waits for it). A drone not heard from is drawn nowhere; a bad message is refused by the codec, counted and
+It publishes one latched ``/ground_station/ready`` once it has recorded its first frame (the
+world's waiting state at t = 0): the mission monitor waits for it, so a recording holds the
+whole mission. A drone not heard from is drawn nowhere; a bad message is refused by the codec, counted and
 logged (``fire_env.ros_inputs``), and the last good value stands. On SIGINT/SIGTERM the
 recording is flushed and closed, so the .rrd file is whole.
 
@@ -114,6 +115,7 @@ class GroundStation(FleetNode):
         self.temperature: np.ndarray | None = None
         self.last_fire_s: float | None = None     # node clock of the last fire step
         self.fire_time_s = 0.0
+        self.last_time_s = -math.inf          # of the last frame recorded
         self.started_s = self.now_s()
         self.waiting_logged = False
         self.figures = [dict() for _ in range(n)]
@@ -135,9 +137,8 @@ class GroundStation(FleetNode):
         self.create_subscription(DiagnosticArray, '/fire/diagnostics', self._on_fire,
                                  msg.RECORD_QOS)
         self.create_timer(self.dt, self._own_tick)
-        # Latched: the mission monitor starts the mission once the recording can take it.
         self.pub_ready = self.create_publisher(Header, '/ground_station/ready', msg.LATCHED_QOS)
-        self.pub_ready.publish(msg.header(self.now_s()))
+        self.ready_sent = False
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -159,47 +160,64 @@ class GroundStation(FleetNode):
         self.last_fire_s = self.now_s()
         if not started and self.waiting_logged:
             return            # the world holds at t = 0 until the mission starts
-        self.waiting_logged = True
+        if t < self.last_time_s - 1e-9:
+            # A restarted fire node starts again from 0: the time line must not go back.
+            self.inputs.reject('/fire/diagnostics', ValueError(
+                f'time_s {t} is before the last recorded {self.last_time_s}'))
+            return
         self.fire_time_s = t
-        self.record(t, _number(values, 'fire_area_m2'))
+        if self.record(t, _number(values, 'fire_area_m2')) and not started:
+            self.waiting_logged = True
 
     def _own_tick(self) -> None:
-        """No fire node (or it stopped): keep recording the team on the node's own clock."""
+        """No fire node (or it stopped): keep recording the team on the node's own clock,
+        from the last fire time on (or from 0 at the node's start)."""
         now = self.now_s()
-        if self.last_fire_s is not None and now - self.last_fire_s < self.fire_timeout:
+        reference = self.last_fire_s if self.last_fire_s is not None else self.started_s
+        if now - reference < self.fire_timeout:
             return
         base = self.fire_time_s if self.last_fire_s is not None else 0.0
-        since = now - (self.last_fire_s if self.last_fire_s is not None else self.started_s)
-        self.record(base + since, math.nan)
+        self.record(base + now - reference, math.nan, own_clock=True)
 
     # -- one frame -----------------------------------------------------------------------------
 
-    def record(self, time_s: float, area_m2: float) -> None:
-        frame = self.frame(time_s, area_m2)
+    def record(self, time_s: float, area_m2: float, own_clock: bool = False) -> bool:
+        """Record the frame at ``time_s``; False while there is nothing to draw it on."""
+        frame = self.frame(time_s, area_m2, own_clock)
         if frame is None:
-            return
+            return False
         if self.recorder is not None:
             self.recorder.log(frame)
         if self.snapshots is not None:
             self.snapshots.offer(frame)
         self.frames += 1
+        self.last_time_s = time_s
+        if not self.ready_sent:
+            # Latched: the mission monitor starts the mission once the station records.
+            self.ready_sent = True
+            self.pub_ready.publish(msg.header(self.now_s()))
+        return True
 
-    def frame(self, time_s: float, area_m2: float) -> MissionFrame | None:
+    def frame(self, time_s: float, area_m2: float,
+              own_clock: bool = False) -> MissionFrame | None:
         inp, now = self.inputs, self.now_s()
         temperature = inp.get('temperature', now)
         if temperature is not None:
             self.temperature = temperature.value
-        if self.temperature is None:
-            return None            # nothing to draw the team on yet
-        if not math.isfinite(area_m2):
+        if self.temperature is None and not own_clock:
+            return None            # the fire's first image is on its way
+        # With no fire node at all, the field is unknown (NaN: drawn as nothing).
+        field = (self.temperature if self.temperature is not None
+                 else np.full(self.grid.shape, np.nan))
+        if not math.isfinite(area_m2) and self.temperature is not None:
             area_m2 = fire_area_m2(self.temperature, self.regions, self.grid)
         drones = [self.drone(i, now) for i in range(self.n)]
         self.update_local_map(drones, now, time_s)
         local = (LocalMapView(self.names[self.selected], self.local.temperature.copy(),
                               self.local.certainty(time_s))
                  if self.selected is not None else None)
-        return MissionFrame(time_s, self.temperature, area_m2, tuple(drones),
-                            h_team=self.team_safety(drones),
+        return MissionFrame(time_s, field, area_m2, tuple(drones),
+                            h_team=self.team_safety(drones, field),
                             team_ms=math.nan, local_map=local)
 
     def drone(self, i: int, now: float) -> DroneView:
@@ -248,13 +266,13 @@ class GroundStation(FleetNode):
             for scan in self.inputs.drain(f'map{j}'):
                 self.local.fuse(scan)
 
-    def team_safety(self, drones: list[DroneView]) -> float:
+    def team_safety(self, drones: list[DroneView], field: np.ndarray) -> float:
         """h = ε − ∫_A ρ² over the drones known (true positions where published)."""
         points = [d.true_position if d.true_position is not None else d.position
                   for d in drones if d.known]
-        if not points:
+        if not points or not np.isfinite(field).all():
             return math.nan
-        unsafe = unsafe_region(self.temperature, self.regions)
+        unsafe = unsafe_region(field, self.regions)
         c = self.controller
         return float(safety_value(Region.whole(self.grid), unsafe, np.array(points),
                                   c.sigma_localization_m, c.safety_epsilon))

@@ -78,10 +78,11 @@ class MapFrame:
     grid: Grid
 
     def points(self, xy: np.ndarray) -> np.ndarray:
+        """(k, 2) metres to cells: one affine map (x east → right, y north → up)."""
         x_min, _, _, y_max = self.grid.bounds
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return np.column_stack([(xy[:, 0] - x_min) / self.grid.cell_m,
-                                (y_max - xy[:, 1]) / self.grid.cell_m])
+        cell = self.grid.cell_m
+        return (np.asarray(xy, dtype=float).reshape(-1, 2) - (x_min, y_max)) * (1 / cell,
+                                                                                -1 / cell)
 
     def length(self, metres: float) -> float:
         return metres / self.grid.cell_m
