@@ -297,7 +297,7 @@ def test_without_a_fire_node_the_station_records_the_team_on_its_own_clock(tmp_p
     spec = NodeSpec('ground_station', 'ground_station', 'ground_station.node',
                     'ground_station', '', station.parameters(2, 10.0))
     with ros_domain(185) as executor:
-        node = build(spec, experiment, fire_timeout_s=0.3)
+        node = build(spec, experiment, clock='own')
         executor.add_node(node)
         talker = Node('uav1_talker')
         executor.add_node(talker)
@@ -307,7 +307,7 @@ def test_without_a_fire_node_the_station_records_the_team_on_its_own_clock(tmp_p
         spin(executor, 2.0)
         node.close()
     times, positions = column(tmp_path / 'field.rrd', '/map/drones', 'Points2D:positions')
-    assert len(times) >= 10 and times[0] >= 0.3 - 1e-6 and np.all(np.diff(times) > 0)
+    assert len(times) >= 10 and times[0] >= 0.0 and np.all(np.diff(times) > 0)
     assert all(len(p) == 1 for p in positions[5:])          # uav1 only: uav2 is silent
     _, buffers = column(tmp_path / 'field.rrd', '/map/temperature', 'DepthImage:buffer')
     assert np.isnan(np.frombuffer(bytes(buffers[-1][0]), dtype=np.float32)).all()

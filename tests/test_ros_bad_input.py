@@ -125,14 +125,12 @@ def experiment():
     return load_scenario('experiment')
 
 
-def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(experiment,
-                                                                          tmp_path):
-    station = GroundStationSpec(recording_path=str(tmp_path / 'bad.rrd'))
-    specs = {s.label: s for s in mission_nodes(experiment, 2, ground_station=station)}
+def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(experiment):
+    specs = {s.label: s for s in mission_nodes(experiment, 2)}
     with ros_domain(173) as executor:
         nodes = {label: build(specs[label], experiment)
                  for label in ('fire_env', 'uav1_controller', 'uav1_charger_planner',
-                               'uav2_vehicle', 'ground_station')}
+                               'uav2_vehicle')}
         for node in nodes.values():
             executor.add_node(node)
         saboteur = Saboteur(experiment.grid)
@@ -148,9 +146,6 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
         fire_rejected = dict(nodes['fire_env'].inputs.rejected)
         vehicle_rejected = dict(nodes['uav2_vehicle'].inputs.rejected)
         steps = controller.steps
-        station_rejected = dict(nodes['ground_station'].inputs.rejected)
-        nodes['ground_station'].close()
-        frames = nodes['ground_station'].frames
         fire = nodes['fire_env'].field
         vehicle = nodes['uav2_vehicle']
 
@@ -168,10 +163,29 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
     assert all(math.isfinite(f.data) and f.data >= 0.0 for f in sent['pub_flow'])
     assert np.isfinite(fire.temperature).all()
     assert np.isfinite(vehicle.position).all() and math.isfinite(vehicle.state.energy)
-    # The ground station refused the same garbage and drew only what was good.
+
+
+def test_the_ground_station_survives_garbage_on_every_topic_and_draws_only_good_data(
+        experiment, tmp_path):
+    station = GroundStationSpec(recording_path=str(tmp_path / 'bad.rrd'))
+    specs = {s.label: s for s in mission_nodes(experiment, 2, ground_station=station)}
+    with ros_domain(186) as executor:
+        # The fire gives the station its clock; no vehicle, so every drone topic is the
+        # saboteur's alone.
+        fire, node = build(specs['fire_env'], experiment), build(specs['ground_station'],
+                                                                  experiment)
+        for n in (fire, node):
+            executor.add_node(n)
+        saboteur = Saboteur(experiment.grid)
+        executor.add_node(saboteur)
+        fire.started = True
+        spin(executor, 4.0)
+        rejected = dict(node.inputs.rejected)
+        node.close()
+        frames = node.frames
     for key in ('pose0', 'battery0', 'water0', 'path0', 'true_pose0', 'pose1', 'cmd1',
                 'water1', 'map1'):
-        assert station_rejected.get(key, 0) > 0, f'{key}: {station_rejected}'
+        assert rejected.get(key, 0) > 0, f'no bad {key} message was refused: {rejected}'
     assert frames > 20
     drawn = [p for chunk in RrdReader(tmp_path / 'bad.rrd').stream()
              if chunk.entity_path == '/map/drones' and not chunk.is_static

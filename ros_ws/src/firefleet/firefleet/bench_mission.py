@@ -36,6 +36,7 @@ from std_msgs.msg import Float32, Header
 from fire_env import messages as msg
 from fire_env.ros_node import FleetNode
 from firefleet.mission import run_mission
+from firefleet.mission_config import GroundStationSpec
 from firefleet.scenario import Scenario
 
 DRONE_TOPICS = {'pose': PoseStamped, 'true_pose': PoseStamped, 'cmd_vel': TwistStamped,
@@ -76,7 +77,11 @@ class Tap(FleetNode):
 
 def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0,
                   controller: str = 'decentralized', out_dir: Path = Path('out/bench/mission'),
-                  domain_id: int = 140, executor: str | None = None) -> dict[str, Any]:
+                  domain_id: int = 140, executor: str | None = None,
+                  record: bool = False) -> dict[str, Any]:
+    """``record``: with the ground-station node recording the mission to a .rrd file."""
+    station = (GroundStationSpec(recording_path=str(Path(out_dir) / 'mission.rrd'))
+               if record else None)
     rclpy.init(domain_id=domain_id)
     tap = Tap()
     tap_executor = SingleThreadedExecutor()
@@ -90,7 +95,8 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
     thread.start()
     try:
         summary = run_mission(scenario, drones, controller, duration_s, out_dir=out_dir,
-                              domain_id=domain_id, executor=executor)
+                              domain_id=domain_id, executor=executor,
+                              ground_station=station)
         # The mission's wall time as the monitor saw it (the tap counted from its start).
         tapped_s = summary['dds']['wall_time_s']
     finally:
@@ -112,7 +118,7 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
     messages = sum(c * (drones if k in DRONE_TOPICS else 1) for k, c in tap.count.items())
     return {
         'scenario': scenario.run.name, 'drones': drones, 'controller': controller,
-        'executor': executor or 'each node\'s default',
+        'executor': executor or 'each node\'s default', 'recording': record,
         'duration_s': summary['duration_s'], 'mission_wall_s': mission_s,
         'target_rate_hz': 1.0 / scenario.run.dt_s,
         'controller_rate_hz': dds['controller_rate_hz'],
@@ -138,7 +144,8 @@ def format_mission_table(r: dict[str, Any]) -> str:
     rates = r['controller_rate_hz']
     lines = [f'mission: {r["drones"]} drones, {r["controller"]}, {r["duration_s"]:.1f} s of '
              f'{r["scenario"]} in {r["mission_wall_s"]:.1f} s, {r["cores"]} cores, executor: '
-             f'{r["executor"]}',
+             f'{r["executor"]}' + (', recorded by the ground station' if r.get('recording')
+                                   else ''),
              f'  controller rate [Hz]   min {min(rates):.1f}  median '
              f'{statistics.median(rates):.1f}  max {max(rates):.1f}  '
              f'(target {r["target_rate_hz"]:.0f})',

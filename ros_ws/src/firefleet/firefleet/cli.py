@@ -393,7 +393,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench_mission.bench_mission(scenario, drones=args.drones,
                                              duration_s=args.duration,
                                              controller=args.controller,
-                                             executor=args.executor)
+                                             executor=args.executor, record=args.record)
         table = bench_mission.format_mission_table(result)
     elif args.target == 'viewer':
         from firefleet import bench_viewer
@@ -533,6 +533,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                  'benchmarks')
     p.add_argument('--repeats', type=_positive_int, default=3, metavar='K',
                    help='runs each way (plain, recording) of the viewer benchmark')
+    p.add_argument('--record', action='store_true',
+                   help='mission benchmark: with the ground station recording to rerun')
     _add_executor(p)
     _add_json(p)
     p.set_defaults(func=_cmd_bench)

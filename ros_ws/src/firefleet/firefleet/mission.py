@@ -88,6 +88,9 @@ def start(spec: NodeSpec, params_file: Path, log_dir: Path, env: dict[str, str])
         out.flush()
         popen = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT,
                                  stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+    if spec.nice:
+        with contextlib.suppress(OSError):      # already gone: its exit status will say
+            os.setpriority(os.PRIO_PROCESS, popen.pid, spec.nice)
     return Process(spec, popen, log)
 
 

@@ -20,6 +20,8 @@ from firefleet.scenario import Scenario
 from firefleet.team_start import scenario_start_positions, start_energies
 
 CONTROLLERS = ('decentralized', 'centralized')
+# The ground station records and never commands: it yields the CPU to every other node.
+GROUND_STATION_NICE = 10
 # The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
 EXECUTORS = ('single', 'multi')
 
@@ -34,6 +36,9 @@ class NodeSpec:
     name: str
     namespace: str                  # '' for the global nodes
     parameters: dict[str, Any]
+    # Scheduling niceness: > 0 for nodes that only watch (the ground station), so that on a
+    # busy machine they wait for a core and the controllers do not.
+    nice: int = 0
 
     @property
     def label(self) -> str:
@@ -121,7 +126,8 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
     duration = float(duration_s or scenario.run.duration_s)
     if ground_station is not None:
         nodes.append(NodeSpec('ground_station', 'ground_station', 'ground_station.node',
-                              'ground_station', '', ground_station.parameters(n, duration)))
+                              'ground_station', '', ground_station.parameters(n, duration),
+                              nice=GROUND_STATION_NICE))
     nodes.append(NodeSpec('firefleet', 'mission_monitor', 'firefleet.mission_monitor',
                           'mission_monitor', '',
                           {'team_size': n, 'controller': controller,

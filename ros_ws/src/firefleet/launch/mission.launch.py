@@ -44,7 +44,8 @@ def _nodes(context):
                               ground_station=station):
         node = Node(package=spec.package, executable=spec.executable, name=spec.name,
                     namespace=spec.namespace or None, output='screen',
-                    parameters=[str(params_file), spec.parameters])
+                    parameters=[str(params_file), spec.parameters],
+                    prefix=f'nice -n {spec.nice}' if spec.nice else None)
         actions.append(node)
         if spec.name == 'mission_monitor':
             actions.append(RegisterEventHandler(OnProcessExit(

@@ -5,9 +5,10 @@ takes the newest of every stream — ``/fire/temperature``; per drone ``pose``, 
 ``water``, ``cmd_vel``, ``charge_path``, ``local_map``, ``diagnostics``, and ``true_pose``
 where a simulator publishes it — describes the mission as one ``frame.MissionFrame`` and
 hands it to ``recorder.Recorder`` (a .rrd file and/or a viewer) and
-``snapshots.SnapshotWriter``, exactly as the batch simulator does. Without a fire node (a
-field mission with real thermal cameras) it ticks on its own clock at the scenario's rate,
-with the mission time counted from its start.
+``snapshots.SnapshotWriter``, exactly as the batch simulator does. If the fire node falls
+silent for ``fire_timeout_s`` after it was heard, the station goes on recording the team on
+its own clock from the fire's last time. With ``clock: own`` (a field mission, real thermal
+cameras, no fire node) it records on its own clock from its start, at the scenario's rate.
 
 The selected drone's local map is rebuilt as that drone builds it (SPEC §2.9): its own
 shared measurements, and its teammates' while they are within the detection radius of it.
@@ -22,8 +23,7 @@ Parameters: the scenario sections run, grid, fire, regions, controller, charger,
 ``team_size``; ``recording_path`` (.rrd, '' for none); ``viewer_url`` (a viewer or proxy,
 e.g. rerun+http://127.0.0.1:9876/proxy, '' for none); ``snapshots_dir`` ('' for none) and
 ``snapshot_times_s`` (default 4 spread over ``duration_s``); ``selected_drone`` (whose local
-map is shown, 0 for none); ``fire_timeout_s`` (after this long without a fire step, tick on
-the own clock).
+map is shown, 0 for none); ``clock`` (fire | own); ``fire_timeout_s``.
 """
 
 from __future__ import annotations
@@ -47,7 +47,6 @@ from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from ground_station.frame import DroneView, LocalMapView, MapScene, MissionFrame
 from ground_station.recorder import Recorder, Sinks
-from ground_station.snapshots import SnapshotWriter
 from uav_density_controller.coefficients import safety_value
 from uav_density_controller.densities import Region
 from uav_density_controller.local_map import LocalMap
@@ -56,6 +55,9 @@ from uav_density_controller.params import ChargerParams, ControllerParams
 SECTIONS = {'run': RunParams, 'grid': GridParams, 'fire': FireParams,
             'regions': RegionThresholds, 'controller': ControllerParams,
             'charger': ChargerParams, 'sensing': SensingParams}
+# What the mission time line follows: the fire node's steps (simulated worlds), or the
+# station's own clock (no fire node).
+CLOCKS = ('fire', 'own')
 # A drone's stream older than this is shown as unknown (its last value is not news) [s].
 STALE_S = 2.0
 
@@ -66,6 +68,15 @@ def _number(values: dict, key: str) -> float:
     except ValueError:
         return math.nan
     return value if math.isfinite(value) else math.nan
+
+
+def controller_figures(m: DiagnosticArray) -> tuple[float, dict]:
+    """(stamp, values) of the controller's status in a drone's diagnostics."""
+    stamp, statuses = msg.diagnostics_values(m)
+    for name, _level, _text, values in statuses:
+        if name.endswith('/controller'):
+            return stamp, values
+    raise msg.MessageError('diagnostics: no controller status')
 
 
 class GroundStation(FleetNode):
@@ -91,6 +102,8 @@ class GroundStation(FleetNode):
                  if self.has_parameter('snapshot_times_s') else [])
         selected = read_param(self, 'selected_drone', 1, int, lambda v: 0 <= v <= n,
                               f'an int from 0 (none) to team_size ({n})')
+        self.clock = read_param(self, 'clock', 'fire', str, lambda v: v in CLOCKS,
+                                ' or '.join(CLOCKS))
         self.fire_timeout = read_param(self, 'fire_timeout_s', 2.0, float,
                                        lambda v: math.isfinite(v) and v > 0, 'a number > 0')
         if not (path or url or snapshots):
@@ -106,11 +119,15 @@ class GroundStation(FleetNode):
         selected_name = self.names[self.selected] if self.selected is not None else None
         self.recorder = (Recorder(self.scene, self.names, sinks, selected=selected_name)
                          if sinks is not None else None)
-        try:
-            self.snapshots = (SnapshotWriter(snapshots, times, self.scene, 'mission')
-                              if snapshots else None)
-        except ValueError as exc:
-            raise ParameterError(f'snapshot_times_s: {exc}') from exc
+        self.snapshots = None
+        if snapshots:
+            # pyplot only when pictures are asked for: importing it takes seconds on a busy
+            # machine, and the mission waits for the station.
+            from ground_station.snapshots import SnapshotWriter
+            try:
+                self.snapshots = SnapshotWriter(snapshots, times, self.scene, 'mission')
+            except ValueError as exc:
+                raise ParameterError(f'snapshot_times_s: {exc}') from exc
         self.local = LocalMap(self.grid, self.sensing.certainty_decay_s)
         self.temperature: np.ndarray | None = None
         self.last_fire_s: float | None = None     # node clock of the last fire step
@@ -118,7 +135,6 @@ class GroundStation(FleetNode):
         self.last_time_s = -math.inf          # of the last frame recorded
         self.started_s = self.now_s()
         self.waiting_logged = False
-        self.figures = [dict() for _ in range(n)]
         self.frames = 0
 
         self.inputs = inp = Inputs(self)
@@ -131,8 +147,10 @@ class GroundStation(FleetNode):
             inp.velocity(f'cmd{i}', f'{ns}/cmd_vel')
             inp.path(f'path{i}', f'{ns}/charge_path')
             inp.scans(f'map{i}', f'{ns}/local_map', self.grid, self.sensing.certainty_decay_s)
-            inp.records(f'diagnostics{i}', DiagnosticArray, f'{ns}/diagnostics',
-                        msg.RECORD_QOS)
+            # The newest only (depth 1): a frame shows the last step's figures, and decoding
+            # every DiagnosticArray a team of 10 sends was most of a station's work.
+            inp.subscribe(f'figures{i}', DiagnosticArray, f'{ns}/diagnostics',
+                          controller_figures, msg.STREAM_QOS)
         inp.temperature('temperature', self.grid)
         self.create_subscription(DiagnosticArray, '/fire/diagnostics', self._on_fire,
                                  msg.RECORD_QOS)
@@ -146,6 +164,8 @@ class GroundStation(FleetNode):
     # -- clock ---------------------------------------------------------------------------------
 
     def _on_fire(self, m: DiagnosticArray) -> None:
+        if self.clock == 'own':
+            return
         try:
             _, statuses = msg.diagnostics_values(m)
         except msg.MessageError as exc:
@@ -170,14 +190,15 @@ class GroundStation(FleetNode):
             self.waiting_logged = True
 
     def _own_tick(self) -> None:
-        """No fire node (or it stopped): keep recording the team on the node's own clock,
-        from the last fire time on (or from 0 at the node's start)."""
+        """The own clock: always with ``clock: own`` (from 0 at the node's start); with the
+        fire's clock only once a fire that was heard has fallen silent (from its last time)."""
         now = self.now_s()
-        reference = self.last_fire_s if self.last_fire_s is not None else self.started_s
-        if now - reference < self.fire_timeout:
+        if self.clock == 'own':
+            self.record(now - self.started_s, math.nan, own_clock=True)
             return
-        base = self.fire_time_s if self.last_fire_s is not None else 0.0
-        self.record(base + now - reference, math.nan, own_clock=True)
+        if self.last_fire_s is None or now - self.last_fire_s < self.fire_timeout:
+            return
+        self.record(self.fire_time_s + now - self.last_fire_s, math.nan, own_clock=True)
 
     # -- one frame -----------------------------------------------------------------------------
 
@@ -222,22 +243,14 @@ class GroundStation(FleetNode):
 
     def drone(self, i: int, now: float) -> DroneView:
         inp = self.inputs
-        for m in inp.take(f'diagnostics{i}'):
-            try:
-                _, statuses = msg.diagnostics_values(m)
-            except msg.MessageError as exc:
-                inp.reject(f'diagnostics{i}', exc)
-                continue
-            for name, _level, _text, values in statuses:
-                if name.endswith('/controller'):
-                    self.figures[i] = values
+        figures = inp.get(f'figures{i}', now, STALE_S)
         pose = inp.get(f'pose{i}', now, STALE_S)
         true = inp.get(f'true_pose{i}', now, STALE_S)
         battery = inp.get(f'battery{i}', now, STALE_S)
         water = inp.get(f'water{i}', now, STALE_S)
         cmd = inp.get(f'cmd{i}', now, STALE_S)
         path = inp.get(f'path{i}', now)
-        figures = self.figures[i]
+        figures = figures.value if figures is not None else {}
         return DroneView(
             name=self.names[i],
             position=pose.value[0] if pose is not None else np.full(2, np.nan),
