@@ -37,7 +37,7 @@ class NodeSpec:
     namespace: str                  # '' for the global nodes
     parameters: dict[str, Any]
     # Scheduling niceness: > 0 for nodes that only watch (the ground station), so that on a
-    # busy machine they wait for a core and the controllers do not.
+    # busy machine they yield the CPU to the nodes that fly.
     nice: int = 0
 
     @property

@@ -133,6 +133,8 @@ class GroundStation(FleetNode):
         self.last_fire_s: float | None = None     # node clock of the last fire step
         self.fire_time_s = 0.0
         self.last_time_s = -math.inf          # of the last frame recorded
+        self.fire_step: float | None = None
+        self.skipped = 0                      # fire steps not recorded (the station lagged)
         self.started_s = self.now_s()
         self.waiting_logged = False
         self.frames = 0
@@ -152,8 +154,11 @@ class GroundStation(FleetNode):
             inp.subscribe(f'figures{i}', DiagnosticArray, f'{ns}/diagnostics',
                           controller_figures, msg.STREAM_QOS)
         inp.temperature('temperature', self.grid)
+        # The newest fire step only: a station that falls behind (it runs in the background,
+        # firefleet.mission_config) skips steps rather than pairing an old field with new
+        # poses; ``skipped`` counts them.
         self.create_subscription(DiagnosticArray, '/fire/diagnostics', self._on_fire,
-                                 msg.RECORD_QOS)
+                                 msg.STREAM_QOS)
         self.create_timer(self.dt, self._own_tick)
         self.pub_ready = self.create_publisher(Header, '/ground_station/ready', msg.LATCHED_QOS)
         self.ready_sent = False
@@ -186,6 +191,10 @@ class GroundStation(FleetNode):
                 f'time_s {t} is before the last recorded {self.last_time_s}'))
             return
         self.fire_time_s = t
+        step = _number(values, 'step')
+        if started and math.isfinite(step) and self.fire_step is not None:
+            self.skipped += max(0, int(step - self.fire_step) - 1)
+        self.fire_step = step if math.isfinite(step) else None
         if self.record(t, _number(values, 'fire_area_m2')) and not started:
             self.waiting_logged = True
 
@@ -295,7 +304,8 @@ class GroundStation(FleetNode):
         if self.recorder is not None:
             self.recorder.close()
         # stderr, not the ROS logger: at shutdown the context may already be gone.
-        print(f'ground_station: recorded {self.frames} frames', file=sys.stderr, flush=True)
+        print(f'ground_station: recorded {self.frames} frames, skipped {self.skipped} fire '
+              'steps', file=sys.stderr, flush=True)
 
 
 def main(args: list[str] | None = None) -> int:
