@@ -185,6 +185,8 @@ class Recorder:
         self.series_times: list[float] = []
         self.series_rows: dict[str, list[list[float]]] = {}
         self.drawn: tuple | None = None       # which drones the colours were logged for
+        self.labels: list[str] | None = None  # the labels last logged
+        self.waypoints: dict[int, tuple[bytes, np.ndarray]] = {}
         self.logged_regions: np.ndarray | None = None
         self.local_logged_s = -math.inf
         # The colour map as a lookup table: indexing it is ~50x cheaper than calling it.
@@ -283,10 +285,9 @@ class Recorder:
         drones = frame.drones
         known = [i for i, d in enumerate(drones) if d.known]
         moving = [i for i in known if drones[i].velocity is not None]
-        routes = [(i, d.route()) for i, d in enumerate(drones)]
-        routes = [(i, r) for i, r in routes if r is not None]
+        routed = [i for i in known if drones[i].path is not None and len(drones[i].path)]
         # Colours follow the drones drawn: logged again only when that set changes.
-        drawn = (tuple(known), tuple(moving), tuple(i for i, _ in routes))
+        drawn = (tuple(known), tuple(moving), tuple(routed))
         if drawn != self.drawn:
             self.drawn = drawn
             c = self.colours
@@ -296,18 +297,25 @@ class Recorder:
                 colors=np.column_stack([np.repeat(c[known], 2, axis=0),
                                         np.tile([70, 35], len(known))]).astype(np.uint8)))
             rec.log('map/velocity', rr.Arrows2D.from_fields(colors=c[moving]))
-            rec.log('map/paths', rr.LineStrips2D.from_fields(colors=c[[i for i, _ in routes]]))
-        centres = m.points(np.array([drones[i].position for i in known]).reshape(-1, 2))
-        rec.log('map/drones', rr.Points2D.from_fields(
-            positions=centres, labels=[drone_label(drones[i]) for i in known]))
+            rec.log('map/paths', rr.LineStrips2D.from_fields(colors=c[routed]))
+        centre = dict(zip(known, m.points(np.array([drones[i].position for i in known])
+                                          .reshape(-1, 2))))
+        centres = np.array([centre[i] for i in known]).reshape(-1, 2)
+        labels = [drone_label(drones[i]) for i in known]
+        if labels != self.labels:          # they change every few steps, positions every step
+            self.labels = labels
+            rec.log('map/drones', rr.Points2D.from_fields(positions=centres, labels=labels))
+        else:
+            rec.log('map/drones', rr.Points2D.from_fields(positions=centres))
         # Discs, not contour lines: one batch of points costs a tenth of 2n line strips; the
         # discs' edges are the density's 1σ and 2σ contours.
         rec.log('map/density', rr.Points2D.from_fields(positions=np.repeat(centres, 2, axis=0)))
         vectors = np.array([drones[i].velocity for i in moving]).reshape(-1, 2)
         rec.log('map/velocity', rr.Arrows2D.from_fields(
-            origins=m.points(np.array([drones[i].position for i in moving]).reshape(-1, 2)),
+            origins=np.array([centre[i] for i in moving]).reshape(-1, 2),
             vectors=np.column_stack([vectors[:, 0], -vectors[:, 1]]) * m.length(ARROW_SECONDS)))
-        rec.log('map/paths', rr.LineStrips2D.from_fields(strips=[m.points(r) for _, r in routes]))
+        rec.log('map/paths', rr.LineStrips2D.from_fields(
+            strips=[np.vstack([centre[i], self._waypoints(i, drones[i].path)]) for i in routed]))
         truth = [d.true_position for d in drones if d.true_position is not None
                  and np.isfinite(d.true_position).all()]
         if truth:
@@ -323,6 +331,14 @@ class Recorder:
                 and frame.time_s - self.local_logged_s >= LOCAL_MAP_PERIOD_S - 1e-9):
             self.local_logged_s = frame.time_s
             self._log_local_map(frame, drones[self.names.index(self.selected)])
+
+    def _waypoints(self, i: int, path: np.ndarray) -> np.ndarray:
+        """Drone ``i``'s waypoints in map units, converted again only after a replan."""
+        key = path.tobytes()
+        cached = self.waypoints.get(i)
+        if cached is None or cached[0] != key:
+            cached = self.waypoints[i] = (key, self.map.points(path))
+        return cached[1]
 
     def _log_local_map(self, frame: MissionFrame, drone: DroneView) -> None:
         lm, m = frame.local_map, self.map
