@@ -325,3 +325,18 @@ def test_bench_viewer_prints_and_writes_the_same_figures(tmp_path, capsys):
     assert result['rrd_bytes'] > 0 and result['wall_ratio'] > 0
     assert f'median {result["log_ms_median"]:.2f}' in printed
     assert f'{result["rrd_mb_per_simulated_min"]:.2f} MB per simulated minute' in printed
+
+
+def test_view_live_starts_a_served_viewer_and_a_station_and_stops_both(tmp_path, viewer_home):
+    grpc, web = free_port(), free_port()
+    result = subprocess.run(
+        [sys.executable, '-m', 'firefleet.cli', 'view', 'live', '--domain-id', '187',
+         '--drones', '2', '--scenario', 'experiment', '--serve', '--bind', '127.0.0.1',
+         '--port', str(grpc), '--web-port', str(web), '--seconds', '4',
+         '--out', str(tmp_path / 'view')],
+        capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'ROS_DOMAIN_ID 187' in result.stdout
+    log = (tmp_path / 'view' / 'ground_station.log').read_text()
+    assert 'viewer_url:=rerun+http://127.0.0.1:' in log      # it streamed to the viewer
+    assert wait_for(lambda: not viewers_on(grpc), 10)

@@ -55,11 +55,11 @@ REGION_CLASSES = ((1, 'D: deployment band', (0, 220, 255)),
                   (3, 'A: unsafe', (230, 20, 20)))
 TEMPERATURE_COLORMAP = 'inferno'
 # The selected drone's local map is logged at most this often [s]: controllers share their
-# maps every 0.2 s, and the image is a third of a frame's logging cost.
+# maps every 0.2 s, and logging the image every step took a fifth of a frame's cost.
 LOCAL_MAP_PERIOD_S = 0.2
 # Time series are sent in columns of this many frames (rr.send_columns): one call per
-# series per 10 frames instead of one per frame, a third of a 10-drone frame's logging cost.
-# A live viewer's plots run this far (0.5 s at 20 Hz) behind its map.
+# series per 10 frames instead of one per frame. A live viewer's plots run this far (0.5 s
+# at 20 Hz) behind its map.
 SERIES_BATCH_FRAMES = 10
 # The velocity arrow shows where the drone would be after this long [s].
 ARROW_SECONDS = 1.0
@@ -189,7 +189,7 @@ class Recorder:
         self.waypoints: dict[int, tuple[bytes, np.ndarray]] = {}
         self.logged_regions: np.ndarray | None = None
         self.local_logged_s = -math.inf
-        # The colour map as a lookup table: indexing it is ~50x cheaper than calling it.
+        # The colour map as a lookup table, built once: indexing it beats calling matplotlib.
         self.lut = (colormaps[TEMPERATURE_COLORMAP](np.linspace(0, 1, 256)) * 255
                     ).astype(np.uint8)
         self._log_static(scene.charger_centre_m, scene.charger_radius_m)
