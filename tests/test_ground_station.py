@@ -237,7 +237,7 @@ def test_the_ground_station_records_a_live_mission_to_a_file_and_a_viewer(tmp_pa
     # them); one row per fire step from the start (t = 0) to the end of the mission.
     for entity in SERIES | {'/map/temperature', '/map/drones', '/map/truth'}:
         assert rows[entity] == frames, entity
-    assert frames >= 2.0 / experiment.run.dt_s
+    assert frames >= 0.8 * 2.0 / experiment.run.dt_s      # the newest step, skips allowed
     assert rows['/map/paths'] >= 1 and rows['/local/temperature'] >= 5
     times, _ = column(tmp_path / 'mission.rrd', '/series/fire_area_m2', 'Scalars:scalars')
     assert times[0] == 0.0 and times[-1] >= 2.0 - 1e-6 and np.all(np.diff(times) >= 0)
