@@ -165,6 +165,15 @@ class Inputs:
     def path(self, key: str, topic: str) -> None:
         self.subscribe(key, Path, topic, msg.path_waypoints, msg.LATCHED_QOS)
 
+    def watch_drone(self, i: int, namespace: str) -> None:
+        """What a watcher of the team (monitor, ground station) reads of drone ``i``:
+        ``pose{i}``, ``true_pose{i}``, ``battery{i}``, ``water{i}``, ``path{i}``."""
+        self.pose(f'pose{i}', f'{namespace}/pose')
+        self.pose(f'true_pose{i}', f'{namespace}/true_pose')
+        self.battery(f'battery{i}', f'{namespace}/battery')
+        self.water(f'water{i}', f'{namespace}/water')
+        self.path(f'path{i}', f'{namespace}/charge_path')
+
     def unsafe(self, key: str, grid: Grid) -> None:
         self.subscribe(key, msg.OccupancyGrid, '/fire/unsafe_region',
                        lambda m: msg.grid_unsafe(m, grid), msg.LATCHED_QOS)

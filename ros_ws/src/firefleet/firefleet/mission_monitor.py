@@ -101,11 +101,7 @@ class MissionMonitor(FleetNode):
         self.inputs = inp = Inputs(self)
         for i in range(n):
             ns = f'/uav{i + 1}'
-            inp.pose(f'true_pose{i}', f'{ns}/true_pose')
-            inp.pose(f'pose{i}', f'{ns}/pose')
-            inp.battery(f'battery{i}', f'{ns}/battery')
-            inp.water(f'water{i}', f'{ns}/water')
-            inp.path(f'path{i}', f'{ns}/charge_path')
+            inp.watch_drone(i, ns)
             inp.records(f'diagnostics{i}', DiagnosticArray, f'{ns}/diagnostics', msg.RECORD_QOS)
         inp.temperature('temperature', self.grid)
         inp.subscribe('ground_station', Header, '/ground_station/ready',

@@ -142,21 +142,17 @@ class GroundStation(FleetNode):
         self.inputs = inp = Inputs(self)
         for i, name in enumerate(self.names):
             ns = f'/{name}'
-            inp.pose(f'pose{i}', f'{ns}/pose')
-            inp.pose(f'true_pose{i}', f'{ns}/true_pose')
-            inp.battery(f'battery{i}', f'{ns}/battery')
-            inp.water(f'water{i}', f'{ns}/water')
+            inp.watch_drone(i, ns)
             inp.velocity(f'cmd{i}', f'{ns}/cmd_vel')
-            inp.path(f'path{i}', f'{ns}/charge_path')
             inp.scans(f'map{i}', f'{ns}/local_map', self.grid, self.sensing.certainty_decay_s)
             # The newest only (depth 1): a frame shows the last step's figures, and decoding
             # every DiagnosticArray a team of 10 sends was most of a station's work.
             inp.subscribe(f'figures{i}', DiagnosticArray, f'{ns}/diagnostics',
                           controller_figures, msg.STREAM_QOS)
         inp.temperature('temperature', self.grid)
-        # The newest fire step only: a station that falls behind (it runs in the background,
-        # firefleet.mission_config) skips steps rather than pairing an old field with new
-        # poses; ``skipped`` counts them.
+        # The newest fire step only: a station that falls behind (the launcher nices it)
+        # skips steps rather than pairing an old field with new poses; ``skipped`` counts
+        # them.
         self.create_subscription(DiagnosticArray, '/fire/diagnostics', self._on_fire,
                                  msg.STREAM_QOS)
         self.create_timer(self.dt, self._own_tick)
