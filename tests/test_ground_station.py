@@ -169,7 +169,7 @@ def test_the_recorder_refuses_what_it_cannot_draw(tmp_path, paper):
 @pytest.mark.parametrize('args, message', [
     (['simulate', '--controller', 'decentralized', '--drones', '2', '--local-map-of', '3',
       '--record', 'x.rrd'], 'the team has 2 drones'),
-    (['simulate', '--record', 'x.txt'], 'must end in .rrd'),
+    (['simulate', '--record', 'x.txt'], "--record 'x.txt' must end in .rrd"),
     (['mission', '--drones', '2', '--record', 'x.txt'], 'must end in .rrd'),
     (['view', 'missing.rrd'], 'does not exist'),
     (['view', 'live'], 'needs --domain-id'),

@@ -82,8 +82,11 @@ def _time_list(text: str) -> tuple[float, ...]:
     return times
 
 
-def _check_local_map_of(args: argparse.Namespace, drones: int) -> None:
-    if args.local_map_of > drones:
+def _check_pictures(args: argparse.Namespace, drones: int) -> None:
+    """--record and --local-map-of, refused by name before anything starts."""
+    if args.record and not args.record.endswith('.rrd'):
+        raise ParameterError(f'--record {args.record!r} must end in .rrd')
+    if drones and args.local_map_of > drones:
         raise ParameterError(f'--local-map-of {args.local_map_of}: the team has {drones} '
                              'drones')
 
@@ -234,8 +237,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.record or args.snapshots:
         from firefleet.record_run import RunRecording
         drones = 0 if args.controller == 'none' else (args.drones or scenario.team.size)
-        if drones:
-            _check_local_map_of(args, drones)
+        _check_pictures(args, drones)
         # Only the decentralized drones build local maps (the centralized one sees the field).
         selected = (args.local_map_of - 1 if args.local_map_of and drones
                     and args.controller == 'decentralized' else None)
@@ -297,9 +299,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     station = None
     if args.record or args.snapshots:
         from firefleet.mission_config import GroundStationSpec
-        _check_local_map_of(args, drones)
-        if args.record and not args.record.endswith('.rrd'):
-            raise ParameterError(f'--record {args.record!r} must end in .rrd')
+        _check_pictures(args, drones)
         station = GroundStationSpec(recording_path=args.record or '',
                                     snapshots_dir=args.snapshots or '',
                                     snapshot_times_s=args.snapshot_times or (),
@@ -346,9 +346,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario, args.overrides)
         drones = scenario.team.size if args.drones is None else args.drones
         scenario.team.check_size(drones)
-        _check_local_map_of(args, drones)
-        if args.record and not args.record.endswith('.rrd'):
-            raise ParameterError(f'--record {args.record!r} must end in .rrd')
+        _check_pictures(args, drones)
         return view.view_live(scenario, drones, args.domain_id, record=args.record or '',
                               local_map_of=args.local_map_of, out_dir=Path(args.out),
                               duration_s=args.seconds, **common)
