@@ -342,3 +342,13 @@ def diagnostics_values(msg: DiagnosticArray) -> tuple[float, list[tuple[str, int
         out.append((status.name, level, status.message,
                     {kv.key: kv.value for kv in status.values}))
     return stamp, out
+
+
+def diagnostic_number(values: dict[str, str], key: str) -> float:
+    """The number under ``key`` of a status's values; NaN when absent, not a number, or not
+    finite."""
+    try:
+        value = float(values.get(key, 'nan'))
+    except ValueError:
+        return math.nan
+    return value if math.isfinite(value) else math.nan

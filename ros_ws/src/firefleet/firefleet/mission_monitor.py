@@ -44,13 +44,6 @@ from uav_density_controller.energy import VehicleEnergy
 CONTROLLERS = ('decentralized', 'centralized')
 
 
-def _float(values: dict, key: str) -> float:
-    try:
-        return float(values.get(key, 'nan'))
-    except ValueError:
-        return math.nan
-
-
 class MissionMonitor(FleetNode):
     """Gate, record and summarise one mission."""
 
@@ -150,9 +143,10 @@ class MissionMonitor(FleetNode):
             self.returning[i] = values.get('returning') == 'True'
             if self.started_at is None:
                 continue
-            step = int(_float(values, 'step')) if values.get('step') else 0
+            step = msg.diagnostic_number(values, 'step')
+            step = int(step) if math.isfinite(step) else 0
             self.calls.append((i, step, values))
-            latency = _float(values, 'latency_ms')
+            latency = msg.diagnostic_number(values, 'latency_ms')
             if math.isfinite(latency):
                 self.latency_ms[i].append(latency)
             self.step_count[i] += 1
@@ -202,10 +196,10 @@ class MissionMonitor(FleetNode):
         values = statuses[0][3] if statuses else {}
         if values.get('started') != 'True':
             return
-        t = _float(values, 'time_s')
+        t = msg.diagnostic_number(values, 'time_s')
         self.fire.time_s.append(round(t, 9))
-        self.fire.fire_area_m2.append(_float(values, 'fire_area_m2'))
-        self.fire.burned_fraction.append(_float(values, 'burned_fraction'))
+        self.fire.fire_area_m2.append(msg.diagnostic_number(values, 'fire_area_m2'))
+        self.fire.burned_fraction.append(msg.diagnostic_number(values, 'burned_fraction'))
         self.record_team()
         if t >= self.duration - 1e-9:
             self.finish(interrupted=False)
@@ -223,9 +217,9 @@ class MissionMonitor(FleetNode):
         team.h_measured.append(_team_safety(region, unsafe, measured, sc))
         calls = self.calls
         self.calls = []
-        step_ms = [_float(v, 'step_ms') for _, _, v in calls]
+        step_ms = [msg.diagnostic_number(v, 'step_ms') for _, _, v in calls]
         if self.mode == 'centralized':      # one team call per step, seen by every drone
-            step_ms = [_float(v, 'step_ms') for i, _, v in calls if i == 0]
+            step_ms = [msg.diagnostic_number(v, 'step_ms') for i, _, v in calls if i == 0]
         step_ms = [s for s in step_ms if math.isfinite(s)]
         team.call_ms.extend(step_ms)
         team.controller_ms.append(statistics.median(step_ms) if step_ms else 0.0)

@@ -15,8 +15,8 @@ shared measurements, and its teammates' while they are within the detection radi
 
 It publishes one latched ``/ground_station/ready`` once it has recorded its first frame (the
 world's waiting state at t = 0): the mission monitor waits for it, so a recording holds the
-whole mission. A drone not heard from is drawn nowhere; a bad message is refused by the codec, counted and
-logged (``fire_env.ros_inputs``), and the last good value stands. On SIGINT/SIGTERM the
+whole mission. A drone not heard from is drawn nowhere; a bad message is refused by the
+codec, counted and logged (``fire_env.ros_inputs``), and the last good value stands. On SIGINT/SIGTERM the
 recording is flushed and closed, so the .rrd file is whole.
 
 Parameters: the scenario sections run, grid, fire, regions, controller, charger, sensing;
@@ -60,14 +60,6 @@ SECTIONS = {'run': RunParams, 'grid': GridParams, 'fire': FireParams,
 CLOCKS = ('fire', 'own')
 # A drone's stream older than this is shown as unknown (its last value is not news) [s].
 STALE_S = 2.0
-
-
-def _number(values: dict, key: str) -> float:
-    try:
-        value = float(values.get(key, 'nan'))
-    except ValueError:
-        return math.nan
-    return value if math.isfinite(value) else math.nan
 
 
 def controller_figures(m: DiagnosticArray) -> tuple[float, dict]:
@@ -174,7 +166,7 @@ class GroundStation(FleetNode):
             return
         values = statuses[0][3] if statuses else {}
         started = values.get('started') == 'True'
-        t = _number(values, 'time_s')
+        t = msg.diagnostic_number(values, 'time_s')
         if not math.isfinite(t) or t < 0:
             self.inputs.reject('/fire/diagnostics', ValueError(f'time_s {t!r}'))
             return
@@ -187,11 +179,11 @@ class GroundStation(FleetNode):
                 f'time_s {t} is before the last recorded {self.last_time_s}'))
             return
         self.fire_time_s = t
-        step = _number(values, 'step')
+        step = msg.diagnostic_number(values, 'step')
         if started and math.isfinite(step) and self.fire_step is not None:
             self.skipped += max(0, int(step - self.fire_step) - 1)
         self.fire_step = step if math.isfinite(step) else None
-        if self.record(t, _number(values, 'fire_area_m2')) and not started:
+        if self.record(t, msg.diagnostic_number(values, 'fire_area_m2')) and not started:
             self.waiting_logged = True
 
     def _own_tick(self) -> None:
@@ -265,7 +257,8 @@ class GroundStation(FleetNode):
             path=path.value if path is not None else None,
             docked=bool(battery.value[1]) if battery is not None else False,
             returning=figures.get('returning') == 'True',
-            h_s=_number(figures, 'safety_value'), controller_ms=_number(figures, 'step_ms'),
+            h_s=msg.diagnostic_number(figures, 'safety_value'),
+            controller_ms=msg.diagnostic_number(figures, 'step_ms'),
             true_position=true.value[0] if true is not None else None)
 
     def update_local_map(self, drones: list[DroneView], now: float, time_s: float) -> None:
