@@ -13,7 +13,8 @@ from sensor_msgs.msg import BatteryState, Image, PointCloud2
 from fire_env import messages as m
 from fire_env.regions import deployment_band
 from firefleet.scenario import load_scenario
-from tests.ros_kit import mission, ros_domain, spin
+from firefleet.mission_config import mission_nodes
+from tests.ros_kit import build, mission, ros_domain, spin
 from uav_density_controller.layers import WORKING_ALTITUDE_M
 
 
@@ -119,3 +120,20 @@ def test_a_local_map_reaches_a_neighbour_and_never_a_drone_out_of_range(experime
     assert known(2) - own[2] and (known(2) - own[2]) <= own[1]
     assert known(3) <= own[3]
     assert not (known(3) & (own[1] - own[3]))
+
+
+def test_the_controller_rate_counts_control_steps_not_the_watchdog_hovers(experiment):
+    spec = next(s for s in mission_nodes(experiment, 1) if s.label == 'mission_monitor')
+    with ros_domain(188) as executor:
+        monitor = build(spec, experiment)
+        executor.add_node(monitor)
+        monitor.started_at = 0.0
+        step = m.diagnostics_message(1.0, 'uav1/controller', 0, 'ok',
+                                     {'status': 'ok', 'step': 1, 'step_ms': 2.5,
+                                      'latency_ms': 3.0})
+        watchdog = m.diagnostics_message(1.5, 'uav1/controller', 1, 'stale input: pose',
+                                         {'status': 'hover', 'step': 1})
+        for message in (step, watchdog, watchdog):
+            monitor._on_diag(0, message)
+        assert monitor.step_count == [1]
+        assert monitor.latency_ms == [[3.0]]

@@ -149,7 +149,10 @@ class MissionMonitor(FleetNode):
             latency = msg.diagnostic_number(values, 'latency_ms')
             if math.isfinite(latency):
                 self.latency_ms[i].append(latency)
-            self.step_count[i] += 1
+            # A control step reports its time; the watchdog's hover (no pose) does not, and
+            # is no step of the controller's rate.
+            if 'step_ms' in values:
+                self.step_count[i] += 1
 
     # -- gate -----------------------------------------------------------------------------------
 
