@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>python3-numpy</exec_depend>
+  <!-- pymavlink comes from PyPI (pip install pymavlink==2.4.50): no rosdep key. -->
 
   <exec_depend>fire_env</exec_depend>
   <exec_depend>uav_density_controller</exec_depend>
