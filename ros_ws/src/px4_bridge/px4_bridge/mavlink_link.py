@@ -1,0 +1,89 @@
+"""One MAVLink 2 endpoint over UDP: pymavlink's codec on a plain non-blocking socket.
+
+Both ends of the bridge use it: the bridge (bound to the offboard API port, 14540 + i, as
+MAVSDK and MAVROS are) and the PX4-like simulator (bound to 14580 + i, sending to 14540 + i,
+as PX4 SITL does). The peer is the configured address until a datagram arrives; from then on
+it is whoever sent the last one, so a link finds an autopilot that speaks first (PX4 SITL) and
+one that waits to be spoken to (VOXL 2's mavlink-server) alike.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+import time
+
+from pymavlink.dialects.v20 import common as mavlink
+
+# A datagram larger than any MAVLink 2 frame (280 bytes) is not ours.
+MAX_DATAGRAM = 2048
+
+
+class UdpLink:
+    """A MAVLink endpoint on ``bind`` (host, port), talking to ``peer`` (host, port) or to the
+    last sender.
+
+    Parameters
+    ----------
+    bind : (host, port)
+        Where to listen; port 0 picks a free one (``port`` tells which).
+    peer : (host, port), optional
+        Where to send before anything was heard.
+    system_id, component_id : int
+        This end's MAVLink ids.
+    """
+
+    def __init__(self, bind: tuple[str, int], peer: tuple[str, int] | None = None,
+                 system_id: int = 255, component_id: int = 190) -> None:
+        if not (1 <= system_id <= 255 and 0 <= component_id <= 255):
+            raise ValueError(f'MAVLink ids must be system 1..255, component 0..255, got '
+                             f'{system_id}, {component_id}')
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.peer = peer
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True        # garbage is skipped, not raised
+        self.last_heard_s: float | None = None
+        self.sent = 0
+        self.bad = 0                          # datagrams or frames that did not decode
+
+    def send(self, message) -> bool:
+        """Send one message to the peer; False when there is no peer yet or the send failed."""
+        if self.peer is None:
+            return False
+        try:
+            self.sock.sendto(message.pack(self.mav), self.peer)
+        except OSError:
+            return False                      # a dropped link: the caller's watchdog says so
+        self.sent += 1
+        return True
+
+    def receive(self) -> list:
+        """Every message that arrived since the last call (bad frames counted, dropped)."""
+        out = []
+        while True:
+            try:
+                data, sender = self.sock.recvfrom(MAX_DATAGRAM)
+            except BlockingIOError:
+                return out
+            except OSError as exc:
+                if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN):
+                    continue                  # the peer's port was closed: an ICMP, not data
+                return out
+            try:
+                messages = self.mav.parse_buffer(data) or []
+            except mavlink.MAVError:
+                self.bad += 1
+                continue
+            good = [m for m in messages if m.get_type() != 'BAD_DATA']
+            self.bad += len(messages) - len(good)
+            if good:
+                self.peer = sender
+                self.last_heard_s = time.monotonic()
+                out.extend(good)
+
+    def close(self) -> None:
+        self.sock.close()
