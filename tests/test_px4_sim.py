@@ -9,7 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from px4_bridge.mavlink_link import UdpLink
-from px4_bridge.px4_protocol import (AutoMode, MainMode, custom_mode, is_armed, mode_name,
+from px4_bridge.px4_protocol import (AutoMode, MainMode, is_armed, mode_name,
                                      ned_to_enu, velocity_setpoint)
 from px4_bridge.px4_sim import Px4Sim, Px4SimParams
 
