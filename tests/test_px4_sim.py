@@ -1,7 +1,6 @@
 """The PX4-like vehicle simulator over UDP on loopback, driven by a plain MAVLink client."""
 
 import math
-import socket
 import time
 
 import numpy as np
@@ -12,18 +11,9 @@ from px4_bridge.mavlink_link import UdpLink
 from px4_bridge.px4_protocol import (AutoMode, MainMode, is_armed, mode_name,
                                      ned_to_enu, velocity_setpoint)
 from px4_bridge.px4_sim import Px4Sim, Px4SimParams
+from tests.udp_kit import free_ports
 
 A = mavlink
-
-
-def free_ports(n):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(('127.0.0.1', 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 class Client:

@@ -1,0 +1,129 @@
+"""The bridge's offboard client against the PX4-like simulator, over UDP on loopback."""
+
+import time
+
+import numpy as np
+import pytest
+
+from px4_bridge.offboard import OffboardClient, OffboardParams
+from px4_bridge.px4_protocol import Geofence, MainMode
+from px4_bridge.px4_sim import Px4Sim, Px4SimParams
+from tests.udp_kit import free_ports
+
+
+@pytest.fixture
+def pair():
+    sim_port, port = free_ports(2)
+    sim = Px4Sim(Px4SimParams(port=sim_port, client_port=port, seed=5))
+    client = OffboardClient(OffboardParams(bind_host='127.0.0.1', port=port,
+                                           peer_host='127.0.0.1', peer_port=sim_port))
+    yield sim, client
+    sim.close()
+    client.close()
+
+
+def run(sim, client, seconds, sim_on=True, client_on=True, command=None,
+        until=lambda: False):
+    """Both ends at 50 Hz for ``seconds`` (or until ``until()``); ``command`` (velocity,
+    climb) renewed each tick."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        now = time.monotonic()
+        if command is not None:
+            client.set_command(np.asarray(command[0], float), command[1], now)
+        if sim_on:
+            sim.step(now)
+        if client_on:
+            client.tick(now)
+        if until():
+            return
+        time.sleep(0.02)
+
+
+def start(sim, client):
+    client.start(time.monotonic())
+    run(sim, client, 5.0, command=([0.0, 0.0], 0.5), until=lambda: client.in_offboard)
+    assert client.in_offboard, client.reports
+    run(sim, client, 0.5, command=([0.0, 0.0], 0.5))      # off the ground
+
+
+def test_start_streams_then_switches_to_offboard_and_arms(pair):
+    sim, client = pair
+    run(sim, client, 0.5)
+    assert client.link_up and 'link up' in client.reports[0]
+    start(sim, client)
+    assert 'in OFFBOARD and armed' in client.reports
+    assert sim.in_mode(MainMode.OFFBOARD) and sim.armed
+    assert client.streamed >= 20 * 3                       # ≥ 20 Hz from the start
+
+
+def test_cmd_vel_east_flies_east_and_the_altitude_is_held(pair):
+    sim, client = pair
+    start(sim, client)
+    run(sim, client, 1.0, command=([0.0, 0.0], 0.0))
+    before = client.telemetry.position_enu.copy()
+    run(sim, client, 2.0, command=([0.4, 0.0], 0.0))
+    moved = client.telemetry.position_enu - before
+    assert moved[0] > 0.6 and abs(moved[1]) < 0.15 and abs(moved[2]) < 0.05, moved
+    assert np.allclose(client.telemetry.position_enu, sim.true_position_enu, atol=0.05)
+
+
+def test_a_stopped_cmd_vel_stream_makes_the_vehicle_hover(pair):
+    sim, client = pair
+    start(sim, client)
+    run(sim, client, 1.0, command=([0.4, 0.0], 0.0))
+    run(sim, client, 1.5)                                  # no more cmd_vel
+    assert np.array_equal(client.last_setpoint, [0.0, 0.0, 0.0])
+    assert np.linalg.norm(sim.velocity[:2]) < 0.05
+    assert sim.in_mode(MainMode.OFFBOARD)                  # the stream itself goes on
+
+
+def test_a_stopped_setpoint_stream_sends_px4_to_hold_and_the_bridge_brings_it_back(pair):
+    sim, client = pair
+    start(sim, client)
+    run(sim, client, 1.5, client_on=False)                 # the bridge stalls
+    assert sim.in_mode(MainMode.AUTO, 3)                   # AUTO.LOITER: PX4's Hold
+    def back():
+        return (any('left OFFBOARD' in r for r in client.reports)
+                and client.in_offboard and sim.in_mode(MainMode.OFFBOARD))
+    run(sim, client, 6.0, command=([0.0, 0.0], 0.0), until=back)
+    assert any('left OFFBOARD for AUTO.LOITER' in r for r in client.reports), client.reports
+    assert client.in_offboard and sim.in_mode(MainMode.OFFBOARD)
+
+
+def test_a_dropped_link_is_detected_and_recovered(pair):
+    sim, client = pair
+    start(sim, client)
+    run(sim, client, 2.5, sim_on=False, command=([0.0, 0.0], 0.0))   # the autopilot is silent
+    assert not client.link_up and any('link lost' in r for r in client.reports)
+    run(sim, client, 5.0, command=([0.0, 0.0], 0.0),
+        until=lambda: client.link_up and client.in_offboard)
+    assert client.link_up and client.in_offboard, client.reports
+
+
+def test_the_geofence_keeps_setpoints_from_leaving_the_domain(pair):
+    sim, client = pair
+    client.fence = Geofence(-1.0, 0.05, -1.0, 1.0, margin_m=0.1)      # the east edge is here
+    start(sim, client)
+    run(sim, client, 1.0, command=([0.5, 0.2], 0.0))
+    assert client.last_setpoint[0] == 0.0 and client.last_setpoint[1] == pytest.approx(0.2)
+
+
+def test_the_pump_follows_flow_cmd_through_an_actuator_command(pair):
+    sim, client = pair
+    start(sim, client)
+    client.set_pump(0.6)
+    run(sim, client, 0.5, command=([0.0, 0.0], 0.0))
+    assert sim.pump == pytest.approx(0.6)
+    client.set_pump(float('nan'))                          # ignored
+    run(sim, client, 0.3, command=([0.0, 0.0], 0.0))
+    assert sim.pump == pytest.approx(0.6)
+
+
+def test_a_non_finite_command_is_refused_and_streams_hover(pair):
+    sim, client = pair
+    start(sim, client)
+    client.set_command(np.array([float('nan'), 0.0]), 0.0, time.monotonic())
+    run(sim, client, 0.2)
+    assert np.array_equal(client.last_setpoint, [0.0, 0.0, 0.0])
+    assert any('non-finite' in r for r in client.reports)
