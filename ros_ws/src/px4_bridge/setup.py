@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'sim_vehicle = px4_bridge.sim_vehicle:main',
+            'bridge_node = px4_bridge.bridge_node:main',
         ],
     },
 )

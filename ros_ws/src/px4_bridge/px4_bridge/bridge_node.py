@@ -1,0 +1,169 @@
+"""The MAVLink bridge node of one drone: cmd_vel and flow_cmd to PX4, telemetry back.
+
+A thin adapter over ``offboard.OffboardClient``; the controller cannot tell it from the
+built-in simulator's vehicle (``sim_vehicle``): it takes ``cmd_vel`` (TwistStamped, map
+frame: linear.x/y the horizontal velocity, linear.z the climb rate that holds the flight
+layer) and ``flow_cmd`` (Float32, tank fraction per second), and publishes ``pose``,
+``battery`` (CHARGING while landed inside C), ``water`` and ``diagnostics`` (link, PX4 mode,
+start sequence, the last events).
+
+Services (std_srvs/Trigger): ``start`` (stream, OFFBOARD, arm), ``hold`` (PX4 Hold),
+``land``. With ``autostart`` the mission's ``/mission/start`` starts it as well. A cmd_vel
+older than ``command_timeout_s`` streams as hover, a setpoint that would leave the domain
+loses its outward part (geofence), and a lost link is reported and recovered
+(``offboard``).
+
+Parameters: the scenario sections run, grid, controller, charger; ``drone``; the link's
+``port`` (default 14540 + drone − 1), ``peer_host`` ('' : wait to be spoken to),
+``peer_port`` (14580 + drone − 1), ``target_system`` (drone), ``command_timeout_s``,
+``link_timeout_s``, ``geofence_margin_m``, ``autostart``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import BatteryState
+from std_msgs.msg import Float32, Header
+from std_srvs.srv import Trigger
+
+from fire_env import messages as msg
+from fire_env.grid import GridParams
+from fire_env.params import ParameterError
+from fire_env.ros_inputs import Inputs
+from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
+                               run_node)
+from fire_env.run import RunParams
+from px4_bridge.offboard import OffboardClient, OffboardParams
+from px4_bridge.px4_protocol import Geofence, mode_name
+from uav_density_controller.params import ChargerParams, ControllerParams
+
+# The bridge's own tick: faster than the setpoint stream, so that a stream of 20 Hz is kept.
+TICK_HZ = 50.0
+
+
+class BridgeNode(FleetNode):
+    """Drone ``drone``'s link to its PX4 autopilot."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('bridge', **NODE_OPTIONS, **kwargs)
+        s = read_sections(self, {'run': RunParams, 'grid': GridParams,
+                                 'controller': ControllerParams, 'charger': ChargerParams})
+        self.charger, self.p = s['charger'], s['controller']
+        grid = s['grid'].grid()
+        self.drone = k = read_drone(self)
+        defaults = OffboardParams()
+        try:
+            link = OffboardParams(
+                target_system=read_param(self, 'target_system', k, int),
+                port=read_param(self, 'port', defaults.port + k - 1, int),
+                peer_host=read_param(self, 'peer_host', '', str),
+                peer_port=read_param(self, 'peer_port', defaults.peer_port + k - 1, int),
+                bind_host=read_param(self, 'bind_host', defaults.bind_host, str),
+                command_timeout_s=read_param(self, 'command_timeout_s',
+                                             defaults.command_timeout_s, float),
+                link_timeout_s=read_param(self, 'link_timeout_s', defaults.link_timeout_s,
+                                          float))
+            x_min, x_max, y_min, y_max = grid.bounds
+            fence = Geofence(x_min, x_max, y_min, y_max,
+                             read_param(self, 'geofence_margin_m', 0.1, float))
+        except ValueError as exc:          # ParameterError is one
+            raise ParameterError(str(exc)) from exc
+        self.autostart = read_param(self, 'autostart', True, bool)
+        try:
+            self.client = OffboardClient(link, fence)
+        except OSError as exc:
+            raise ParameterError(f'port: cannot listen on {link.bind_host}:{link.port}: '
+                                 f'{exc}') from exc
+        self.reported = 0
+
+        self.pub_pose = self.create_publisher(PoseStamped, 'pose', msg.STREAM_QOS)
+        self.pub_battery = self.create_publisher(BatteryState, 'battery', msg.STREAM_QOS)
+        self.pub_water = self.create_publisher(Float32, 'water', msg.STREAM_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', msg.RECORD_QOS)
+        self.inputs = Inputs(self)
+        self.inputs.velocity('cmd_vel', 'cmd_vel', vertical=True)
+        self.inputs.rate('flow_cmd', 'flow_cmd')
+        self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
+        for name, action in (('start', self.client.start), ('hold', self.client.hold),
+                             ('land', self.client.land)):
+            self.create_service(Trigger, name,
+                                lambda request, response, action=action, name=name:
+                                self._service(name, action, response))
+        self.create_timer(1.0 / TICK_HZ, self._tick)
+        self.create_timer(1.0, self._diagnose)
+        self.last_position_s = -math.inf
+
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_start(self, _: Header) -> None:
+        if self.autostart:
+            self.client.start(self.now_s())
+
+    def _service(self, name: str, action, response: Trigger.Response) -> Trigger.Response:
+        action(self.now_s())
+        response.success = name != 'start' or self.client.link_up
+        response.message = (f'{name}: link {"up" if self.client.link_up else "down"}, '
+                            f'phase {self.client.phase}')
+        return response
+
+    def _tick(self) -> None:
+        now, client = self.now_s(), self.client
+        command = self.inputs.get('cmd_vel', now, client.p.command_timeout_s)
+        if command is not None:
+            velocity, climb = command.value
+            speed = float(np.hypot(*velocity))
+            if speed > self.p.max_speed_mps:
+                velocity = velocity * (self.p.max_speed_mps / speed)
+            client.set_command(velocity, climb, command.received_s)
+        flow = self.inputs.get('flow_cmd', now, client.p.command_timeout_s)
+        # flow_cmd is tank fraction per second; the pump's setting is its share of f_max.
+        client.set_pump(flow.value / self.p.max_flow_ps if flow is not None else 0.0)
+        client.tick(now)
+        self._publish(now)
+
+    def _publish(self, now: float) -> None:
+        t = self.client.telemetry
+        if t.position_s > self.last_position_s and np.isfinite(t.position_enu).all():
+            self.last_position_s = t.position_s
+            x, y, z = t.position_enu
+            self.pub_pose.publish(msg.pose_message(now, x, y, z))
+            if math.isfinite(t.battery):
+                docked = bool(t.landed) and self.charger.contains(x, y)
+                self.pub_battery.publish(msg.battery_message(now, t.battery, docked,
+                                                             t.battery >= 0.999))
+        if math.isfinite(t.water):
+            self.pub_water.publish(Float32(data=float(t.water)))
+
+    def _diagnose(self) -> None:
+        c, t = self.client, self.client.telemetry
+        events = c.reports[self.reported:]
+        self.reported = len(c.reports)
+        for text in events:
+            self.get_logger().info(text)
+        level = 0 if c.link_up and (c.phase in ('idle', 'offboard')) else 1
+        self.pub_diag.publish(msg.diagnostics_message(
+            self.now_s(), f'uav{self.drone}/bridge', level,
+            events[-1] if events else ('link up' if c.link_up else 'no link'),
+            {'link_up': c.link_up, 'phase': c.phase,
+             'mode': mode_name(t.mode) if t.mode is not None else '',
+             'armed': t.armed, 'setpoints_sent': c.streamed,
+             'setpoint_vx_mps': float(c.last_setpoint[0]),
+             'setpoint_vy_mps': float(c.last_setpoint[1]),
+             'setpoint_vz_mps': float(c.last_setpoint[2])}))
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(BridgeNode, 'MAVLink offboard bridge of one quadcopter to its PX4 '
+                    'autopilot (or SITL, or the PX4-like simulator).', args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,124 @@
+"""The bridge node over real DDS, talking MAVLink to the PX4-like simulator on loopback."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import BatteryState
+from std_msgs.msg import Float32, Header
+from std_srvs.srv import Trigger
+
+from fire_env import messages as m
+from fire_env.params import ParameterError
+from firefleet.mission_config import NodeSpec
+from firefleet.scenario import load_scenario
+from px4_bridge.px4_protocol import MainMode
+from px4_bridge.px4_sim import Px4Sim, Px4SimParams
+from tests.ros_kit import build, ros_domain, spin
+from tests.udp_kit import free_ports
+
+BRIDGE = NodeSpec('px4_bridge', 'bridge_node', 'px4_bridge.bridge_node', 'bridge', 'uav1',
+                  {'drone': 1, 'team_size': 1})
+
+
+class Pilot(Node):
+    """Plays the controller: cmd_vel and flow_cmd out, the vehicle's topics in."""
+
+    def __init__(self):
+        super().__init__('pilot')
+        self.velocity = np.zeros(2)
+        self.cmd = self.create_publisher(m.TwistStamped, '/uav1/cmd_vel', m.STREAM_QOS)
+        self.flow = self.create_publisher(Float32, '/uav1/flow_cmd', m.STREAM_QOS)
+        self.start = self.create_publisher(Header, '/mission/start', m.LATCHED_QOS)
+        self.got = {'pose': [], 'battery': [], 'water': [], 'diagnostics': []}
+        for name, kind, qos in (('pose', PoseStamped, m.STREAM_QOS),
+                                ('battery', BatteryState, m.STREAM_QOS),
+                                ('water', Float32, m.STREAM_QOS),
+                                ('diagnostics', DiagnosticArray, m.RECORD_QOS)):
+            self.create_subscription(kind, f'/uav1/{name}',
+                                     lambda message, n=name: self.got[n].append(message), qos)
+        self.create_timer(0.05, self.send)
+        self.sending = True
+
+    def send(self):
+        if self.sending:
+            now = self.get_clock().now().nanoseconds * 1e-9
+            self.cmd.publish(m.twist_message(now, self.velocity, 0.0))
+            self.flow.publish(Float32(data=0.025))
+
+
+@pytest.fixture
+def flight():
+    experiment = load_scenario('experiment')
+    sim_port, port = free_ports(2)
+    sim = Px4Sim(Px4SimParams(port=sim_port, client_port=port, start_enu_m=(0.5, -0.5, 0.0)))
+    stop = threading.Event()
+
+    def autopilot():                     # PX4 runs on its own clock, beside the node
+        while not stop.is_set():
+            sim.step()
+            time.sleep(0.02)
+    thread = threading.Thread(target=autopilot, daemon=True)
+    thread.start()
+    with ros_domain(189) as executor:
+        bridge = build(BRIDGE, experiment, port=port, peer_host='127.0.0.1',
+                       peer_port=sim_port, bind_host='127.0.0.1')
+        pilot = Pilot()
+        for node in (bridge, pilot):
+            executor.add_node(node)
+        yield sim, bridge, pilot, executor
+        bridge.close()
+    stop.set()
+    thread.join(timeout=5)
+    sim.close()
+
+
+def test_mission_start_puts_px4_in_offboard_and_cmd_vel_east_flies_east(flight):
+    sim, bridge, pilot, executor = flight
+    pilot.start.publish(m.header(0.0))
+    spin(executor, 8.0, until=lambda: bridge.client.in_offboard)
+    assert bridge.client.in_offboard, bridge.client.reports
+    spin(executor, 1.0)
+    pilot.velocity = np.array([0.3, 0.0])
+    start = sim.true_position_enu
+    spin(executor, 2.0)
+    moved = sim.true_position_enu - start
+    assert moved[0] > 0.35 and abs(moved[1]) < 0.15, moved
+    poses = pilot.got['pose']
+    assert poses and all(p.header.frame_id == 'map' for p in poses)
+    last = poses[-1].pose.position
+    assert np.allclose([last.x, last.y], sim.true_position_enu[:2], atol=0.1)
+    assert pilot.got['battery'] and 0.0 < pilot.got['battery'][-1].percentage <= 1.0
+    assert pilot.got['water'] and pilot.got['water'][-1].data < 1.0     # the pump ran
+    assert sim.pump == pytest.approx(0.025 / 0.05)            # flow_cmd / f_max
+    values = m.diagnostics_values(pilot.got['diagnostics'][-1])[1][0][3]
+    assert values['mode'] == 'OFFBOARD' and values['phase'] == 'offboard'
+
+
+def test_a_silent_controller_means_hover_and_the_hold_service_means_px4_hold(flight):
+    sim, bridge, pilot, executor = flight
+    pilot.start.publish(m.header(0.0))
+    spin(executor, 8.0, until=lambda: bridge.client.in_offboard)
+    pilot.velocity = np.array([0.3, 0.2])
+    spin(executor, 1.0)
+    pilot.sending = False                                  # cmd_vel stops
+    spin(executor, 1.5)
+    assert np.array_equal(bridge.client.last_setpoint, [0.0, 0.0, 0.0])
+    assert np.linalg.norm(sim.velocity[:2]) < 0.05
+    client = pilot.create_client(Trigger, '/uav1/hold')
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    spin(executor, 3.0, until=lambda: sim.in_mode(MainMode.AUTO, 3))
+    assert future.done() and future.result().success
+    assert sim.in_mode(MainMode.AUTO, 3)                   # AUTO.LOITER
+
+
+def test_a_bad_link_parameter_is_refused_by_name():
+    experiment = load_scenario('experiment')
+    with ros_domain(190):
+        with pytest.raises(ParameterError, match='offboard.peer_port'):
+            build(BRIDGE, experiment, peer_port=0)
