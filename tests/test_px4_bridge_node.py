@@ -122,3 +122,18 @@ def test_a_bad_link_parameter_is_refused_by_name():
     with ros_domain(190):
         with pytest.raises(ParameterError, match='offboard.peer_port'):
             build(BRIDGE, experiment, peer_port=0)
+
+
+def test_a_bad_cmd_vel_is_refused_and_never_reaches_px4(flight):
+    sim, bridge, pilot, executor = flight
+    pilot.sending = False
+    nan = m.twist_message(0.0, np.array([float('nan'), 0.0]), 0.0)
+    odom = m.twist_message(0.0, np.array([0.3, 0.0]), 0.0)
+    odom.header.frame_id = 'odom'
+    for message in (nan, odom) * 5:
+        pilot.cmd.publish(message)
+        spin(executor, 0.05)
+    spin(executor, 0.5)
+    assert bridge.inputs.rejected['cmd_vel'] >= 2
+    assert np.isfinite(bridge.client.last_setpoint).all()
+    assert np.isfinite(sim.setpoint).all() and not np.any(sim.setpoint[:2])

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from sensor_msgs.msg import BatteryState
 from std_msgs.msg import Float32, Header
 from std_srvs.srv import Trigger
@@ -85,8 +85,10 @@ class BridgeNode(FleetNode):
         self.pub_water = self.create_publisher(Float32, 'water', msg.STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', msg.RECORD_QOS)
         self.inputs = Inputs(self)
-        self.inputs.velocity('cmd_vel', 'cmd_vel', vertical=True)
         self.inputs.rate('flow_cmd', 'flow_cmd')
+        # cmd_vel is forwarded the moment it arrives (one callback per command; taking it on
+        # the next tick would add up to 20 ms before it reaches PX4).
+        self.create_subscription(TwistStamped, 'cmd_vel', self._on_cmd, msg.STREAM_QOS)
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         for name, action in (('start', self.client.start), ('hold', self.client.hold),
                              ('land', self.client.land)):
@@ -111,15 +113,21 @@ class BridgeNode(FleetNode):
                             f'phase {self.client.phase}')
         return response
 
+    def _on_cmd(self, m: TwistStamped) -> None:
+        now = self.now_s()
+        try:
+            _, velocity, climb = msg.twist_velocity(m)
+        except msg.MessageError as exc:
+            self.inputs.reject('cmd_vel', exc)
+            return
+        speed = float(np.hypot(*velocity))
+        if speed > self.p.max_speed_mps:
+            velocity = velocity * (self.p.max_speed_mps / speed)
+        self.client.set_command(velocity, climb, now)
+        self.client.push(now)
+
     def _tick(self) -> None:
         now, client = self.now_s(), self.client
-        command = self.inputs.get('cmd_vel', now, client.p.command_timeout_s)
-        if command is not None:
-            velocity, climb = command.value
-            speed = float(np.hypot(*velocity))
-            if speed > self.p.max_speed_mps:
-                velocity = velocity * (self.p.max_speed_mps / speed)
-            client.set_command(velocity, climb, command.received_s)
         flow = self.inputs.get('flow_cmd', now, client.p.command_timeout_s)
         # flow_cmd is tank fraction per second; the pump's setting is its share of f_max.
         client.set_pump(flow.value / self.p.max_flow_ps if flow is not None else 0.0)

@@ -9,7 +9,7 @@ commands and publishes what it reads. Each ``tick(now)``:
    waits for peers (VOXL 2) opens the link;
 3. streams a velocity setpoint at ``setpoint_rate_hz``: the last command while it is younger
    than ``command_timeout_s``, else zero (hover); the geofence removes what would leave the
-   domain; never NaN;
+   domain; never NaN (``push`` sends one at once, for a command that just arrived);
 4. runs the start sequence when asked (``start``): stream for ``stream_before_offboard_s``,
    then DO_SET_MODE OFFBOARD, then ARM, each retried until acknowledged, until the autopilot's
    heartbeat reads OFFBOARD and armed; ``hold`` and ``land`` end it.
@@ -121,6 +121,12 @@ class OffboardClient:
             self.command, self.command_s = None, -math.inf
             return
         self.command, self.climb, self.command_s = v.copy(), float(climb_mps), now
+
+    def push(self, now: float) -> None:
+        """Send a setpoint now (a fresh command should not wait for the next stream tick);
+        the stream's next one follows a full period later."""
+        self._stream(now)
+        self.next_setpoint_s = now + 1.0 / self.p.setpoint_rate_hz
 
     def set_pump(self, fraction: float) -> None:
         if math.isfinite(fraction):
