@@ -393,6 +393,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                              controller=args.controller,
                                              executor=args.executor, record=args.record)
         table = bench_mission.format_mission_table(result)
+    elif args.target == 'bridge':
+        from firefleet import bench_bridge
+        result = bench_bridge.bench_bridge(load_scenario(args.scenario, args.overrides),
+                                           bridges=args.drones, duration_s=args.duration)
+        table = bench_bridge.format_bridge_table(result)
     elif args.target == 'viewer':
         from firefleet import bench_viewer
         scenario = load_scenario(args.scenario, args.overrides)
@@ -504,7 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser('bench', help='print performance figures')
     p.add_argument('target', choices=('fire', 'controller', 'planner', 'study', 'mission',
-                                      'viewer'),
+                                      'viewer', 'bridge'),
                    help='what to benchmark')
     _add_scenario(p)
     p.add_argument('--sizes', type=_size_list, default=bench.FIRE_GRID_SIZES, metavar='N,N,...',
@@ -523,9 +528,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--sprays', type=int, default=bench.BENCH_SPRAYS, metavar='N',
                    help='drones spraying water in every step')
     p.add_argument('--drones', type=_positive_int, default=10, metavar='N',
-                   help='team size of the mission and viewer benchmarks')
+                   help='team size of the mission and viewer benchmarks; bridges of the '
+                        'bridge benchmark')
     p.add_argument('--duration', type=_positive_float, default=20.0, metavar='S',
-                   help='mission time of the mission and viewer benchmarks')
+                   help='mission time of the mission and viewer benchmarks; measured time of '
+                        'the bridge benchmark')
     p.add_argument('--controller', choices=('decentralized', 'centralized'),
                    default='decentralized', help='controller of the mission and viewer '
                                                  'benchmarks')

@@ -19,6 +19,18 @@ from pymavlink.dialects.v20 import common as mavlink
 MAX_DATAGRAM = 2048
 
 
+def free_udp_ports(n: int, host: str = '127.0.0.1') -> list[int]:
+    """``n`` UDP ports on ``host`` that were free a moment ago (for tests and benchmarks)."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind((host, 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
 class UdpLink:
     """A MAVLink endpoint on ``bind`` (host, port), talking to ``peer`` (host, port) or to the
     last sender.
