@@ -1,5 +1,6 @@
 """The bridge node over real DDS, talking MAVLink to the PX4-like simulator on loopback."""
 
+import json
 import threading
 import time
 
@@ -14,6 +15,7 @@ from std_srvs.srv import Trigger
 
 from fire_env import messages as m
 from fire_env.params import ParameterError
+from firefleet.cli import main
 from firefleet.mission_config import NodeSpec
 from firefleet.scenario import load_scenario
 from px4_bridge.px4_protocol import MainMode
@@ -137,3 +139,16 @@ def test_a_bad_cmd_vel_is_refused_and_never_reaches_px4(flight):
     assert bridge.inputs.rejected['cmd_vel'] >= 2
     assert np.isfinite(bridge.client.last_setpoint).all()
     assert np.isfinite(sim.setpoint).all() and not np.any(sim.setpoint[:2])
+
+
+def test_bench_bridge_prints_and_writes_the_same_figures(tmp_path, capsys):
+    out = tmp_path / 'bridge.json'
+    assert main(['bench', 'bridge', '--drones', '1', '--duration', '1',
+                 '--json', str(out)]) == 0
+    printed = capsys.readouterr().out
+    result = json.loads(out.read_text())
+    assert result['bridges'] == 1 and result['commands'] >= 15
+    assert result['commands_lost'] < result['commands']
+    assert 0 < result['latency_ms_p50'] <= result['latency_ms_p95']
+    assert f'p95 {result["latency_ms_p95"]:.2f}' in printed
+    assert min(result['setpoint_rate_hz']) >= 15.0            # the stream fills the gaps
