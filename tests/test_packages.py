@@ -98,7 +98,7 @@ ROS_MODULES = {'fire_env/messages.py', 'fire_env/ros_node.py', 'fire_env/fire_no
                'charger_planner/planner_node.py', 'px4_bridge/sim_vehicle.py',
                'px4_bridge/bridge_node.py',
                'firefleet/mission_monitor.py', 'firefleet/bench_mission.py',
-               'ground_station/node.py'}
+               'ground_station/node.py', 'firefleet/bench_bridge.py'}
 
 
 def test_the_maths_imports_no_ros():
