@@ -1,5 +1,6 @@
 """The bridge's offboard client against the PX4-like simulator, over UDP on loopback."""
 
+import math
 import time
 
 import numpy as np
@@ -127,3 +128,37 @@ def test_a_non_finite_command_is_refused_and_streams_hover(pair):
     run(sim, client, 0.2)
     assert np.array_equal(client.last_setpoint, [0.0, 0.0, 0.0])
     assert any('non-finite' in r for r in client.reports)
+
+
+def test_with_signing_on_only_commands_signed_with_the_key_are_obeyed(tmp_path):
+    key, other = tmp_path / 'key', tmp_path / 'other'
+    key.write_text(bytes(range(32)).hex() + '\n')
+    other.write_bytes(bytes(range(1, 33)))
+    sim_port, port = free_ports(2)
+    sim = Px4Sim(Px4SimParams(port=sim_port, client_port=port, signing_key_file=str(key)))
+    try:
+        for key_file, obeyed in (('', False), (str(other), False), (str(key), True)):
+            client = OffboardClient(OffboardParams(
+                bind_host='127.0.0.1', port=port, peer_host='127.0.0.1', peer_port=sim_port,
+                signing_key_file=key_file))
+            try:
+                rejected = sim.link.bad
+                client.start(time.monotonic())
+                run(sim, client, 3.0, command=([0.0, 0.0], 0.3),
+                    until=lambda: client.in_offboard)
+                assert sim.armed == obeyed and client.in_offboard == obeyed, key_file
+                if not obeyed:
+                    assert sim.link.bad > rejected           # heard, and dropped
+                    assert sim.setpoint_s == -math.inf
+            finally:
+                client.close()
+    finally:
+        sim.close()
+
+
+def test_a_bad_signing_key_file_is_refused(tmp_path):
+    bad = tmp_path / 'bad'
+    bad.write_text('not a key')
+    with pytest.raises(ValueError, match='32 bytes or 64 hex digits'):
+        OffboardClient(OffboardParams(bind_host='127.0.0.1', port=0,
+                                      signing_key_file=str(bad)))

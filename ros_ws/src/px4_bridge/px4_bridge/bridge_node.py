@@ -16,7 +16,7 @@ loses its outward part (geofence), and a lost link is reported and recovered
 Parameters: the scenario sections run, grid, controller, charger; ``drone``; the link's
 ``port`` (default 14540 + drone − 1), ``peer_host`` ('' : wait to be spoken to),
 ``peer_port`` (14580 + drone − 1), ``target_system`` (drone), ``command_timeout_s``,
-``link_timeout_s``, ``geofence_margin_m``, ``autostart``.
+``link_timeout_s``, ``geofence_margin_m``, ``autostart``, ``signing_key_file``.
 """
 
 from __future__ import annotations
@@ -66,7 +66,8 @@ class BridgeNode(FleetNode):
                 command_timeout_s=read_param(self, 'command_timeout_s',
                                              defaults.command_timeout_s, float),
                 link_timeout_s=read_param(self, 'link_timeout_s', defaults.link_timeout_s,
-                                          float))
+                                          float),
+                signing_key_file=read_param(self, 'signing_key_file', '', str))
             x_min, x_max, y_min, y_max = grid.bounds
             fence = Geofence(x_min, x_max, y_min, y_max,
                              read_param(self, 'geofence_margin_m', 0.1, float))
@@ -75,9 +76,11 @@ class BridgeNode(FleetNode):
         self.autostart = read_param(self, 'autostart', True, bool)
         try:
             self.client = OffboardClient(link, fence)
+        except ValueError as exc:          # the signing key
+            raise ParameterError(f'signing_key_file: {exc}') from exc
         except OSError as exc:
-            raise ParameterError(f'port: cannot listen on {link.bind_host}:{link.port}: '
-                                 f'{exc}') from exc
+            raise ParameterError(f'port / signing_key_file: {link.bind_host}:{link.port}, '
+                                 f'{link.signing_key_file!r}: {exc}') from exc
         self.reported = 0
 
         self.pub_pose = self.create_publisher(PoseStamped, 'pose', msg.STREAM_QOS)

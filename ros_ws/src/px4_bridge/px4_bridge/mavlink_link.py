@@ -12,11 +12,29 @@ from __future__ import annotations
 import errno
 import socket
 import time
+from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
 # A datagram larger than any MAVLink 2 frame (280 bytes) is not ours.
 MAX_DATAGRAM = 2048
+# MAVLink 2 signing timestamps count 10 µs since 2015-01-01 (the MAVLink signing spec).
+SIGNING_EPOCH_S = 1420070400
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A MAVLink 2 signing key from a file: 32 raw bytes, or 64 hex digits (one line)."""
+    data = Path(path).read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.decode('ascii', errors='replace').strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b''
+    if len(key) != 32:
+        raise ValueError(f'signing key file {str(path)!r} must hold 32 bytes or 64 hex digits')
+    return key
 
 
 def free_udp_ports(n: int, host: str = '127.0.0.1') -> list[int]:
@@ -60,7 +78,20 @@ class UdpLink:
         self.mav.robust_parsing = True        # garbage is skipped, not raised
         self.last_heard_s: float | None = None
         self.sent = 0
-        self.bad = 0                          # datagrams or frames that did not decode
+        # Datagrams or frames that did not decode, or (with signing) were unsigned or signed
+        # with another key.
+        self.bad = 0
+
+    def enable_signing(self, key: bytes, link_id: int = 0) -> None:
+        """Sign every message sent and accept only messages signed with ``key``."""
+        if len(key) != 32:
+            raise ValueError('a MAVLink 2 signing key is 32 bytes')
+        signing = self.mav.signing
+        signing.secret_key = key
+        signing.sign_outgoing = True
+        signing.allow_unsigned_callback = None          # unsigned or badly signed: dropped
+        signing.link_id = link_id
+        signing.timestamp = int(max(time.time() - SIGNING_EPOCH_S, 0) * 1e5)
 
     def send(self, message) -> bool:
         """Send one message to the peer; False when there is no peer yet or the send failed."""

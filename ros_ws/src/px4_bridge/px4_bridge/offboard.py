@@ -29,7 +29,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fire_env.params import param, require_positive, require_range
-from px4_bridge.mavlink_link import UdpLink
+from px4_bridge.mavlink_link import UdpLink, load_signing_key
 from px4_bridge.px4_protocol import (AutoMode, Geofence, MainMode, custom_mode, is_armed,
                                      mode_name, ned_to_enu, setpoint_velocity,
                                      velocity_setpoint)
@@ -57,6 +57,8 @@ class OffboardParams:
     stream_before_offboard_s: float = param(1.2, 's', 'setpoints streamed before OFFBOARD '
                                                       '(PX4 wants > 1 s)')
     link_timeout_s: float = param(2.0, 's', 'no heartbeat for this long: link lost')
+    signing_key_file: str = param('', '', 'MAVLink 2 signing key shared with the autopilot '
+                                          "(32 bytes or 64 hex digits); '' : unsigned")
 
     def __post_init__(self) -> None:
         require_range('offboard.target_system', self.target_system, 1, 255)
@@ -91,6 +93,8 @@ class OffboardClient:
         self.p = p = params
         peer = (p.peer_host, p.peer_port) if p.peer_host else None
         self.link = UdpLink((p.bind_host, p.port), peer, p.system_id, p.component_id)
+        if p.signing_key_file:
+            self.link.enable_signing(load_signing_key(p.signing_key_file))
         self.fence = fence
         self.telemetry = Telemetry()
         self.command: np.ndarray | None = None     # the last cmd_vel (ENU, m/s)

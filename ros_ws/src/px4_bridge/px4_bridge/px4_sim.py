@@ -12,7 +12,9 @@ What a client sees, as from PX4 SITL on its offboard API port:
 * OFFBOARD is refused (TEMPORARILY_REJECTED) unless setpoints are streaming; once in OFFBOARD,
   SET_POSITION_TARGET_LOCAL_NED velocity setpoints are tracked with a first-order lag and
   motion noise; when they stop for ``offboard_loss_s`` (PX4's COM_OF_LOSS_T, 1 s) the vehicle
-  falls back to AUTO.LOITER (Hold: PX4's COM_OBL_RC_ACT = 5) and says so in a STATUSTEXT.
+  falls back to AUTO.LOITER (Hold: PX4's COM_OBL_RC_ACT = 5) and says so in a STATUSTEXT;
+* with a signing key, MAVLink 2 signing: it signs what it sends and ignores anything unsigned
+  or signed with another key.
 
 Frames: the simulator keeps NED like PX4; ``true_position_enu`` gives the world's view.
 Plain Python (numpy, pymavlink, a UDP socket); ``step(now)`` does one tick, ``run`` loops.
@@ -28,7 +30,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fire_env.params import param, require_positive, require_range
-from px4_bridge.mavlink_link import UdpLink
+from px4_bridge.mavlink_link import UdpLink, load_signing_key
 from px4_bridge.px4_protocol import AutoMode, MainMode, custom_mode, enu_to_ned, ned_to_enu
 
 A = mavlink
@@ -61,6 +63,8 @@ class Px4SimParams:
                                                     'start position (ENU, on the ground)')
     start_battery: float = param(1.0, '', 'battery at start, fraction')
     seed: int = param(0, '', 'motion noise seed')
+    signing_key_file: str = param('', '', 'MAVLink 2 signing key (32 bytes or 64 hex '
+                                          "digits); '' : unsigned")
 
     def __post_init__(self) -> None:
         require_range('px4_sim.system_id', self.system_id, 1, 255)
@@ -77,6 +81,8 @@ class Px4Sim:
         self.p = p = params
         self.link = UdpLink((p.host, p.port), (p.host, p.client_port), system_id=p.system_id,
                             component_id=A.MAV_COMP_ID_AUTOPILOT1)
+        if p.signing_key_file:
+            self.link.enable_signing(load_signing_key(p.signing_key_file))
         self.rng = np.random.default_rng(p.seed)
         self.position = np.array(enu_to_ned(*p.start_enu_m), dtype=float)    # NED [m]
         self.position[2] = min(self.position[2], 0.0)
