@@ -38,7 +38,7 @@ from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, 
                                run_node)
 from fire_env.run import RunParams
 from px4_bridge.offboard import OffboardClient, OffboardParams
-from px4_bridge.px4_protocol import Geofence, mode_name
+from px4_bridge.px4_protocol import Geofence, limit_speed, mode_name
 from uav_density_controller.params import ChargerParams, ControllerParams
 
 # The bridge's own tick: faster than the setpoint stream, so that a stream of 20 Hz is kept.
@@ -123,10 +123,7 @@ class BridgeNode(FleetNode):
         except msg.MessageError as exc:
             self.inputs.reject('cmd_vel', exc)
             return
-        speed = float(np.hypot(*velocity))
-        if speed > self.p.max_speed_mps:
-            velocity = velocity * (self.p.max_speed_mps / speed)
-        self.client.set_command(velocity, climb, now)
+        self.client.set_command(limit_speed(velocity, self.p.max_speed_mps), climb, now)
         self.client.push(now)
 
     def _tick(self) -> None:

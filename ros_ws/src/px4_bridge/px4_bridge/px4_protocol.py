@@ -155,6 +155,13 @@ def velocity_setpoint(time_boot_ms: int, target_system: int, target_component: i
         0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, 0.0, 0.0 if yaw_rate is None else yaw_rate)
 
 
+def limit_speed(velocity: np.ndarray, max_speed_mps: float) -> np.ndarray:
+    """``velocity`` scaled down to at most ``max_speed_mps``, its direction kept."""
+    v = np.asarray(velocity, dtype=float)
+    speed = float(np.hypot(*v))
+    return v * (max_speed_mps / speed) if speed > max_speed_mps else v
+
+
 def setpoint_velocity(command: np.ndarray | None, age_s: float, timeout_s: float) -> np.ndarray:
     """The velocity to stream: the last command while it is younger than ``timeout_s``, else
     zero (hover), as PX4 itself would do once its offboard stream is lost."""

@@ -37,6 +37,7 @@ from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.energy import VehicleEnergy, ready, step_energy
 from uav_density_controller.layers import MAX_CLIMB_MPS, WORKING_ALTITUDE_M
+from px4_bridge.px4_protocol import limit_speed
 from uav_density_controller.localiser import PositionFilter
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
@@ -114,9 +115,7 @@ class SimVehicle(FleetNode):
         command = self.inputs.get('cmd_vel', now, self.cmd_timeout)
         if command is not None:
             u, vz = command.value
-            speed = float(np.hypot(*u))
-            if speed > self.p.max_speed_mps:
-                u = u * (self.p.max_speed_mps / speed)
+            u = limit_speed(u, self.p.max_speed_mps)
         flow = self.inputs.get('flow_cmd', now, self.cmd_timeout)
         if flow is not None:
             f = min(flow.value, self.p.max_flow_ps)
