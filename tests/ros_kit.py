@@ -25,12 +25,13 @@ from firefleet.mission_config import (GroundStationSpec, NodeSpec, mission_nodes
 from firefleet.mission_monitor import MissionMonitor
 from firefleet.scenario import Scenario
 from px4_bridge.bridge_node import BridgeNode
+from px4_bridge.px4_sim_node import Px4SimNode
 from px4_bridge.sim_vehicle import SimVehicle
 from uav_density_controller.controller_node import ControllerNode
 from uav_density_controller.team_controller_node import TeamControllerNode
 
 NODE_CLASSES = {'fire_env.fire_node': FireNode, 'px4_bridge.sim_vehicle': SimVehicle,
-                'px4_bridge.bridge_node': BridgeNode,
+                'px4_bridge.bridge_node': BridgeNode, 'px4_bridge.px4_sim_node': Px4SimNode,
                 'uav_density_controller.controller_node': ControllerNode,
                 'uav_density_controller.team_controller_node': TeamControllerNode,
                 'charger_planner.planner_node': PlannerNode,

@@ -103,3 +103,29 @@ def test_bad_arguments_are_refused_before_any_node_starts(tmp_path):
                                 text=True, timeout=60)
         assert result.returncode == 2 and why in result.stderr, result.stderr
     assert not (tmp_path / 'logs').exists()
+
+
+def test_a_two_drone_mission_over_mavlink_has_the_same_kind_of_summary(tmp_path):
+    """Each drone through its bridge node and a PX4-like autopilot over MAVLink."""
+    out = tmp_path / 'mavlink'
+    result = subprocess.run([str(FIREFLEET), 'mission', '--scenario', 'experiment',
+                             '--drones', '2', '--duration', '12', '--domain-id', '191',
+                             '--backend', 'mavlink', '--out', str(out),
+                             '--json', str(out / 'summary.json')],
+                            capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads((out / 'summary.json').read_text())
+    assert processes_on_domain(191) == []
+    labels = [n['node'] for n in summary['nodes']]
+    assert {'uav1_px4', 'uav1_bridge', 'uav2_px4', 'uav2_bridge'} <= set(labels)
+    assert not any(label.endswith('_vehicle') for label in labels)
+    assert all(n['exit_status'] == 0 for n in summary['nodes']), summary['nodes']
+    baseline = simulate(load_scenario('experiment'), 'none', duration_s=12.0)
+    assert set(baseline) - {'wall_time_s'} <= set(summary)
+    assert summary['vehicle_backend'] == 'mavlink' and not summary['not_ready']
+    assert summary['duration_s'] >= 12.0 - 1e-6
+    # The drones took off through PX4's start sequence, flew to the fire and sprayed.
+    bridge_log = (out / 'logs' / 'uav2_bridge.log').read_text()
+    assert 'in OFFBOARD and armed' in bridge_log
+    assert summary['water_used'] > 0.0 and summary['a_entries'] == 0
+    assert all(min(c) > 15.0 for c in [summary['dds']['controller_rate_hz']])

@@ -14,7 +14,7 @@ SRC = ROOT / 'ros_ws' / 'src'
 PACKAGES = ['fire_env', 'uav_density_controller', 'charger_planner', 'px4_bridge',
             'ground_station', 'firefleet']
 NODE_EXECUTABLES = [('fire_env', 'fire_node'), ('px4_bridge', 'sim_vehicle'),
-                    ('px4_bridge', 'bridge_node'),
+                    ('px4_bridge', 'bridge_node'), ('px4_bridge', 'px4_sim_node'),
                     ('uav_density_controller', 'controller_node'),
                     ('uav_density_controller', 'team_controller_node'),
                     ('charger_planner', 'planner_node'), ('firefleet', 'mission_monitor'),
@@ -96,7 +96,7 @@ ROS_MODULES = {'fire_env/messages.py', 'fire_env/ros_node.py', 'fire_env/fire_no
                'fire_env/ros_inputs.py', 'uav_density_controller/controller_node.py',
                'uav_density_controller/team_controller_node.py',
                'charger_planner/planner_node.py', 'px4_bridge/sim_vehicle.py',
-               'px4_bridge/bridge_node.py',
+               'px4_bridge/bridge_node.py', 'px4_bridge/px4_sim_node.py',
                'firefleet/mission_monitor.py', 'firefleet/bench_mission.py',
                'ground_station/node.py', 'firefleet/bench_bridge.py'}
 

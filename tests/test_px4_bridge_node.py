@@ -33,6 +33,7 @@ class Pilot(Node):
     def __init__(self):
         super().__init__('pilot')
         self.velocity = np.zeros(2)
+        self.climb = 0.3                 # off the ground: the pump sprays only in the air
         self.cmd = self.create_publisher(m.TwistStamped, '/uav1/cmd_vel', m.STREAM_QOS)
         self.flow = self.create_publisher(Float32, '/uav1/flow_cmd', m.STREAM_QOS)
         self.start = self.create_publisher(Header, '/mission/start', m.LATCHED_QOS)
@@ -49,7 +50,7 @@ class Pilot(Node):
     def send(self):
         if self.sending:
             now = self.get_clock().now().nanoseconds * 1e-9
-            self.cmd.publish(m.twist_message(now, self.velocity, 0.0))
+            self.cmd.publish(m.twist_message(now, self.velocity, self.climb))
             self.flow.publish(Float32(data=0.025))
 
 

@@ -20,6 +20,7 @@ setup(
         'console_scripts': [
             'sim_vehicle = px4_bridge.sim_vehicle:main',
             'bridge_node = px4_bridge.bridge_node:main',
+            'px4_sim_node = px4_bridge.px4_sim_node:main',
         ],
     },
 )

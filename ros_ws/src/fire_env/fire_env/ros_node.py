@@ -152,6 +152,19 @@ def read_team_size(node: Node, default: int = 1) -> int:
     return read_param(node, 'team_size', default, int, lambda v: v >= 1, 'an int >= 1')
 
 
+def team_entry(node: Node, drone: int, name: str, default: float) -> float:
+    """Drone ``drone``'s entry of the scenario's ``team.<name>`` list, if it lists one."""
+    if not node.has_parameter(f'team.{name}'):
+        return default
+    values = node.get_parameter(f'team.{name}').value
+    try:
+        values = list(values or [])
+        return float(values[drone - 1]) if len(values) >= drone else default
+    except (TypeError, ValueError):
+        raise ParameterError(f'team.{name} must be a list of numbers, got {values!r}') \
+            from None
+
+
 def read_seed(node: Node, default: int) -> int:
     """``seed``: the node's random numbers (default: the scenario's run.seed)."""
     return read_param(node, 'seed', default, int, lambda v: v >= 0, 'an int >= 0')

@@ -17,7 +17,7 @@ import numpy as np
 
 from fire_env.params import ParameterError
 from firefleet import bench, study
-from firefleet.mission_config import EXECUTORS
+from firefleet.mission_config import BACKENDS, EXECUTORS
 from firefleet.scenario import DEFAULT_SCENARIO, dump_scenario, load_scenario
 from firefleet.simulate import CONTROLLERS, simulate
 from uav_density_controller.params import QP_SOLVERS
@@ -307,7 +307,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     try:
         summary = run_mission(scenario, drones, args.controller, args.duration, args.seed,
                               Path(args.out), args.domain_id, executor=args.executor,
-                              ground_station=station)
+                              ground_station=station, backend=args.backend)
     except MissionError as exc:
         print(f'firefleet: mission failed: {exc}', file=sys.stderr)
         return 1
@@ -453,6 +453,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='control and simulation rate (default: 1 / run.dt_s, 20 Hz)')
     p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
                    help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one for this mission)')
+    p.add_argument('--backend', choices=BACKENDS, default='sim',
+                   help='each drone\'s vehicle: sim (sim_vehicle) or mavlink (bridge node and '
+                        'a PX4-like simulator over MAVLink; docs/px4_bridge.md)')
     _add_executor(p)
     _add_pictures(p)
     p.add_argument('--out', default='out/mission', metavar='DIR',

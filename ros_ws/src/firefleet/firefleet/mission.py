@@ -30,6 +30,9 @@ from firefleet.scenario import Scenario
 STOP_GRACE_S = 5.0
 # The monitor waits this long for every node, then starts without the missing ones.
 READY_TIMEOUT_S = 60.0
+# MAVLink backend: each mission's UDP ports start at base + per-domain block (20 drones),
+# so concurrent missions on their own domains do not share ports, and none is PX4's 14540.
+MAVLINK_PORT_BASE, MAVLINK_PORTS_PER_DOMAIN = 20000, 40
 
 
 class MissionError(RuntimeError):
@@ -118,10 +121,12 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
                 duration_s: float | None = None, seed: int | None = None,
                 out_dir: Path = Path('out/mission'), domain_id: int | None = None,
                 time_limit_s: float | None = None, executor: str | None = None,
-                ground_station: GroundStationSpec | None = None) -> dict[str, Any]:
+                ground_station: GroundStationSpec | None = None,
+                backend: str = 'sim') -> dict[str, Any]:
     """Run one mission and return its summary (the keys of ``firefleet simulate`` and more).
 
     With ``ground_station``, a ground-station node records it (rerun, PNG maps).
+    ``backend`` mavlink flies each drone through a bridge node and a PX4-like simulator.
 
     Raises MissionError when a node dies before the end or the mission overruns
     ``time_limit_s`` (default: ready timeout + 3 × duration + 30 s of wall time).
@@ -135,9 +140,10 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     for stale in (summary_path, started_flag):
         stale.unlink(missing_ok=True)
     params_file = write_params_file(scenario, out_dir / 'params.yaml')
-    specs = mission_nodes(scenario, drones, controller, seed, duration,
-                          str(summary_path.resolve()), executor, ground_station)
     domain = pick_domain_id() if domain_id is None else domain_id
+    specs = mission_nodes(scenario, drones, controller, seed, duration,
+                          str(summary_path.resolve()), executor, ground_station, backend,
+                          MAVLINK_PORT_BASE + MAVLINK_PORTS_PER_DOMAIN * domain)
     env = _environment(domain)
     limit = time_limit_s or (READY_TIMEOUT_S + 3.0 * duration + 30.0)
     processes: list[Process] = []
@@ -192,5 +198,5 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     except (OSError, ValueError) as exc:
         raise MissionError(f'the mission monitor wrote no summary ({summary_path}): {exc}')
     summary.update({'domain_id': domain, 'launcher_wall_time_s': wall, 'nodes': nodes,
-                    'params_file': str(params_file)})
+                    'params_file': str(params_file), 'vehicle_backend': backend})
     return summary

@@ -20,6 +20,9 @@ from firefleet.scenario import Scenario
 from firefleet.team_start import scenario_start_positions, start_energies
 
 CONTROLLERS = ('decentralized', 'centralized')
+# How each drone's vehicle is simulated: sim_vehicle (kinematics, in ROS), or a PX4-like
+# autopilot over MAVLink behind the bridge node that would fly a real PX4.
+BACKENDS = ('sim', 'mavlink')
 # The ground station records and never commands: it yields the CPU to every other node.
 GROUND_STATION_NICE = 10
 # The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
@@ -89,13 +92,18 @@ class GroundStationSpec:
 def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                   seed: int | None = None, duration_s: float | None = None,
                   summary_path: str = '', executor: str | None = None,
-                  ground_station: GroundStationSpec | None = None) -> list[NodeSpec]:
+                  ground_station: GroundStationSpec | None = None, backend: str = 'sim',
+                  port_base: int = 24540) -> list[NodeSpec]:
     """Every node of an ``n``-drone mission under ``controller``, the monitor last.
 
     ``executor`` (single | multi) sets every node's executor; None leaves each
     node's own default. With ``ground_station``, a ground-station node records the mission
-    and the monitor waits for it before the start.
+    and the monitor waits for it before the start. ``backend`` mavlink: each drone's vehicle
+    is a PX4-like simulator (UDP ``port_base + 2 (i − 1)``) and its bridge node
+    (``port_base + 2 (i − 1) + 1``).
     """
+    if backend not in BACKENDS:
+        raise ValueError(f'backend {backend!r} is not one of {", ".join(BACKENDS)}')
     if controller not in CONTROLLERS:
         raise ValueError(f'controller {controller!r} is not one of {", ".join(CONTROLLERS)}')
     if n < 1:
@@ -107,10 +115,21 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
     for i in range(n):
         ns = f'uav{i + 1}'
         drone = {'drone': i + 1, 'team_size': n}
-        nodes.append(NodeSpec('px4_bridge', 'sim_vehicle', 'px4_bridge.sim_vehicle', 'vehicle',
-                              ns, {**drone, 'start_x_m': starts[i][0],
-                                   'start_y_m': starts[i][1], 'start_energy': energies[i],
-                                   'seed': seed}))
+        start = {'start_x_m': starts[i][0], 'start_y_m': starts[i][1],
+                 'start_energy': energies[i], 'seed': seed}
+        if backend == 'sim':
+            nodes.append(NodeSpec('px4_bridge', 'sim_vehicle', 'px4_bridge.sim_vehicle',
+                                  'vehicle', ns, {**drone, **start}))
+        else:
+            autopilot, bridge = port_base + 2 * i, port_base + 2 * i + 1
+            nodes.append(NodeSpec('px4_bridge', 'px4_sim_node', 'px4_bridge.px4_sim_node',
+                                  'px4', ns, {**drone, **start, 'port': autopilot,
+                                              'client_port': bridge}))
+            nodes.append(NodeSpec('px4_bridge', 'bridge_node', 'px4_bridge.bridge_node',
+                                  'bridge', ns, {**drone, 'port': bridge,
+                                                 'bind_host': '127.0.0.1',
+                                                 'peer_host': '127.0.0.1',
+                                                 'peer_port': autopilot}))
         if controller == 'decentralized':
             nodes.append(NodeSpec('uav_density_controller', 'controller_node',
                                   'uav_density_controller.controller_node', 'controller', ns,

@@ -8,12 +8,15 @@ layer) and ``flow_cmd`` (Float32, tank fraction per second), and publishes ``pos
 start sequence, the last events).
 
 Services (std_srvs/Trigger): ``start`` (stream, OFFBOARD, arm), ``hold`` (PX4 Hold),
-``land``. With ``autostart`` the mission's ``/mission/start`` starts it as well. A cmd_vel
+``land``. With ``autostart`` the mission's ``/mission/start`` starts it as well. It docks
+like the built-in simulator's vehicle (``energy.docks``): in C and low on battery, out of
+water or idle, it lands on its pad (NAV_LAND; PX4 disarms on the ground), and once charged
+and commanded to move it runs the start sequence again. A cmd_vel
 older than ``command_timeout_s`` streams as hover, a setpoint that would leave the domain
 loses its outward part (geofence), and a lost link is reported and recovered
 (``offboard``).
 
-Parameters: the scenario sections run, grid, controller, charger; ``drone``; the link's
+Parameters: the scenario sections run, grid, controller, energy, charger; ``drone``; the link's
 ``port`` (default 14540 + drone − 1), ``peer_host`` ('' : wait to be spoken to),
 ``peer_port`` (14580 + drone − 1), ``target_system`` (drone), ``command_timeout_s``,
 ``link_timeout_s``, ``geofence_margin_m``, ``autostart``, ``signing_key_file``.
@@ -39,7 +42,8 @@ from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, 
 from fire_env.run import RunParams
 from px4_bridge.offboard import OffboardClient, OffboardParams
 from px4_bridge.px4_protocol import Geofence, limit_speed, mode_name
-from uav_density_controller.params import ChargerParams, ControllerParams
+from uav_density_controller.energy import docks, ready
+from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
 # The bridge's own tick: faster than the setpoint stream, so that a stream of 20 Hz is kept.
 TICK_HZ = 50.0
@@ -51,8 +55,13 @@ class BridgeNode(FleetNode):
     def __init__(self, **kwargs) -> None:
         super().__init__('bridge', **NODE_OPTIONS, **kwargs)
         s = read_sections(self, {'run': RunParams, 'grid': GridParams,
-                                 'controller': ControllerParams, 'charger': ChargerParams})
-        self.charger, self.p = s['charger'], s['controller']
+                                 'controller': ControllerParams, 'energy': EnergyParams,
+                                 'charger': ChargerParams})
+        self.charger, self.p, self.energy = s['charger'], s['controller'], s['energy']
+        # pose goes out at the scenario's rate (the controller steps on each one), from the
+        # newest of PX4's 30 Hz LOCAL_POSITION_NED.
+        self.pose_period = s['run'].dt_s
+        self.pose_sent_s = -math.inf
         grid = s['grid'].grid()
         self.drone = k = read_drone(self)
         defaults = OffboardParams()
@@ -82,6 +91,7 @@ class BridgeNode(FleetNode):
             raise ParameterError(f'port / signing_key_file: {link.bind_host}:{link.port}, '
                                  f'{link.signing_key_file!r}: {exc}') from exc
         self.reported = 0
+        self.docking = False                   # landed (or landing) on the pad to charge
 
         self.pub_pose = self.create_publisher(PoseStamped, 'pose', msg.STREAM_QOS)
         self.pub_battery = self.create_publisher(BatteryState, 'battery', msg.STREAM_QOS)
@@ -132,12 +142,34 @@ class BridgeNode(FleetNode):
         # flow_cmd is tank fraction per second; the pump's setting is its share of f_max.
         client.set_pump(flow.value / self.p.max_flow_ps if flow is not None else 0.0)
         client.tick(now)
+        self._dock(now)
         self._publish(now)
+
+    def _dock(self, now: float) -> None:
+        """Charging: in C and low, out of water, or idle, land on the pad (the built-in
+        simulator's rule, ``energy.docks``); charged and commanded to move, take off again."""
+        c, t = self.client, self.client.telemetry
+        if not (np.isfinite(t.position_enu).all() and math.isfinite(t.battery)):
+            return
+        water = t.water if math.isfinite(t.water) else 1.0
+        fresh = c.command is not None and now - c.command_s <= c.p.command_timeout_s
+        command = c.command if fresh else np.zeros(2)
+        in_c = self.charger.contains(*t.position_enu[:2])
+        if c.phase == 'offboard' and docks(t.battery, water, command, in_c, self.energy):
+            c.report(f'docking: battery {t.battery:.2f}, water {water:.2f}')
+            c.land(now)
+            self.docking = True
+        elif self.docking and t.landed and not t.armed \
+                and ready(t.battery, water, self.energy) and np.hypot(*command) > 0.01:
+            c.report('charged: taking off')
+            self.docking = False
+            c.start(now)
 
     def _publish(self, now: float) -> None:
         t = self.client.telemetry
-        if t.position_s > self.last_position_s and np.isfinite(t.position_enu).all():
-            self.last_position_s = t.position_s
+        if t.position_s > self.last_position_s and np.isfinite(t.position_enu).all() \
+                and now - self.pose_sent_s >= self.pose_period - 1e-3:
+            self.last_position_s, self.pose_sent_s = t.position_s, now
             x, y, z = t.position_enu
             self.pub_pose.publish(msg.pose_message(now, x, y, z))
             if math.isfinite(t.battery):

@@ -13,6 +13,8 @@ What a client sees, as from PX4 SITL on its offboard API port:
   SET_POSITION_TARGET_LOCAL_NED velocity setpoints are tracked with a first-order lag and
   motion noise; when they stop for ``offboard_loss_s`` (PX4's COM_OF_LOSS_T, 1 s) the vehicle
   falls back to AUTO.LOITER (Hold: PX4's COM_OBL_RC_ACT = 5) and says so in a STATUSTEXT;
+* landed and disarmed on the charging pad (``pad_enu_m``, ``pad_radius_m``), it charges and
+  refills;
 * with a signing key, MAVLink 2 signing: it signs what it sends and ignores anything unsigned
   or signed with another key.
 
@@ -62,6 +64,11 @@ class Px4SimParams:
     start_enu_m: tuple[float, float, float] = param((0.0, 0.0, 0.0), 'm',
                                                     'start position (ENU, on the ground)')
     start_battery: float = param(1.0, '', 'battery at start, fraction')
+    pad_enu_m: tuple[float, float] = param((0.0, 0.0), 'm', 'centre of the charging pad area')
+    pad_radius_m: float = param(0.0, 'm', 'its radius (0: no charging)')
+    charge_rate_ps: float = param(0.5, '1/s', 'battery gained per second landed, disarmed, '
+                                             'on the pad')
+    refill_rate_ps: float = param(0.5, '1/s', 'tank refilled per second on the pad')
     seed: int = param(0, '', 'motion noise seed')
     signing_key_file: str = param('', '', 'MAVLink 2 signing key (32 bytes or 64 hex '
                                           "digits); '' : unsigned")
@@ -96,6 +103,8 @@ class Px4Sim:
         self.battery = float(p.start_battery)
         self.water = 1.0
         self.pump = 0.0
+        self.released_ps = 0.0                    # tank fraction sprayed per second, last tick
+        self.world_holds = False                  # True: the link runs, time stands still
         self.started_s = time.monotonic()
         self.last_step_s: float | None = None
         self.next_s = {'heartbeat': 0.0, 'position': 0.0, 'status': 0.0, 'water': 0.0}
@@ -106,6 +115,13 @@ class Px4Sim:
     @property
     def true_position_enu(self) -> np.ndarray:
         return np.array(ned_to_enu(*self.position))
+
+    @property
+    def on_pad(self) -> bool:
+        """Landed inside the charging area."""
+        x, y, _ = self.true_position_enu
+        cx, cy = self.p.pad_enu_m
+        return self.landed and math.hypot(x - cx, y - cy) <= self.p.pad_radius_m
 
     @property
     def landed(self) -> bool:
@@ -130,7 +146,7 @@ class Px4Sim:
         if self.in_mode(MainMode.OFFBOARD) and now - self.setpoint_s > self.p.offboard_loss_s:
             self.hold()
             self.say(A.MAV_SEVERITY_WARNING, 'Failsafe: offboard signal lost, holding')
-        if dt > 0.0:
+        if dt > 0.0 and not self.world_holds:
             self.advance(dt)
         self.telemetry(now)
 
@@ -139,6 +155,10 @@ class Px4Sim:
         target = np.zeros(3)
         if not self.armed:
             self.velocity[:] = 0.0
+            self.released_ps = 0.0
+            if self.on_pad:
+                self.battery = min(1.0, self.battery + p.charge_rate_ps * dt)
+                self.water = min(1.0, self.water + p.refill_rate_ps * dt)
             return
         if self.in_mode(MainMode.OFFBOARD):
             target = self.setpoint.copy()
@@ -173,8 +193,9 @@ class Px4Sim:
             speed2 = float(self.velocity[0] ** 2 + self.velocity[1] ** 2)
             self.battery = max(0.0, self.battery - (p.hover_drain_ps + p.motion_drain_ps2_m2
                                                     * speed2) * dt)
-        flow = min(self.pump * p.pump_flow_ps * dt, self.water)
+        flow = min(self.pump * p.pump_flow_ps * dt, self.water) if airborne else 0.0
         self.water -= flow
+        self.released_ps = flow / dt
 
     # -- what the client sends -----------------------------------------------------------------------
 

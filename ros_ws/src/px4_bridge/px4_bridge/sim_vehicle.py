@@ -32,7 +32,7 @@ from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, AlignedTimer, FleetNode, read_drone, read_param,
-                             read_sections, read_seed, run_node)
+                             read_sections, read_seed, run_node, team_entry)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.energy import VehicleEnergy, ready, step_energy
@@ -92,16 +92,7 @@ class SimVehicle(FleetNode):
         self.timer = AlignedTimer(self, self.run.dt_s, self._tick)
 
     def team_entry(self, name: str, default: float) -> float:
-        """This drone's entry of the scenario's ``team.<name>`` list, if it lists one."""
-        if not self.has_parameter(f'team.{name}'):
-            return default
-        values = self.get_parameter(f'team.{name}').value
-        try:
-            values = list(values or [])
-            return float(values[self.drone - 1]) if len(values) >= self.drone else default
-        except (TypeError, ValueError):
-            raise ParameterError(f'team.{name} must be a list of numbers, got {values!r}') \
-                from None
+        return team_entry(self, self.drone, name, default)
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

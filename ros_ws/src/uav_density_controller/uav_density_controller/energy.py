@@ -118,6 +118,15 @@ def ready(energy: float, water: float, params: EnergyParams) -> bool:
     return energy >= params.full_energy and (water >= 1.0 or params.refill_rate_ps == 0)
 
 
+def docks(energy: float, water: float, velocity: np.ndarray, in_charger: bool,
+          params: EnergyParams) -> bool:
+    """Whether a drone in C lands on its pad: low on battery, out of water, or with nothing to
+    do there (commanded to stand still). The built-in simulator docks it at once
+    (``step_energy``); the MAVLink bridge lands it through the autopilot."""
+    idle = float(np.dot(velocity, velocity)) < _IDLE_SPEED_MPS ** 2
+    return in_charger and (energy < params.dock_energy or water <= 0.0 or idle)
+
+
 def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: float,
                 in_charger: bool, params: EnergyParams) -> VehicleEnergy:
     """Advance battery, tank and docking by ``dt`` (the vehicle's physics, not the controller's).
@@ -128,11 +137,8 @@ def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: flo
     of the drones coming to charge.
     """
     speed_sq = float(np.dot(velocity, velocity))
-    # A drone in C docks (lands on its pad) when it is low on battery or out of water, or when
-    # it has nothing to do there.
     idle = speed_sq < _IDLE_SPEED_MPS ** 2
-    docked = state.docked or (in_charger and (state.energy < params.dock_energy
-                                              or state.water <= 0.0 or idle))
+    docked = state.docked or docks(state.energy, state.water, velocity, in_charger, params)
     if docked and not (ready(state.energy, state.water, params) and not idle):
         energy = min(1.0, state.energy + params.charge_rate_ps * dt)
         water = min(1.0, state.water + params.refill_rate_ps * dt)

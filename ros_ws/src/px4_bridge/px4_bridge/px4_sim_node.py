@@ -1,0 +1,108 @@
+"""The PX4-like simulator of one drone as a node of the built-in world (``--backend mavlink``).
+
+It runs ``px4_sim.Px4Sim`` — MAVLink on its own UDP port, for that drone's bridge node —
+with the scenario's physics: the battery drains at the energy section's hover and motion
+costs, the pump sprays up to ``controller.max_flow_ps``, and landed on its pad inside C the
+drone charges at ``energy.charge_rate_ps`` and refills at ``energy.refill_rate_ps``. For the
+world only (as ``sim_vehicle`` does) it publishes ``true_pose`` and ``spray`` (the flow
+really released), which the fire node reads. It starts on the ground at the drone's start
+position; the world holds (no motion, no charging) until ``/mission/start``, and nothing
+moves until its bridge arms it.
+
+Parameters: the scenario sections run, grid, controller, energy, charger; ``drone``;
+``start_x_m``, ``start_y_m``, ``start_energy`` (default: the scenario's team entries);
+``port`` (its own UDP port), ``client_port`` (the bridge's), ``seed``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from geometry_msgs.msg import PoseStamped
+from std_msgs.msg import Float32, Header
+
+from fire_env import messages as msg
+from fire_env.grid import GridParams
+from fire_env.params import ParameterError
+from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
+                               read_seed, run_node, team_entry)
+from fire_env.run import RunParams
+from px4_bridge.px4_sim import Px4Sim, Px4SimParams
+from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
+
+# The simulator's physics and link tick [Hz]; the world topics go out at the scenario rate.
+SIM_HZ = 50.0
+
+
+class Px4SimNode(FleetNode):
+    """Drone ``drone``'s PX4-like autopilot and airframe."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('px4', **NODE_OPTIONS, **kwargs)
+        s = read_sections(self, {'run': RunParams, 'grid': GridParams,
+                                 'controller': ControllerParams, 'energy': EnergyParams,
+                                 'charger': ChargerParams})
+        energy, charger, controller = s['energy'], s['charger'], s['controller']
+        grid = s['grid'].grid()
+        self.drone = k = read_drone(self)
+        cx, cy = charger.center_m
+        x0 = read_param(self, 'start_x_m', team_entry(self, k, 'start_x_m', float(cx)), float,
+                        math.isfinite, 'a finite number')
+        y0 = read_param(self, 'start_y_m', team_entry(self, k, 'start_y_m', float(cy)), float,
+                        math.isfinite, 'a finite number')
+        if not grid.contains(x0, y0):
+            raise ParameterError(f'start_x_m, start_y_m: ({x0}, {y0}) is outside the domain '
+                                 f'{grid.bounds}')
+        e0 = read_param(self, 'start_energy',
+                        team_entry(self, k, 'start_energy', energy.initial_energy), float,
+                        lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
+        try:
+            params = Px4SimParams(
+                system_id=k, host='127.0.0.1',
+                port=read_param(self, 'port', 14580 + k - 1, int),
+                client_port=read_param(self, 'client_port', 14540 + k - 1, int),
+                max_speed_mps=controller.max_speed_mps,
+                motion_diffusion_m2ps=controller.motion_diffusion_m2ps,
+                hover_drain_ps=energy.hover_cost, motion_drain_ps2_m2=energy.motion_cost,
+                pump_flow_ps=controller.max_flow_ps, start_enu_m=(x0, y0, 0.0),
+                start_battery=e0, pad_enu_m=(float(cx), float(cy)),
+                pad_radius_m=charger.radius_m, charge_rate_ps=energy.charge_rate_ps,
+                refill_rate_ps=energy.refill_rate_ps, seed=read_seed(self, s['run'].seed) + k)
+            self.sim = Px4Sim(params)
+        except OSError as exc:
+            raise ParameterError(f'port: cannot listen on 127.0.0.1:{params.port}: {exc}') \
+                from exc
+        # The world holds (no motion, no charging) until the mission starts, as sim_vehicle.
+        self.sim.world_holds = True
+        self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
+        self.pub_true = self.create_publisher(PoseStamped, 'true_pose', msg.STREAM_QOS)
+        self.pub_spray = self.create_publisher(Float32, 'spray', msg.STREAM_QOS)
+        self.create_timer(1.0 / SIM_HZ, self._step)
+        self.create_timer(s['run'].dt_s, self._publish)
+
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_start(self, _: Header) -> None:
+        self.sim.world_holds = False
+
+    def _step(self) -> None:
+        self.sim.step()
+
+    def _publish(self) -> None:
+        now = self.now_s()
+        x, y, z = self.sim.true_position_enu
+        self.pub_true.publish(msg.pose_message(now, x, y, z))
+        self.pub_spray.publish(Float32(data=float(self.sim.released_ps)))
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(Px4SimNode, 'PX4-like MAVLink vehicle of the built-in world (for the '
+                    'MAVLink bridge).', args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
