@@ -41,7 +41,7 @@ def _nodes(context):
     actions = []
     for spec in mission_nodes(scenario, drones, value('controller'), seed, duration,
                               str(Path(value('summary')).resolve()),
-                              ground_station=station):
+                              ground_station=station, backend=value('backend')):
         node = Node(package=spec.package, executable=spec.executable, name=spec.name,
                     namespace=spec.namespace or None, output='screen',
                     parameters=[str(params_file), spec.parameters],
@@ -64,6 +64,9 @@ def generate_launch_description():
         DeclareLaunchArgument('seed', default_value='', description='noise seed'),
         DeclareLaunchArgument('summary', default_value='mission_summary.json',
                               description='where the monitor writes the summary'),
+        DeclareLaunchArgument('backend', default_value='sim',
+                              description='sim | mavlink (bridge nodes and PX4-like '
+                                          'simulators)'),
         DeclareLaunchArgument('record', default_value='',
                               description='ground station: rerun recording (.rrd)'),
         DeclareLaunchArgument('snapshots', default_value='',
