@@ -16,8 +16,6 @@ Parameters: the scenario sections run, grid, controller, energy, charger; ``dron
 
 from __future__ import annotations
 
-import math
-
 from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float32, Header
 
@@ -25,9 +23,10 @@ from fire_env import messages as msg
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
-                               read_seed, run_node, team_entry)
+                               read_seed, run_node)
 from fire_env.run import RunParams
 from px4_bridge.px4_sim import Px4Sim, Px4SimParams
+from px4_bridge.sim_vehicle import read_start
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
 # The simulator's physics and link tick [Hz]; the world topics go out at the scenario rate.
@@ -46,16 +45,7 @@ class Px4SimNode(FleetNode):
         grid = s['grid'].grid()
         self.drone = k = read_drone(self)
         cx, cy = charger.center_m
-        x0 = read_param(self, 'start_x_m', team_entry(self, k, 'start_x_m', float(cx)), float,
-                        math.isfinite, 'a finite number')
-        y0 = read_param(self, 'start_y_m', team_entry(self, k, 'start_y_m', float(cy)), float,
-                        math.isfinite, 'a finite number')
-        if not grid.contains(x0, y0):
-            raise ParameterError(f'start_x_m, start_y_m: ({x0}, {y0}) is outside the domain '
-                                 f'{grid.bounds}')
-        e0 = read_param(self, 'start_energy',
-                        team_entry(self, k, 'start_energy', energy.initial_energy), float,
-                        lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
+        x0, y0, e0 = read_start(self, k, grid, charger, energy)
         try:
             params = Px4SimParams(
                 system_id=k, host='127.0.0.1',

@@ -44,6 +44,24 @@ from uav_density_controller.params import ChargerParams, ControllerParams, Energ
 DEFAULT_CMD_TIMEOUT_S = 0.5
 
 
+def read_start(node: FleetNode, drone: int, grid, charger: ChargerParams,
+               energy: EnergyParams) -> tuple[float, float, float]:
+    """``start_x_m``, ``start_y_m``, ``start_energy`` of a simulated vehicle (default: the
+    drone's entries of the scenario's team lists, else C's centre and the initial energy)."""
+    cx, cy = charger.center_m
+    x0 = read_param(node, 'start_x_m', team_entry(node, drone, 'start_x_m', float(cx)), float,
+                    math.isfinite, 'a finite number')
+    y0 = read_param(node, 'start_y_m', team_entry(node, drone, 'start_y_m', float(cy)), float,
+                    math.isfinite, 'a finite number')
+    if not grid.contains(x0, y0):
+        raise ParameterError(f'start_x_m, start_y_m: ({x0}, {y0}) is outside the domain '
+                             f'{grid.bounds}')
+    e0 = read_param(node, 'start_energy',
+                    team_entry(node, drone, 'start_energy', energy.initial_energy), float,
+                    lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
+    return x0, y0, e0
+
+
 class SimVehicle(FleetNode):
     """One simulated drone."""
 
@@ -56,17 +74,7 @@ class SimVehicle(FleetNode):
         self.charger, self.sensing = s['charger'], s['sensing']
         self.grid = s['grid'].grid()
         self.drone = read_drone(self)
-        cx, cy = self.charger.center_m
-        x0 = read_param(self, 'start_x_m', self.team_entry('start_x_m', float(cx)), float,
-                        math.isfinite, 'a finite number')
-        y0 = read_param(self, 'start_y_m', self.team_entry('start_y_m', float(cy)), float,
-                        math.isfinite, 'a finite number')
-        if not self.grid.contains(x0, y0):
-            raise ParameterError(f'start_x_m, start_y_m: ({x0}, {y0}) is outside the domain '
-                                 f'{self.grid.bounds}')
-        e0 = read_param(self, 'start_energy',
-                        self.team_entry('start_energy', self.energy.initial_energy), float,
-                        lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
+        x0, y0, e0 = read_start(self, self.drone, self.grid, self.charger, self.energy)
         seed = read_seed(self, self.run.seed)
         self.cmd_timeout = read_param(self, 'cmd_timeout_s', DEFAULT_CMD_TIMEOUT_S, float,
                                       lambda v: v > 0, 'a number > 0')
@@ -90,9 +98,6 @@ class SimVehicle(FleetNode):
         self.inputs.rate('flow_cmd', 'flow_cmd')
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         self.timer = AlignedTimer(self, self.run.dt_s, self._tick)
-
-    def team_entry(self, name: str, default: float) -> float:
-        return team_entry(self, self.drone, name, default)
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
