@@ -69,7 +69,7 @@ class PlannerNode(FleetNode):
                           callback_group=MutuallyExclusiveCallbackGroup())
 
     def _tick(self) -> None:
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now = self.now_s()
         pose = self.inputs.get('pose', now, INPUT_TIMEOUT_S)
         unsafe = self.inputs.get('unsafe', now, INPUT_TIMEOUT_S)
         if pose is None or unsafe is None:

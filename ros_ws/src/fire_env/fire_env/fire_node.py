@@ -91,9 +91,6 @@ class FireNode(FleetNode):
                                  f'{exc}') from exc
         return WindField.from_array(array, self.grid, 'fire.wind_field_file')
 
-    def now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
     def _on_start(self, _: Header) -> None:
         if not self.started:
             self.get_logger().info('mission start: the fire advances')

@@ -62,7 +62,7 @@ class Inputs:
         self.rejected = collections.Counter()
 
     def now_s(self) -> float:
-        return self.node.get_clock().now().nanoseconds * 1e-9
+        return self.node.now_s()
 
     def _take_all(self, subscription, raw: bool = False) -> list[Any]:
         """Every message waiting in the subscription's history, oldest first (``raw``:

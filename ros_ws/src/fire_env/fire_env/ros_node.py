@@ -52,6 +52,10 @@ class FleetNode(Node):
         super().__init__(*args, **kwargs)
         self._companions: list[FleetNode] = []
 
+    def now_s(self) -> float:
+        """The node's clock [s]."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def companion(self, suffix: str) -> 'FleetNode':
         """A node in this one's namespace and context that no executor spins
         (``fire_env.ros_inputs`` takes its subscriptions' messages);

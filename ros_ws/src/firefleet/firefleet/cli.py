@@ -72,14 +72,20 @@ def _add_pictures(parser: argparse.ArgumentParser) -> None:
                         help='drone whose fused local map is recorded (default 1; 0: none)')
 
 
-def _time_list(text: str) -> tuple[float, ...]:
+def _comma_list(text: str, kind: type, good, expected: str) -> tuple:
+    """An argparse value like 40,400: every item a ``kind`` that ``good`` accepts."""
     try:
-        times = tuple(float(s) for s in text.split(','))
+        values = tuple(kind(s) for s in text.split(','))
     except ValueError:
-        times = ()
-    if not times or not all(math.isfinite(t) and t >= 0 for t in times):
-        raise argparse.ArgumentTypeError(f'expected times >= 0 like 0,10,20, got {text!r}')
-    return times
+        values = ()
+    if not values or not all(good(v) for v in values):
+        raise argparse.ArgumentTypeError(f'expected {expected}, got {text!r}')
+    return values
+
+
+def _time_list(text: str) -> tuple[float, ...]:
+    return _comma_list(text, float, lambda t: math.isfinite(t) and t >= 0,
+                       'times >= 0 like 0,10,20')
 
 
 def _check_pictures(args: argparse.Namespace, drones: int) -> None:
@@ -97,13 +103,7 @@ def _add_executor(parser: argparse.ArgumentParser) -> None:
 
 
 def _size_list(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(s) for s in text.split(','))
-    except ValueError:
-        sizes = ()
-    if not sizes or any(n < 1 for n in sizes):
-        raise argparse.ArgumentTypeError(f'expected positive integers like 40,400, got {text!r}')
-    return sizes
+    return _comma_list(text, int, lambda n: n >= 1, 'positive integers like 40,400')
 
 
 def _positive_float(text: str) -> float:

@@ -175,7 +175,7 @@ class MissionMonitor(FleetNode):
         if missing:
             self.not_ready = missing
             self.get_logger().warning(f'starting without: {", ".join(missing)}')
-        self.started_at = self.get_clock().now().nanoseconds * 1e-9
+        self.started_at = self.now_s()
         self.get_logger().info(f'every node is up after {waited:.1f} s: mission start')
         self.pub_start.publish(msg.header(self.started_at))
         if self.summary_path:
@@ -277,7 +277,7 @@ class MissionMonitor(FleetNode):
         if self.fire.time_s:
             out.update(self.fire.summary())
             out.update(_team_summary(self.team, sc))
-        elapsed = (self.get_clock().now().nanoseconds * 1e-9 - self.started_at
+        elapsed = (self.now_s() - self.started_at
                    if self.started_at is not None else 0.0)
         latencies = [v for per in self.latency_ms for v in per]
         out['dds'] = {

@@ -151,9 +151,6 @@ class GroundStation(FleetNode):
         self.pub_ready = self.create_publisher(Header, '/ground_station/ready', msg.LATCHED_QOS)
         self.ready_sent = False
 
-    def now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
     # -- clock ---------------------------------------------------------------------------------
 
     def _on_fire(self, m: DiagnosticArray) -> None:

@@ -112,9 +112,6 @@ class BridgeNode(FleetNode):
         self.create_timer(1.0, self._diagnose)
         self.last_position_s = -math.inf
 
-    def now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
     def _on_start(self, _: Header) -> None:
         if self.autostart:
             self.client.start(self.now_s())

@@ -139,7 +139,7 @@ class OffboardClient:
     def start(self, now: float) -> None:
         """Begin (or resume) the mission: stream, OFFBOARD, arm."""
         self.active = True
-        if self.phase in ('idle',):
+        if self.phase == 'idle':
             self._enter('streaming', now)
 
     def hold(self, now: float) -> None:

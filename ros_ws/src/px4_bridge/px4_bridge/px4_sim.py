@@ -19,7 +19,8 @@ What a client sees, as from PX4 SITL on its offboard API port:
   or signed with another key.
 
 Frames: the simulator keeps NED like PX4; ``true_position_enu`` gives the world's view.
-Plain Python (numpy, pymavlink, a UDP socket); ``step(now)`` does one tick, ``run`` loops.
+Plain Python (numpy, pymavlink, a UDP socket); ``step(now)`` does one tick (the caller
+keeps the rate: a node's timer, a test's loop).
 """
 
 from __future__ import annotations
@@ -51,7 +52,6 @@ class Px4SimParams:
     host: str = param('127.0.0.1', '', 'address to bind and to send to')
     port: int = param(14580, '', 'own UDP port (PX4 SITL instance i: 14580 + i)')
     client_port: int = param(14540, '', 'offboard API port it sends to (14540 + i)')
-    rate_hz: float = param(50.0, 'Hz', 'physics and link ticks per second')
     velocity_tau_s: float = param(0.15, 's', 'first-order lag from setpoint to velocity')
     max_speed_mps: float = param(5.0, 'm/s', 'largest horizontal speed it flies')
     motion_diffusion_m2ps: float = param(0.001, 'm²/s', 'motion noise D_m per axis')
@@ -75,7 +75,7 @@ class Px4SimParams:
 
     def __post_init__(self) -> None:
         require_range('px4_sim.system_id', self.system_id, 1, 255)
-        for name in ('rate_hz', 'velocity_tau_s', 'max_speed_mps', 'offboard_loss_s',
+        for name in ('velocity_tau_s', 'max_speed_mps', 'offboard_loss_s',
                      'takeoff_speed_mps', 'land_speed_mps'):
             require_positive(f'px4_sim.{name}', getattr(self, name))
         require_range('px4_sim.start_battery', self.start_battery, 0.0, 1.0)
@@ -296,14 +296,6 @@ class Px4Sim:
                                                            LANDED_STATES[self.landed]))
         if self._due('water', now, 2.0):
             link.send(A.MAVLink_named_value_float_message(boot_ms, b'water', self.water))
-
-    def run(self, until: float | None = None) -> None:
-        """Tick at ``rate_hz`` until ``until`` (time.monotonic()) or forever."""
-        period = 1.0 / self.p.rate_hz
-        while until is None or time.monotonic() < until:
-            started = time.monotonic()
-            self.step(started)
-            time.sleep(max(0.0, period - (time.monotonic() - started)))
 
     def close(self) -> None:
         self.link.close()

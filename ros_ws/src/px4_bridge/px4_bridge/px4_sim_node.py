@@ -70,9 +70,6 @@ class Px4SimNode(FleetNode):
         self.create_timer(1.0 / SIM_HZ, self._step)
         self.create_timer(s['run'].dt_s, self._publish)
 
-    def now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
     def _on_start(self, _: Header) -> None:
         self.sim.world_holds = False
 

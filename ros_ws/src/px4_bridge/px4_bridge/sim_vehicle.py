@@ -99,9 +99,6 @@ class SimVehicle(FleetNode):
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         self.timer = AlignedTimer(self, self.run.dt_s, self._tick)
 
-    def now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
     def _on_start(self, _: Header) -> None:
         self.started = True
 

@@ -133,9 +133,6 @@ class ControllerNode(FleetNode):
                                           callback_group=control)
         self.steps = 0
 
-    def now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
     def _on_pose(self, m) -> None:
         started = time.perf_counter()
         try:

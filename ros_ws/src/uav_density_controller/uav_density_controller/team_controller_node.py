@@ -68,7 +68,7 @@ class TeamControllerNode(FleetNode):
 
     def _tick(self) -> None:
         started = time.perf_counter()
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now = self.now_s()
         inp, t_in = self.inputs, self.input_timeout
         temperature = inp.get('temperature', now, t_in)
         unsafe = inp.get('unsafe', now, t_in)
