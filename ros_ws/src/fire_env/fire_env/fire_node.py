@@ -30,7 +30,7 @@ from fire_env.params import ParameterError
 from fire_env.regions import RegionThresholds, burned_fraction, fire_area_m2, unsafe_weight
 from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, AlignedTimer, FleetNode, read_param, read_sections,
-                             run_node)
+                             run_node, start_signal)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams, scan_disc
 
@@ -91,7 +91,9 @@ class FireNode(FleetNode):
                                  f'{exc}') from exc
         return WindField.from_array(array, self.grid, 'fire.wind_field_file')
 
-    def _on_start(self, _: Header) -> None:
+    def _on_start(self, m: Header) -> None:
+        if not start_signal(self, m):
+            return
         if not self.started:
             self.get_logger().info('mission start: the fire advances')
         self.started = True

@@ -79,6 +79,12 @@ def _check_frame(msg_header: Header, what: str) -> float:
     return stamp
 
 
+def start_stamp(msg_header: Header) -> float:
+    """The stamp of a start signal (``/mission/start``); raises for a wrong frame or a
+    non-finite stamp."""
+    return _check_frame(msg_header, 'start')
+
+
 # --- the temperature field ------------------------------------------------------------------
 
 def temperature_image(grid: Grid, temperature: np.ndarray, stamp_s: float) -> Image:
@@ -129,9 +135,10 @@ def grid_unsafe(msg: OccupancyGrid, grid: Grid) -> tuple[float, np.ndarray]:
         raise MessageError(f'unsafe_region: {info.height}x{info.width} grid with '
                            f'{len(msg.data)} cells, expected {grid.ny}x{grid.nx}')
     tolerance = 1e-6 * max(1.0, abs(grid.cell_m))
-    if abs(info.resolution - grid.cell_m) > tolerance \
-            or abs(info.origin.position.x - grid.origin_x_m) > 1e-4 \
-            or abs(info.origin.position.y - grid.origin_y_m) > 1e-4:
+    # Written as 'not within' so that a NaN resolution or origin is refused too.
+    if not (abs(info.resolution - grid.cell_m) <= tolerance
+            and abs(info.origin.position.x - grid.origin_x_m) <= 1e-4
+            and abs(info.origin.position.y - grid.origin_y_m) <= 1e-4):
         raise MessageError('unsafe_region: resolution or origin differs from the scenario grid')
     cells = np.asarray(msg.data, dtype=float).reshape(grid.shape)
     if cells.min(initial=0) < -1 or cells.max(initial=0) > 100:
@@ -253,11 +260,21 @@ def twist_message(stamp_s: float, velocity: np.ndarray, vertical_mps: float = 0.
     return msg
 
 
-def twist_velocity(msg: TwistStamped, what: str = 'cmd_vel') -> tuple[float, np.ndarray, float]:
-    """(stamp, (v_x, v_y), v_z) of a velocity command in ``map``."""
+# A command this many times the speed limit is no command a controller sends: garbage,
+# refused rather than clipped to a full-speed command in a random direction.
+ABSURD_SPEED_FACTOR = 1.5
+
+
+def twist_velocity(msg: TwistStamped, what: str = 'cmd_vel', max_speed_mps: float | None = None
+                   ) -> tuple[float, np.ndarray, float]:
+    """(stamp, (v_x, v_y), v_z) of a velocity command in ``map``; with ``max_speed_mps``,
+    refused above ``ABSURD_SPEED_FACTOR`` times it (horizontally)."""
     stamp = _check_frame(msg.header, what)
     v = msg.twist.linear
     _finite_xyz(v, what, 'velocity')
+    if max_speed_mps is not None and math.hypot(v.x, v.y) > ABSURD_SPEED_FACTOR * max_speed_mps:
+        raise MessageError(f'{what}: speed {math.hypot(v.x, v.y):.3g} m/s is far above the '
+                           f'limit ({max_speed_mps:g} m/s)')
     return stamp, np.array([v.x, v.y]), float(v.z)
 
 
@@ -299,8 +316,9 @@ def path_message(stamp_s: float, waypoints: np.ndarray) -> Path:
     return msg
 
 
-def path_waypoints(msg: Path) -> tuple[float, np.ndarray]:
-    """(stamp, waypoints (k, 2)); raises for an empty or non-finite path or a wrong frame."""
+def path_waypoints(msg: Path, grid: Grid | None = None) -> tuple[float, np.ndarray]:
+    """(stamp, waypoints (k, 2)); raises for an empty or non-finite path, a wrong frame, or
+    (with ``grid``) a waypoint outside the domain."""
     stamp = _check_frame(msg.header, 'charge_path')
     if not msg.poses:
         raise MessageError('charge_path: empty path')
@@ -309,6 +327,8 @@ def path_waypoints(msg: Path) -> tuple[float, np.ndarray]:
         raise MessageError('charge_path: non-finite waypoints')
     if any(p.header.frame_id not in ('', FRAME) for p in msg.poses):
         raise MessageError(f'charge_path: waypoints must be in {FRAME!r}')
+    if grid is not None and not all(grid.contains(x, y) for x, y in points):
+        raise MessageError('charge_path: a waypoint lies outside the domain')
     return stamp, points
 
 
@@ -352,3 +372,47 @@ def diagnostic_number(values: dict[str, str], key: str) -> float:
     except ValueError:
         return math.nan
     return value if math.isfinite(value) else math.nan
+
+
+def controller_step_problem(values: dict[str, str], max_speed_mps: float,
+                            max_flow_ps: float, team_size: int) -> str:
+    """Why a ``uavI/controller`` status cannot be a step a controller really took ('' if
+    it can): a controller always reports a whole step number and a finite command within
+    its limits (the mission monitor and the planner's fallback pilot trust no other)."""
+    step = diagnostic_number(values, 'step')
+    if not (math.isfinite(step) and step >= 1 and step == int(step) and step < 1e9):
+        return f'step {values.get("step")!r}'
+    vx, vy = (diagnostic_number(values, k) for k in ('vx_mps', 'vy_mps'))
+    flow = diagnostic_number(values, 'flow_ps')
+    if not (math.isfinite(vx) and math.isfinite(vy)
+            and math.hypot(vx, vy) <= 1.01 * max_speed_mps + 1e-6):
+        return f'command ({values.get("vx_mps")!r}, {values.get("vy_mps")!r})'
+    if not (math.isfinite(flow) and 0.0 <= flow <= 1.01 * max_flow_ps + 1e-6):
+        return f'flow {values.get("flow_ps")!r}'
+    if 'step_ms' in values and not (diagnostic_number(values, 'step_ms') >= 0.0):
+        return f'step_ms {values.get("step_ms")!r}'
+    ids = values.get('neighbour_ids', '')
+    if ids and not all(s.isdigit() and 1 <= int(s) <= team_size for s in ids.split(',')):
+        return f'neighbour_ids {ids!r}'
+    return ''
+
+
+# A fire step may claim at most this much more time than passed on the reader's clock [s].
+FIRE_CLOCK_SLACK_S = 2.0
+
+
+def fire_step_problem(time_s: float, last_time_s: float, elapsed_s: float) -> str:
+    """Why a fire step's ``time_s`` cannot be the fire's next step ('' if it can): it must be
+    finite, after the last one (``last_time_s``, -inf for none), and not ahead of the
+    reader's clock: no more than ``elapsed_s`` (wall time since that last step, or since
+    the reader started) plus ``FIRE_CLOCK_SLACK_S`` later. A step claiming 10^12 s would
+    otherwise end a mission at once or overflow a recording's timeline."""
+    if not math.isfinite(time_s) or time_s < 0.0:
+        return f'time_s {time_s!r}'
+    if time_s <= last_time_s:
+        return f'time_s {time_s:g} is not after the last step ({last_time_s:g})'
+    base = max(last_time_s, 0.0)
+    if time_s > base + elapsed_s + FIRE_CLOCK_SLACK_S:
+        return (f'time_s {time_s:g} runs ahead of the clock ({elapsed_s:.2f} s since '
+                f'{base:g} s)')
+    return ''

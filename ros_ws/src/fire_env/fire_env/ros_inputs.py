@@ -136,10 +136,12 @@ class Inputs:
             return stamp, (xy, z)
         self.subscribe(key, PoseStamped, topic, decode, msg.STREAM_QOS)
 
-    def velocity(self, key: str, topic: str, vertical: bool = False) -> None:
-        """A velocity command: (u_x, u_y), or ((u_x, u_y), v_z) with ``vertical``."""
+    def velocity(self, key: str, topic: str, vertical: bool = False,
+                 max_speed_mps: float | None = None) -> None:
+        """A velocity command: (u_x, u_y), or ((u_x, u_y), v_z) with ``vertical``; with
+        ``max_speed_mps``, far faster ones are refused (``messages.twist_velocity``)."""
         def decode(m: TwistStamped):
-            stamp, u, vz = msg.twist_velocity(m)
+            stamp, u, vz = msg.twist_velocity(m, key, max_speed_mps)
             return stamp, ((u, vz) if vertical else u)
         self.subscribe(key, TwistStamped, topic, decode, msg.STREAM_QOS)
 
@@ -162,17 +164,19 @@ class Inputs:
             return stamp, (energy, docked)
         self.subscribe(key, BatteryState, topic, decode, msg.STREAM_QOS)
 
-    def path(self, key: str, topic: str) -> None:
-        self.subscribe(key, Path, topic, msg.path_waypoints, msg.LATCHED_QOS)
+    def path(self, key: str, topic: str, grid: Grid | None = None) -> None:
+        """A path to the charger (with ``grid``: every waypoint inside the domain)."""
+        self.subscribe(key, Path, topic, lambda m: msg.path_waypoints(m, grid),
+                       msg.LATCHED_QOS)
 
-    def watch_drone(self, i: int, namespace: str) -> None:
+    def watch_drone(self, i: int, namespace: str, grid: Grid | None = None) -> None:
         """What a watcher of the team (monitor, ground station) reads of drone ``i``:
         ``pose{i}``, ``true_pose{i}``, ``battery{i}``, ``water{i}``, ``path{i}``."""
         self.pose(f'pose{i}', f'{namespace}/pose')
         self.pose(f'true_pose{i}', f'{namespace}/true_pose')
         self.battery(f'battery{i}', f'{namespace}/battery')
         self.water(f'water{i}', f'{namespace}/water')
-        self.path(f'path{i}', f'{namespace}/charge_path')
+        self.path(f'path{i}', f'{namespace}/charge_path', grid)
 
     def unsafe(self, key: str, grid: Grid) -> None:
         self.subscribe(key, msg.OccupancyGrid, '/fire/unsafe_region',

@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import argparse
 import array
+import contextlib
+import ctypes
+import os
+import signal
 import sys
 from typing import Any, Callable, Mapping
 
@@ -32,6 +36,9 @@ MAX_STEPS_PER_TICK = 4
 # Node keyword arguments: every override is a parameter, so scenario files need no schema.
 NODE_OPTIONS = {'automatically_declare_parameters_from_overrides': True,
                 'allow_undeclared_parameters': True}
+# Set (to 1) by a launcher whose nodes must not outlive it (firefleet mission).
+DIE_WITH_PARENT = 'FIREFLEET_DIE_WITH_PARENT'
+_PR_SET_PDEATHSIG = 1
 
 
 class FleetNode(Node):
@@ -169,6 +176,19 @@ def team_entry(node: Node, drone: int, name: str, default: float) -> float:
             from None
 
 
+def start_signal(node: Node, message) -> bool:
+    """Whether a ``/mission/start`` message is a start signal (frame ``map``, finite
+    stamp); one that is not is logged and ignored."""
+    from fire_env import messages
+    try:
+        messages.start_stamp(message)
+    except messages.MessageError as exc:
+        node.get_logger().warning(f'/mission/start: ignored: {exc}',
+                                  throttle_duration_sec=5.0)
+        return False
+    return True
+
+
 def read_seed(node: Node, default: int) -> int:
     """``seed``: the node's random numbers (default: the scenario's run.seed)."""
     return read_param(node, 'seed', default, int, lambda v: v >= 0, 'an int >= 0')
@@ -180,6 +200,16 @@ def parameter_list(flat: Mapping[str, Any]) -> list[Parameter]:
             if not (isinstance(value, (list, tuple)) and len(value) == 0)]
 
 
+def die_with_parent() -> None:
+    """Ask Linux for SIGTERM when the parent process dies, however it dies (even SIGKILL):
+    the node then stops as on Ctrl-C and closes its records."""
+    parent = os.getppid()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+    if os.getppid() != parent:              # it died before the request took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def run_node(make_node: Callable[[], Node], description: str,
              argv: list[str] | None = None) -> int:
     """Main of an executable: ``--help``, start-up checks, spin until SIGINT/SIGTERM.
@@ -188,6 +218,8 @@ def run_node(make_node: Callable[[], Node], description: str,
     no node dispatches messages to callbacks that could hold up its loop (``ros_inputs``).
     """
     argv = list(sys.argv if argv is None else argv)
+    if os.environ.get(DIE_WITH_PARENT) == '1':
+        die_with_parent()
     prog = argv[0].rsplit('/', 1)[-1] if argv else 'node'
     parser = argparse.ArgumentParser(
         prog=prog, description=description,

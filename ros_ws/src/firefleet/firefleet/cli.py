@@ -17,6 +17,7 @@ import numpy as np
 
 from fire_env.params import ParameterError
 from firefleet import bench, study
+from firefleet.fault_report import fault_outcome_text
 from firefleet.mission_config import BACKENDS, EXECUTORS
 from firefleet.scenario import DEFAULT_SCENARIO, dump_scenario, load_scenario
 from firefleet.simulate import CONTROLLERS, simulate
@@ -70,6 +71,14 @@ def _add_pictures(parser: argparse.ArgumentParser) -> None:
                         help='mission times of the snapshots [s] (default: 4 from start to end)')
     parser.add_argument('--local-map-of', type=_non_negative_int, default=1, metavar='I',
                         help='drone whose fused local map is recorded (default 1; 0: none)')
+
+
+def _fault(text: str):
+    from firefleet.faults import FaultError, parse_fault
+    try:
+        return parse_fault(text)
+    except FaultError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _comma_list(text: str, kind: type, good, expected: str) -> tuple:
@@ -307,7 +316,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     try:
         summary = run_mission(scenario, drones, args.controller, args.duration, args.seed,
                               Path(args.out), args.domain_id, executor=args.executor,
-                              ground_station=station, backend=args.backend)
+                              ground_station=station, backend=args.backend,
+                              faults=args.faults)
     except MissionError as exc:
         print(f'firefleet: mission failed: {exc}', file=sys.stderr)
         return 1
@@ -324,12 +334,57 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         print(f'  {"controller_rate_hz":<27} {rates}')
         print(f'  {"latency_ms p50 / p95":<27} {dds["latency_ms_median"]:.3g} / '
               f'{dds["latency_ms_p95"]:.3g}' if dds['latency_ms_median'] is not None else '')
+        for fault in summary.get('faults', []):
+            print(f'  fault {fault["spec"]}: {fault_outcome_text(fault)}')
         print(f'  logs in {Path(args.out) / "logs"}, ROS_DOMAIN_ID {summary["domain_id"]}')
         if station is not None:
             snaps = sorted(str(p) for p in Path(args.snapshots).glob('map_t*.png')) \
                 if args.snapshots else []
             _print_recording({'rrd': args.record, 'snapshots': snaps})
     return 0
+
+
+def _fault_cases() -> tuple[str, ...]:
+    from firefleet.fault_report import CASE_NAMES
+    return CASE_NAMES
+
+
+def _case_list(text: str) -> tuple[str, ...]:
+    names = tuple(s.strip() for s in text.split(',') if s.strip())
+    unknown = [n for n in names if n not in _fault_cases()]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f'unknown case(s) {", ".join(unknown) or text!r}; '
+                                         f'cases: {", ".join(_fault_cases())}')
+    return names
+
+
+def _cmd_faults(args: argparse.Namespace) -> int:
+    import datetime
+    import subprocess
+
+    from firefleet import fault_report
+
+    names = args.cases or fault_report.CASE_NAMES
+    cases = [fault_report.case_named(n) for n in names]
+    quiet = args.json == '-'
+    rows = fault_report.run_suite(cases, Path(args.out), args.domain_id,
+                                  progress=(lambda _: None) if quiet else print)
+    if not quiet:
+        print(fault_report.format_table(rows))
+    if args.json:
+        _write_json(args.json, {'cases': rows})
+    if args.report:
+        commit = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], capture_output=True,
+                                text=True).stdout.strip() or 'unknown'
+        command = 'firefleet faults --report' + (f' --cases {",".join(names)}'
+                                                 if args.cases else '')
+        header = (f'Made by `{command}` at commit {commit} on '
+                  f'{datetime.date.today().isoformat()} (2 cores; every case its own ROS '
+                  f'domain, one after the other).')
+        fault_report.write_report(rows, Path(args.report), header)
+        if not quiet:
+            print(f'report written to {args.report}')
+    return 0 if all(r['came_through'] for r in rows) else 1
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -458,9 +513,29 @@ def build_parser() -> argparse.ArgumentParser:
                         'a PX4-like simulator over MAVLink; docs/px4_bridge.md)')
     _add_executor(p)
     _add_pictures(p)
+    p.add_argument('--fault', action='append', default=[], type=_fault, dest='faults',
+                   metavar='SPEC',
+                   help='a fault to put the mission through (repeatable), KIND:TARGET@START'
+                        '[-END][,KEY=VALUE]: kill:uav2_controller@10-20, stop:fire_env@30, '
+                        'drop:pose@5-25,p=0.3, delay:local_map@5-25,s=0.5, '
+                        'corrupt:all@5-25,hz=5, cut:uav1@10-14 (docs/reliability.md)')
     p.add_argument('--out', default='out/mission', metavar='DIR',
                    help='folder for the parameter file, each node\'s log and the summary')
     p.set_defaults(func=_cmd_mission)
+
+    p = sub.add_parser('faults', help='run the fault-injection suite: short missions under '
+                                      'faults, each checked (docs/reliability.md)')
+    p.add_argument('--cases', type=_case_list, metavar='NAME,...',
+                   help='the cases to run (default: all): ' + ', '.join(_fault_cases()))
+    p.add_argument('--out', default='out/faults', metavar='DIR',
+                   help='folder for each case\'s mission (logs, summary)')
+    p.add_argument('--domain-id', type=_whole_number_at_least(0), default=200, metavar='ID',
+                   help='ROS_DOMAIN_ID of the first case; the others follow (default 200)')
+    p.add_argument('--report', nargs='?', const='docs/reliability.md', metavar='MD',
+                   help='write the table into MD (default docs/reliability.md), between its '
+                        'faults-report markers')
+    _add_json(p)
+    p.set_defaults(func=_cmd_faults)
 
     p = sub.add_parser('view', help='show a recording (.rrd) or a live mission in the rerun '
                                     'viewer, natively or served to a web browser')

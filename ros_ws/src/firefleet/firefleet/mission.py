@@ -15,6 +15,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,9 +23,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from firefleet.faults import Fault
+from firefleet.fault_runner import FaultPlan
 from firefleet.mission_config import (GroundStationSpec, NodeSpec, mission_nodes,
                                       write_params_file)
 from firefleet.scenario import Scenario
+from fire_env.ros_node import DIE_WITH_PARENT
 
 # Seconds a node gets to stop after SIGINT, and after SIGTERM, before its group is killed.
 STOP_GRACE_S = 5.0
@@ -80,11 +84,15 @@ def _environment(domain_id: int) -> dict[str, str]:
     # wait while a busy machine delivers its command to every reader (a profile of a 10-drone
     # mission found much of a controller's busy time inside publish()).
     env.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
+    # Each node gets SIGTERM if the launcher dies, even by SIGKILL (fire_env.ros_node):
+    # no node outlives its mission, and each closes its records.
+    env[DIE_WITH_PARENT] = '1'
     return env
 
 
-def start(spec: NodeSpec, params_file: Path, log_dir: Path, env: dict[str, str]) -> Process:
-    log = log_dir / f'{spec.label}.log'
+def start(spec: NodeSpec, params_file: Path, log_dir: Path, env: dict[str, str],
+          log_name: str | None = None) -> Process:
+    log = log_dir / (log_name or f'{spec.label}.log')
     command = [sys.executable, '-m', spec.module, *spec.ros_arguments(params_file)]
     with open(log, 'w') as out:
         out.write('$ ' + ' '.join(command) + '\n')
@@ -122,11 +130,13 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
                 out_dir: Path = Path('out/mission'), domain_id: int | None = None,
                 time_limit_s: float | None = None, executor: str | None = None,
                 ground_station: GroundStationSpec | None = None,
-                backend: str = 'sim') -> dict[str, Any]:
+                backend: str = 'sim', faults: list[Fault] = ()) -> dict[str, Any]:
     """Run one mission and return its summary (the keys of ``firefleet simulate`` and more).
 
     With ``ground_station``, a ground-station node records it (rerun, PNG maps).
     ``backend`` mavlink flies each drone through a bridge node and a PX4-like simulator.
+    ``faults`` (``firefleet.faults``) are carried out on schedule; the summary's ``faults``
+    says what each did. Raises FaultError (a ValueError) for a fault that does not fit.
 
     Raises MissionError when a node dies before the end or the mission overruns
     ``time_limit_s`` (default: ready timeout + 3 × duration + 30 s of wall time).
@@ -139,11 +149,20 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     started_flag = Path(str(summary_path.resolve()) + '.started')
     for stale in (summary_path, started_flag):
         stale.unlink(missing_ok=True)
+    # Controllers' checkpoints are this mission's only: a restarted node resumes from them,
+    # a new mission must not.
+    shutil.rmtree(out_dir / 'state', ignore_errors=True)
     params_file = write_params_file(scenario, out_dir / 'params.yaml')
     domain = pick_domain_id() if domain_id is None else domain_id
     specs = mission_nodes(scenario, drones, controller, seed, duration,
                           str(summary_path.resolve()), executor, ground_station, backend,
-                          MAVLINK_PORT_BASE + MAVLINK_PORTS_PER_DOMAIN * domain)
+                          MAVLINK_PORT_BASE + MAVLINK_PORTS_PER_DOMAIN * domain,
+                          state_dir=str(out_dir / 'state'))
+    plan = None
+    if faults:
+        plan = FaultPlan(list(faults), specs, drones, controller, backend,
+                         out_dir / 'fault_injector.json')
+        specs = plan.specs
     env = _environment(domain)
     limit = time_limit_s or (READY_TIMEOUT_S + 3.0 * duration + 30.0)
     processes: list[Process] = []
@@ -152,6 +171,17 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     cpu_at_start: list[float | None] | None = None
     latest_cpu: dict[int, float] = {}      # last reading, kept after a process ends
     mission_started = None
+    started_at_s: float | None = None          # the monitor's start stamp (its clock)
+    retired: list[Process] = []                # processes a fault killed and replaced
+
+    def restart(k: int) -> None:
+        old = processes[k]
+        retired.append(old)
+        count = sum(p.spec.label == old.spec.label for p in retired)
+        processes[k] = start(old.spec, params_file, log_dir, env,
+                             f'{old.spec.label}.restart{count}.log')
+        latest_cpu.pop(k, None)
+
     try:
         for spec in specs:
             processes.append(start(spec, params_file, log_dir, env))
@@ -161,7 +191,10 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
                 reading = p.cpu_s()
                 if reading is not None:
                     latest_cpu[k] = reading
-            dead = [p for p in processes[:-1] if p.popen.poll() is not None]
+            if plan is not None and started_at_s is not None:
+                plan.tick(time.time() - started_at_s, processes, restart)
+            dead = [p for p in processes[:-1] if p.popen.poll() is not None
+                    and not (plan is not None and plan.expected_down(p.spec.label))]
             if dead:
                 p = dead[0]
                 failure = (f'{p.spec.label} exited with status {p.popen.returncode} before '
@@ -170,6 +203,8 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
             if cpu_at_start is None and started_flag.exists():
                 cpu_at_start = [p.cpu_s() for p in processes]
                 mission_started = time.monotonic()
+                with contextlib.suppress(OSError, ValueError):
+                    started_at_s = float(started_flag.read_text())
             if time.monotonic() - started > limit:
                 failure = f'the mission overran its time limit of {limit:.0f} s'
                 break
@@ -180,12 +215,16 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     finally:
         cpu = [p.cpu_s() or latest_cpu.get(k) for k, p in enumerate(processes)]
         mission_wall = time.monotonic() - mission_started if mission_started else None
-        stop(processes)
+        stop(processes + retired)
+        if plan is not None:
+            plan.close()
     wall = time.monotonic() - started
     nodes = []
     for k, p in enumerate(processes):
         entry = {'node': p.spec.label, 'pid': p.popen.pid, 'exit_status': p.popen.returncode,
                  'log': str(p.log)}
+        if plan is not None and plan.expected_down(p.spec.label):
+            entry['taken_down_by_fault'] = True
         before = cpu_at_start[k] if cpu_at_start else None
         if before is not None and cpu[k] is not None and mission_wall:
             # CPU while the mission ran (start-up imports excluded), as a share of one core.
@@ -197,6 +236,12 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
         summary = json.loads(summary_path.read_text())
     except (OSError, ValueError) as exc:
         raise MissionError(f'the mission monitor wrote no summary ({summary_path}): {exc}')
+    for p in retired:       # a fault's victim, before it was restarted
+        nodes.append({'node': p.spec.label, 'pid': p.popen.pid,
+                      'exit_status': p.popen.returncode, 'log': str(p.log),
+                      'taken_down_by_fault': True})
     summary.update({'domain_id': domain, 'launcher_wall_time_s': wall, 'nodes': nodes,
                     'params_file': str(params_file), 'vehicle_backend': backend})
+    if plan is not None:
+        summary['faults'] = plan.outcomes(summary)
     return summary

@@ -42,6 +42,8 @@ class NodeSpec:
     # Scheduling niceness: > 0 for nodes that only watch (the ground station), so that on a
     # busy machine they yield the CPU to the nodes that fly.
     nice: int = 0
+    # Remap rules ('from:=to'), e.g. a faulty topic's publisher sent to the fault injector.
+    remaps: tuple[str, ...] = ()
 
     @property
     def label(self) -> str:
@@ -52,6 +54,8 @@ class NodeSpec:
         args = ['--ros-args', '-r', f'__node:={self.name}']
         if self.namespace:
             args += ['-r', f'__ns:=/{self.namespace}']
+        for rule in self.remaps:
+            args += ['-r', rule]
         args += ['--params-file', str(params_file)]
         for key, value in self.parameters.items():
             args += ['-p', f'{key}:={yaml.safe_dump(value, default_flow_style=True).strip()}'
@@ -93,14 +97,15 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                   seed: int | None = None, duration_s: float | None = None,
                   summary_path: str = '', executor: str | None = None,
                   ground_station: GroundStationSpec | None = None, backend: str = 'sim',
-                  port_base: int = 24540) -> list[NodeSpec]:
+                  port_base: int = 24540, state_dir: str = '') -> list[NodeSpec]:
     """Every node of an ``n``-drone mission under ``controller``, the monitor last.
 
     ``executor`` (single | multi) sets every node's executor; None leaves each
     node's own default. With ``ground_station``, a ground-station node records the mission
     and the monitor waits for it before the start. ``backend`` mavlink: each drone's vehicle
     is a PX4-like simulator (UDP ``port_base + 2 (i − 1)``) and its bridge node
-    (``port_base + 2 (i − 1) + 1``).
+    (``port_base + 2 (i − 1) + 1``). With ``state_dir``, each controller keeps its
+    checkpoint there and a restarted one resumes from it.
     """
     if backend not in BACKENDS:
         raise ValueError(f'backend {backend!r} is not one of {", ".join(BACKENDS)}')
@@ -133,7 +138,8 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
         if controller == 'decentralized':
             nodes.append(NodeSpec('uav_density_controller', 'controller_node',
                                   'uav_density_controller.controller_node', 'controller', ns,
-                                  drone))
+                                  {**drone, **({'state_dir': str(Path(state_dir).resolve())}
+                                               if state_dir else {})}))
         nodes.append(NodeSpec('charger_planner', 'planner_node', 'charger_planner.planner_node',
                               'charger_planner', ns,
                               {**drone, 'seed': seed,

@@ -12,6 +12,15 @@ beside what the drones publish, and samples the team once per fire step, on
 3. at ``duration_s`` of mission time it writes ``summary_path`` and exits. Stopped early
    (SIGINT/SIGTERM), it writes what it has, marked ``interrupted``.
 
+It trusts no message: a controller's diagnostic must carry a finite step and a finite command
+within the speed and flow limits, a fire step a time that moves forward and not ahead of the
+clock; anything else is counted (``diagnostics_refused``) and ignored. If the fire falls
+silent for ``FIRE_SILENT_S`` it samples on its own clock (fire figures NaN), so a mission
+whose fire node died still ends and says so (``fire_silent_steps``). Beside the timelines of
+the batch simulator it records, per step and drone, the teammates each controller counts as
+cooperating neighbours, its step count, and (MAVLink backend) its bridge's link and phase and
+its autopilot's true mode: what ``firefleet faults`` reads to say what a fault did.
+
 Parameters: every scenario section; ``team_size``, ``controller`` (decentralized |
 centralized), ``duration_s``, ``summary_path``, ``ready_timeout_s``, ``exit_when_done``,
 ``ground_station`` (wait for ``/ground_station/ready`` too).
@@ -42,6 +51,9 @@ from uav_density_controller.densities import Region
 from uav_density_controller.energy import VehicleEnergy
 
 CONTROLLERS = ('decentralized', 'centralized')
+# The fire node is taken for silent after this long without a step [s]: longer than a
+# busy machine stalls it (1 s was seen with the fault injector and a test run beside).
+FIRE_SILENT_S = 3.0
 
 
 class MissionMonitor(FleetNode):
@@ -90,6 +102,23 @@ class MissionMonitor(FleetNode):
         self.before: list[VehicleEnergy] | None = None
         self.done = False
         self.not_ready: list[str] = []
+        c = sc.controller
+        self.max_speed, self.max_flow = c.max_speed_mps, c.max_flow_ps
+        self.refused = [0] * n                      # controller diagnostics not trusted
+        self.in_a_steps = [0] * n                   # steps each drone spent inside A
+        self.in_a_series: list[list[int]] = []      # per step, the drones inside A
+        self.fire_refused = 0
+        self.neighbour_ids: list[list[int]] = [[] for _ in range(n)]
+        self.vehicle_state: list[dict] = [{} for _ in range(n)]
+        self.neighbour_series: list[list[list[int]]] = []
+        self.steps_series: list[list[int]] = []
+        self.vehicle_series: list[list[dict]] = []
+        self.last_fire_t = -math.inf                # the fire's last step [s]
+        self.last_fire_clock = -math.inf            # node clock when it was taken
+        self.last_sample_t = -math.inf              # the timeline's last time [s]
+        self.fire_late = 0                          # steps behind own-clock samples
+        self.last_fire_wall = time.monotonic()
+        self.fire_silent_steps = 0
 
         self.inputs = inp = Inputs(self)
         for i in range(n):
@@ -104,6 +133,7 @@ class MissionMonitor(FleetNode):
                                  msg.RECORD_QOS)
         self.pub_start = self.create_publisher(Header, '/mission/start', msg.LATCHED_QOS)
         self.create_timer(0.1, self._check_ready)
+        self.create_timer(sc.run.dt_s, self._watch_fire)
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -136,10 +166,24 @@ class MissionMonitor(FleetNode):
 
     def _on_diag(self, i: int, m: DiagnosticArray) -> None:
         _, statuses = msg.diagnostics_values(m)
-        for name, _level, _text, values in statuses:
-            if not name.endswith('/controller'):
+        if not statuses:
+            self.refused[i] += 1
+            return
+        for name, _level, text, values in statuses:
+            if name in (f'uav{i + 1}/bridge', f'uav{i + 1}/px4'):
+                self._on_vehicle_status(i, name.split('/')[1], values)
+                continue
+            if name != f'uav{i + 1}/controller':
+                self.refused[i] += 1
+                continue
+            reason = msg.controller_step_problem(values, self.max_speed, self.max_flow, self.n)
+            if reason:
+                self.refused[i] += 1
+                self.get_logger().warning(f'uav{i + 1}/controller diagnostic ignored: '
+                                          f'{reason}', throttle_duration_sec=5.0)
                 continue
             self.heard['controller'][i] = True
+            self.neighbour_ids[i] = _ids(values.get('neighbour_ids', ''))
             self.returning[i] = values.get('returning') == 'True'
             if self.started_at is None:
                 continue
@@ -153,6 +197,15 @@ class MissionMonitor(FleetNode):
             # is no step of the controller's rate.
             if 'step_ms' in values:
                 self.step_count[i] += 1
+
+    def _on_vehicle_status(self, i: int, source: str, values: dict[str, str]) -> None:
+        state = self.vehicle_state[i]
+        if source == 'bridge':
+            state.update({'link_up': values.get('link_up') == 'True',
+                          'phase': values.get('phase', ''),
+                          'bridge_mode': values.get('mode', '')})
+        else:                          # the autopilot's own (true) mode
+            state['mode'] = values.get('mode', '')
 
     # -- gate -----------------------------------------------------------------------------------
 
@@ -176,6 +229,7 @@ class MissionMonitor(FleetNode):
             self.not_ready = missing
             self.get_logger().warning(f'starting without: {", ".join(missing)}')
         self.started_at = self.now_s()
+        self.last_fire_wall = time.monotonic()       # the fire's silence counts from here
         self.get_logger().info(f'every node is up after {waited:.1f} s: mission start')
         self.pub_start.publish(msg.header(self.started_at))
         if self.summary_path:
@@ -200,10 +254,48 @@ class MissionMonitor(FleetNode):
         if values.get('started') != 'True':
             return
         t = msg.diagnostic_number(values, 'time_s')
+        since = self.now_s() - (self.started_at if self.last_fire_t < 0 else self.last_fire_clock)
+        problem = msg.fire_step_problem(t, self.last_fire_t, since)
+        if problem:
+            self.fire_refused += 1
+            self.get_logger().warning(f'fire step ignored: {problem}',
+                                      throttle_duration_sec=5.0)
+            return
+        self.last_fire_clock = self.now_s()
+        self.last_fire_t, self.last_fire_wall = t, time.monotonic()
+        if t <= self.last_sample_t:
+            # Behind the samples taken on the own clock while the fire was silent: the
+            # timeline does not go back.
+            self.fire_late += 1
+            return
+        self.sample(t, msg.diagnostic_number(values, 'fire_area_m2'),
+                    msg.diagnostic_number(values, 'burned_fraction'))
+
+    def _watch_fire(self) -> None:
+        """No fire step for FIRE_SILENT_S: sample on the own clock (fire figures NaN)."""
+        if self.started_at is None or self.done \
+                or time.monotonic() - self.last_fire_wall < FIRE_SILENT_S:
+            return
+        t = self.now_s() - self.started_at
+        if t <= self.last_sample_t:
+            return
+        if self.fire_silent_steps == 0:
+            self.get_logger().warning(f'no fire step for {FIRE_SILENT_S:g} s: sampling on '
+                                      f'the own clock')
+        self.fire_silent_steps += 1
+        self.refresh()
+        self.sample(t, math.nan, math.nan)
+
+    def sample(self, t: float, fire_area_m2: float, burned_fraction: float) -> None:
+        self.last_sample_t = t
         self.fire.time_s.append(round(t, 9))
-        self.fire.fire_area_m2.append(msg.diagnostic_number(values, 'fire_area_m2'))
-        self.fire.burned_fraction.append(msg.diagnostic_number(values, 'burned_fraction'))
+        self.fire.fire_area_m2.append(fire_area_m2)
+        self.fire.burned_fraction.append(burned_fraction)
         self.record_team()
+        self.neighbour_series.append([list(ids) for ids in self.neighbour_ids])
+        self.steps_series.append(list(self.step_count))
+        if any(self.vehicle_state):
+            self.vehicle_series.append([dict(v) for v in self.vehicle_state])
         if t >= self.duration - 1e-9:
             self.finish(interrupted=False)
 
@@ -234,8 +326,12 @@ class MissionMonitor(FleetNode):
                 f'at ({positions[i][0]:.2f}, {positions[i][1]:.2f}, {self.altitude[i]:.2f}) and '
                 f'({positions[j][0]:.2f}, {positions[j][1]:.2f}, {self.altitude[j]:.2f}); '
                 f'flying home: {self.returning[i]}, {self.returning[j]}')
-        cells = [self.grid.index_of(*p) for p in positions if self.grid.contains(*p)]
-        team.a_entries += any(bool(unsafe[r, c]) for r, c in cells)
+        inside = [self.grid.contains(*p) and bool(unsafe[self.grid.index_of(*p)])
+                  for p in positions]
+        team.a_entries += any(inside)
+        for i, flag in enumerate(inside):
+            self.in_a_steps[i] += flag
+        self.in_a_series.append([i + 1 for i, flag in enumerate(inside) if flag])
         self.count_calls(calls)
         if self.before is not None:
             for i, (old, new) in enumerate(zip(self.before, vehicles)):
@@ -287,11 +383,21 @@ class MissionMonitor(FleetNode):
             'latency_ms_median': statistics.median(latencies) if latencies else None,
             'latency_ms_p95': float(np.percentile(latencies, 95)) if latencies else None,
         }
+        out['a_entries_by_drone'] = list(self.in_a_steps)
+        out['diagnostics_refused'] = list(self.refused)
+        out['fire_steps_refused'] = self.fire_refused
+        out['fire_silent_steps'] = self.fire_silent_steps
+        out['fire_steps_late'] = self.fire_late
         out['series'] = {'time_s': self.fire.time_s, 'fire_area_m2': self.fire.fire_area_m2,
                          'burned_fraction': self.fire.burned_fraction,
                          'battery': self.team.battery, 'water': self.team.water,
                          'h_true': self.team.h_true, 'h_measured': self.team.h_measured,
-                         'controller_ms': self.team.controller_ms}
+                         'controller_ms': self.team.controller_ms,
+                         'neighbours': self.neighbour_series,
+                         'controller_steps': self.steps_series,
+                         'in_a': self.in_a_series}
+        if self.vehicle_series:
+            out['series']['vehicle'] = self.vehicle_series
         return out
 
     def finish(self, interrupted: bool) -> None:
@@ -312,6 +418,10 @@ class MissionMonitor(FleetNode):
     def close(self) -> None:
         """Stopped by a signal: keep what was recorded."""
         self.finish(interrupted=True)
+
+
+def _ids(text: str) -> list[int]:
+    return [int(s) for s in text.split(',') if s.isdigit()]
 
 
 def airborne_collisions_3d(positions: np.ndarray, altitudes: np.ndarray, docked: list[bool],

@@ -67,12 +67,15 @@ class FireTimeline:
         """Extinction time (first t > 0 with A_f = 0, None if the fire outlives the run), peak."""
         extinction = next((t for t, a in zip(self.time_s, self.fire_area_m2)
                            if t > 0 and a == 0.0), None)
-        peak_index = max(range(len(self.fire_area_m2)), key=self.fire_area_m2.__getitem__)
+        # Steps without a fire reading (a silent fire node over DDS) are NaN: skipped.
+        known = [k for k, a in enumerate(self.fire_area_m2) if math.isfinite(a)] or [0]
+        peak_index = max(known, key=self.fire_area_m2.__getitem__)
+        burned = [b for b in self.burned_fraction if math.isfinite(b)]
         return {
             'extinction_time_s': extinction,
             'peak_fire_area_m2': self.fire_area_m2[peak_index],
             'peak_time_s': self.time_s[peak_index],
-            'burned_fraction': self.burned_fraction[-1],
+            'burned_fraction': burned[-1] if burned else math.nan,
         }
 
 

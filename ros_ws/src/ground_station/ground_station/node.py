@@ -125,7 +125,6 @@ class GroundStation(FleetNode):
         self.last_fire_s: float | None = None     # node clock of the last fire step
         self.fire_time_s = 0.0
         self.last_time_s = -math.inf          # of the last frame recorded
-        self.fire_step: float | None = None
         self.skipped = 0                      # fire steps not recorded (the station lagged)
         self.started_s = self.now_s()
         self.waiting_logged = False
@@ -164,22 +163,22 @@ class GroundStation(FleetNode):
         values = statuses[0][3] if statuses else {}
         started = values.get('started') == 'True'
         t = msg.diagnostic_number(values, 'time_s')
-        if not math.isfinite(t) or t < 0:
-            self.inputs.reject('/fire/diagnostics', ValueError(f'time_s {t!r}'))
-            return
-        self.last_fire_s = self.now_s()
-        if not started and self.waiting_logged:
+        now = self.now_s()
+        if not started and self.waiting_logged and t == 0.0:
+            self.last_fire_s = now
             return            # the world holds at t = 0 until the mission starts
-        if t < self.last_time_s - 1e-9:
-            # A restarted fire node starts again from 0: the time line must not go back.
-            self.inputs.reject('/fire/diagnostics', ValueError(
-                f'time_s {t} is before the last recorded {self.last_time_s}'))
+        # The time line never goes back (a restarted fire node starts again from 0) and
+        # never runs ahead of the clock (a step claiming 10^12 s would overflow it).
+        since = now - (self.last_fire_s if self.last_fire_s is not None else self.started_s)
+        last = self.last_time_s if math.isfinite(self.last_time_s) else -math.inf
+        problem = msg.fire_step_problem(t, last - 1e-9 if started else -math.inf, since)
+        if problem:
+            self.inputs.reject('/fire/diagnostics', ValueError(problem))
             return
+        self.last_fire_s = now
+        if started and math.isfinite(self.last_time_s) and self.fire_time_s > 0.0:
+            self.skipped += max(0, round((t - self.fire_time_s) / self.dt) - 1)
         self.fire_time_s = t
-        step = msg.diagnostic_number(values, 'step')
-        if started and math.isfinite(step) and self.fire_step is not None:
-            self.skipped += max(0, int(step - self.fire_step) - 1)
-        self.fire_step = step if math.isfinite(step) else None
         if self.record(t, msg.diagnostic_number(values, 'fire_area_m2')) and not started:
             self.waiting_logged = True
 

@@ -38,7 +38,7 @@ from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
-                               run_node)
+                               run_node, start_signal)
 from fire_env.run import RunParams
 from px4_bridge.offboard import OffboardClient, OffboardParams
 from px4_bridge.px4_protocol import Geofence, limit_speed, mode_name
@@ -92,6 +92,7 @@ class BridgeNode(FleetNode):
                                  f'{link.signing_key_file!r}: {exc}') from exc
         self.reported = 0
         self.docking = False                   # landed (or landing) on the pad to charge
+        self.mission_started = False
 
         self.pub_pose = self.create_publisher(PoseStamped, 'pose', msg.STREAM_QOS)
         self.pub_battery = self.create_publisher(BatteryState, 'battery', msg.STREAM_QOS)
@@ -102,6 +103,9 @@ class BridgeNode(FleetNode):
         # cmd_vel is forwarded the moment it arrives (one callback per command; taking it on
         # the next tick would add up to 20 ms before it reaches PX4).
         self.create_subscription(TwistStamped, 'cmd_vel', self._on_cmd, msg.STREAM_QOS)
+        # The planner's fallback pilot, flown only while cmd_vel is stale (sim_vehicle too).
+        self.inputs.velocity('fallback', 'fallback_cmd_vel', True, self.p.max_speed_mps)
+        self.controller_cmd_s = -math.inf
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         for name, action in (('start', self.client.start), ('hold', self.client.hold),
                              ('land', self.client.land)):
@@ -112,8 +116,10 @@ class BridgeNode(FleetNode):
         self.create_timer(1.0, self._diagnose)
         self.last_position_s = -math.inf
 
-    def _on_start(self, _: Header) -> None:
-        if self.autostart:
+    def _on_start(self, m: Header) -> None:
+        # The first start only: a repeated one must not lift a docked drone off its pad.
+        if self.autostart and not self.mission_started and start_signal(self, m):
+            self.mission_started = True
             self.client.start(self.now_s())
 
     def _service(self, name: str, action, response: Trigger.Response) -> Trigger.Response:
@@ -126,10 +132,11 @@ class BridgeNode(FleetNode):
     def _on_cmd(self, m: TwistStamped) -> None:
         now = self.now_s()
         try:
-            _, velocity, climb = msg.twist_velocity(m)
+            _, velocity, climb = msg.twist_velocity(m, 'cmd_vel', self.p.max_speed_mps)
         except msg.MessageError as exc:
             self.inputs.reject('cmd_vel', exc)
             return
+        self.controller_cmd_s = now
         self.client.set_command(limit_speed(velocity, self.p.max_speed_mps), climb, now)
         self.client.push(now)
 
@@ -138,6 +145,11 @@ class BridgeNode(FleetNode):
         flow = self.inputs.get('flow_cmd', now, client.p.command_timeout_s)
         # flow_cmd is tank fraction per second; the pump's setting is its share of f_max.
         client.set_pump(flow.value / self.p.max_flow_ps if flow is not None else 0.0)
+        if now - self.controller_cmd_s > client.p.command_timeout_s:
+            fallback = self.inputs.get('fallback', now, client.p.command_timeout_s)
+            if fallback is not None:
+                velocity, climb = fallback.value
+                client.set_command(limit_speed(velocity, self.p.max_speed_mps), climb, now)
         client.tick(now)
         self._dock(now)
         self._publish(now)

@@ -5,7 +5,9 @@ with the scenario's physics: the battery drains at the energy section's hover an
 costs, the pump sprays up to ``controller.max_flow_ps``, and landed on its pad inside C the
 drone charges at ``energy.charge_rate_ps`` and refills at ``energy.refill_rate_ps``. For the
 world only (as ``sim_vehicle`` does) it publishes ``true_pose`` and ``spray`` (the flow
-really released), which the fire node reads. It starts on the ground at the drone's start
+really released), which the fire node reads, and twice a second a ``diagnostics`` status
+``uavI/px4`` with the autopilot's true mode (the referee's view: while the link is cut the
+bridge cannot see it). It starts on the ground at the drone's start
 position; the world holds (no motion, no charging) until ``/mission/start``, and nothing
 moves until its bridge arms it.
 
@@ -16,6 +18,9 @@ Parameters: the scenario sections run, grid, controller, energy, charger; ``dron
 
 from __future__ import annotations
 
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float32, Header
 
@@ -23,14 +28,17 @@ from fire_env import messages as msg
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
-                               read_seed, run_node)
+                               read_seed, run_node, start_signal)
 from fire_env.run import RunParams
+from px4_bridge.px4_protocol import mode_name
 from px4_bridge.px4_sim import Px4Sim, Px4SimParams
 from px4_bridge.sim_vehicle import read_start
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
 # The simulator's physics and link tick [Hz]; the world topics go out at the scenario rate.
 SIM_HZ = 50.0
+# How often the true mode is reported [s].
+DIAGNOSTICS_PERIOD_S = 0.5
 
 
 class Px4SimNode(FleetNode):
@@ -68,10 +76,13 @@ class Px4SimNode(FleetNode):
         self.pub_true = self.create_publisher(PoseStamped, 'true_pose', msg.STREAM_QOS)
         self.pub_spray = self.create_publisher(Float32, 'spray', msg.STREAM_QOS)
         self.create_timer(1.0 / SIM_HZ, self._step)
+        self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', msg.RECORD_QOS)
         self.create_timer(s['run'].dt_s, self._publish)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._diagnose)
 
-    def _on_start(self, _: Header) -> None:
-        self.sim.world_holds = False
+    def _on_start(self, m: Header) -> None:
+        if start_signal(self, m):
+            self.sim.world_holds = False
 
     def _step(self) -> None:
         self.sim.step()
@@ -81,6 +92,14 @@ class Px4SimNode(FleetNode):
         x, y, z = self.sim.true_position_enu
         self.pub_true.publish(msg.pose_message(now, x, y, z))
         self.pub_spray.publish(Float32(data=float(self.sim.released_ps)))
+
+    def _diagnose(self) -> None:
+        sim = self.sim
+        since = (sim.last_step_s or 0.0) - sim.setpoint_s
+        self.pub_diag.publish(msg.diagnostics_message(
+            self.now_s(), f'uav{self.drone}/px4', 0, mode_name(sim.mode),
+            {'mode': mode_name(sim.mode), 'armed': sim.armed,
+             'since_setpoint_s': since if math.isfinite(since) else -1.0}))
 
     def close(self) -> None:
         self.sim.close()

@@ -32,7 +32,7 @@ from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, AlignedTimer, FleetNode, read_drone, read_param,
-                             read_sections, read_seed, run_node, team_entry)
+                             read_sections, read_seed, run_node, team_entry, start_signal)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.energy import VehicleEnergy, ready, step_energy
@@ -94,18 +94,23 @@ class SimVehicle(FleetNode):
         self.pub_water = self.create_publisher(Float32, 'water', msg.STREAM_QOS)
         self.pub_spray = self.create_publisher(Float32, 'spray', msg.STREAM_QOS)
         self.inputs = Inputs(self)
-        self.inputs.velocity('cmd_vel', 'cmd_vel', vertical=True)
+        self.inputs.velocity('cmd_vel', 'cmd_vel', True, self.p.max_speed_mps)
+        self.inputs.velocity('fallback', 'fallback_cmd_vel', True, self.p.max_speed_mps)
         self.inputs.rate('flow_cmd', 'flow_cmd')
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         self.timer = AlignedTimer(self, self.run.dt_s, self._tick)
 
-    def _on_start(self, _: Header) -> None:
-        self.started = True
+    def _on_start(self, m: Header) -> None:
+        if start_signal(self, m):
+            self.started = True
 
     def commanded(self, now: float) -> tuple[np.ndarray, float, float]:
-        """(u, v_z, f) now: the last fresh command, clipped to the vehicle's limits; else hover."""
+        """(u, v_z, f) now: the last fresh command, clipped to the vehicle's limits; without
+        one the fallback pilot's (the planner's, once the controller is silent); else hover."""
         u, vz, f = np.zeros(2), 0.0, 0.0
         command = self.inputs.get('cmd_vel', now, self.cmd_timeout)
+        if command is None:
+            command = self.inputs.get('fallback', now, self.cmd_timeout)
         if command is not None:
             u, vz = command.value
             u = limit_speed(u, self.p.max_speed_mps)

@@ -10,18 +10,26 @@ A step runs when the drone's own pose arrives (so a command follows its pose by 
 time, not by a timer's phase), in the node's control callback group; every other input is
 taken from DDS by the step itself (``fire_env.ros_inputs``), so no message callback can hold
 the loop up. Teammates are neighbours when their pose is fresh and within the detection
-radius; a teammate's map is fused only while it is a neighbour. A stale or missing own input
+radius and its controller speaks (a fresh ``cmd_vel``): a teammate whose controller has gone
+silent still flies there, so it stays an obstacle (collision and spatial safety, at rest,
+with no water to spray) but no longer counts in the coverage; the diagnostics list both
+(``neighbour_ids``, ``silent_ids``). A teammate's map is fused only while it is a
+neighbour. With ``state_dir`` the node keeps a checkpoint of its local map and its
+commitment to fly home (``checkpoint``) every ``CHECKPOINT_PERIOD_S``, and a restarted node
+resumes from it. A stale or missing own input
 (battery, water, unsafe region) gives the safe hover (zero velocity, no spray) and a
 diagnostic saying which; a watchdog sends the same when the pose stream stops.
 
 Parameters: scenario sections ``grid``, ``fire``, ``regions``, ``controller``, ``energy``,
 ``charger``, ``sensing``, ``run``; ``drone`` (1-based), ``team_size``, ``input_timeout_s``
-(own inputs), ``neighbour_timeout_s``, ``map_share_period_s``, ``executor``.
+(own inputs), ``neighbour_timeout_s``, ``map_share_period_s``, ``state_dir``, ``executor``.
 """
 
 from __future__ import annotations
 
+import math
 import time
+from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -39,6 +47,7 @@ from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, 
                              read_team_size, run_node)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
+from uav_density_controller import checkpoint
 from uav_density_controller.controllers import DecentralizedController, DroneState, StepResult, \
     hover
 from uav_density_controller.energy import straight_path
@@ -53,6 +62,8 @@ DEFAULT_NEIGHBOUR_TIMEOUT_S = 1.0
 # teammate's incoming messages by a quarter and the map bytes by ~4, for a delay (0.2 s)
 # that is small beside the certainty's decay (τ = 5 s).
 DEFAULT_SHARE_PERIOD_S = 0.2
+# How often the controller's state is written to its checkpoint (with ``state_dir``) [s].
+CHECKPOINT_PERIOD_S = 1.0
 
 SECTIONS = {'run': RunParams, 'grid': GridParams, 'fire': FireParams,
             'regions': RegionThresholds, 'controller': ControllerParams,
@@ -107,17 +118,26 @@ class ControllerNode(FleetNode):
                                        float, lambda v: v >= 0, 'a number >= 0')
         self.to_share = []               # own scans not yet sent on local_map
         self.shared_at = -np.inf
+        self.silent: list[int] = []      # teammates in range whose controller is silent
+        self.neighbour_set: list[int] = []
+        state_dir = read_param(self, 'state_dir', '', str)
+        self.checkpoint_path = (Path(state_dir) / f'uav{self.drone}_controller.npz'
+                                if state_dir else None)
+        self.checkpointed_s = -np.inf
+        self.resumed = ''
+        if self.checkpoint_path is not None:
+            self._resume()
 
         self.inputs = Inputs(self)
         inp = self.inputs
         inp.battery('battery', 'battery')
         inp.water('water', 'water')
-        inp.path('path', 'charge_path')
+        inp.path('path', 'charge_path', self.grid)
         inp.unsafe('unsafe', self.grid)
         inp.scans('thermal', 'thermal', self.grid, None)
         for j in self.teammates:
             inp.pose(f'pose{j}', f'/uav{j}/pose')
-            inp.velocity(f'cmd{j}', f'/uav{j}/cmd_vel')
+            inp.velocity(f'cmd{j}', f'/uav{j}/cmd_vel', max_speed_mps=self.p.max_speed_mps)
             inp.water(f'water{j}', f'/uav{j}/water')
             inp.scans(f'map{j}', f'/uav{j}/local_map', self.grid,
                       self.sensing.certainty_decay_s)
@@ -133,6 +153,31 @@ class ControllerNode(FleetNode):
                                           callback_group=control)
         self.steps = 0
 
+    def _resume(self) -> None:
+        found, why = checkpoint.load(self.checkpoint_path, self.drone, self.grid.shape,
+                                     self.now_s())
+        if found is None:
+            self.get_logger().info(f'starting afresh: {why}')
+            return
+        checkpoint.restore(self.map, found)
+        self.controller.returning = found.returning
+        age = self.now_s() - found.saved_s
+        self.resumed = f'{age:.1f} s old checkpoint'
+        self.get_logger().info(f'resumed from its {self.resumed} ({self.checkpoint_path}): '
+                               f'{int(np.isfinite(self.map.temperature).sum())} mapped cells, '
+                               f'flying home: {found.returning}')
+
+    def _checkpoint(self, now: float) -> None:
+        if self.checkpoint_path is None or now - self.checkpointed_s < CHECKPOINT_PERIOD_S:
+            return
+        self.checkpointed_s = now
+        try:
+            checkpoint.save(self.checkpoint_path, self.drone, now, self.map,
+                            self.controller.returning)
+        except OSError as exc:            # a full disk must not stop the drone
+            self.get_logger().warning(f'checkpoint not written: {exc}',
+                                      throttle_duration_sec=10.0)
+
     def _on_pose(self, m) -> None:
         started = time.perf_counter()
         try:
@@ -146,14 +191,19 @@ class ControllerNode(FleetNode):
                   step_ms=(time.perf_counter() - started) * 1e3)
 
     def _watchdog(self) -> None:
-        """No own pose for longer than the input timeout: hover, and say so."""
+        """No own pose for longer than the input timeout: hover, and say so. Before its
+        first step a node only says so: a (re)started controller must not hold the drone in
+        place while the fallback pilot flies it home (``charger_planner.fallback``)."""
         now = self.now_s()
         if now - self.last_step_s > self.input_timeout:
-            self.send(now, hover('stale input: pose'), None, self.controller.returning)
+            self.neighbour_set, self.silent = [], []
+            self.send(now, hover('stale input: pose'), None, self.controller.returning,
+                      command=math.isfinite(self.last_step_s))
 
     def step(self, now: float, xy: np.ndarray, z: float) -> tuple[StepResult, bool]:
         """One control step at own measured position ``xy``; (result, returning)."""
         self.last_step_s = now
+        self.neighbour_set, self.silent = [], []      # until this step finds them
         inp, t_in = self.inputs, self.input_timeout
         battery, water = inp.get('battery', now, t_in), inp.get('water', now, t_in)
         unsafe = inp.get('unsafe', now, t_in)
@@ -168,6 +218,7 @@ class ControllerNode(FleetNode):
             self.map.measure(scan)
             self.to_share.append(scan)
         neighbours = self.neighbours(now, xy)
+        self.neighbour_set = sorted(neighbours)
         # A neighbour's ``returning`` is read from its altitude: in the transit layer.
         self.transit_clear = transit_clear(
             xy, [(n.position_m, n.returning) for n in neighbours.values()],
@@ -182,11 +233,18 @@ class ControllerNode(FleetNode):
         path = path_item.value if path_item is not None else straight_path(self.charger)
         result = self.controller.step(now, own, list(neighbours.values()), self.map,
                                       unsafe.value, path)
+        self._checkpoint(now)
         return result, self.controller.returning
 
     def neighbours(self, now: float, xy: np.ndarray) -> dict[int, DroneState]:
-        """Teammates with a fresh pose within the detection radius, by drone number."""
+        """Teammates with a fresh pose within the detection radius, by drone number.
+
+        One whose commands have stopped (its controller is down) is kept as what it
+        physically is, a drone holding its place: at rest and spraying nothing; its number
+        goes to ``self.silent``.
+        """
         out = {}
+        self.silent = []
         d = self.sensing.detection_radius_m
         for j in self.teammates:
             pose = self.inputs.get(f'pose{j}', now, self.neighbour_timeout)
@@ -197,7 +255,10 @@ class ControllerNode(FleetNode):
                 continue
             cmd = self.inputs.get(f'cmd{j}', now, self.neighbour_timeout)
             water = self.inputs.get(f'water{j}', now, self.neighbour_timeout)
-            out[j] = DroneState(xj, water.value if water is not None else 0.0,
+            if cmd is None:
+                self.silent.append(j)
+            out[j] = DroneState(xj, water.value if water is not None and cmd is not None
+                                else 0.0,
                                 velocity_mps=cmd.value if cmd is not None else np.zeros(2),
                                 returning=in_transit(zj))
         return out
@@ -213,21 +274,27 @@ class ControllerNode(FleetNode):
             'temperature': temperature, 'certainty': certainty}))
 
     def send(self, now: float, result: StepResult, z: float | None, returning: bool,
-             **extra) -> None:
+             command: bool = True, **extra) -> None:
+        """Publish the step's command (unless not ``command``), map share and diagnostics."""
         velocity = np.asarray(result.velocity_mps, dtype=float)
         if not np.isfinite(velocity).all():          # never: the controllers guarantee it
             result = hover('non-finite command replaced by hover')
             velocity = np.zeros(2)
         vz = 0.0 if z is None else climb_rate(z, returning, self.transit_clear)
-        self.pub_cmd.publish(msg.twist_message(now, velocity, vz))
-        self.pub_flow.publish(Float32(data=float(result.flow_ps)))
+        if command:
+            self.pub_cmd.publish(msg.twist_message(now, velocity, vz))
+            self.pub_flow.publish(Float32(data=float(result.flow_ps)))
         self.last_velocity = velocity
         if self.to_share and now - self.shared_at >= self.share_period:
             self.share(now)
         self.steps += 1
+        if self.resumed:
+            extra['resumed_from'] = self.resumed
         self.pub_diag.publish(msg.diagnostics_message(
             now, f'uav{self.drone}/controller', level_of(result), result.reason or result.status,
-            step_figures(result, returning=returning, step=self.steps, **extra)))
+            step_figures(result, returning=returning, step=self.steps,
+                         neighbour_ids=[j for j in self.neighbour_set if j not in self.silent],
+                         silent_ids=self.silent, **extra)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -54,7 +54,7 @@ class TeamControllerNode(FleetNode):
             self.inputs.pose(f'pose{k}', f'{ns}/pose')
             self.inputs.battery(f'battery{k}', f'{ns}/battery')
             self.inputs.water(f'water{k}', f'{ns}/water')
-            self.inputs.path(f'path{k}', f'{ns}/charge_path')
+            self.inputs.path(f'path{k}', f'{ns}/charge_path', self.grid)
             self.pub_cmd.append(self.create_publisher(TwistStamped, f'{ns}/cmd_vel',
                                                       msg.STREAM_QOS))
             self.pub_flow.append(self.create_publisher(Float32, f'{ns}/flow_cmd',
