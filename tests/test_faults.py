@@ -278,7 +278,7 @@ def test_what_a_fault_did_is_read_from_the_monitors_timelines():
 # -- the suite's cases, as missions -------------------------------------------------------------
 
 @pytest.mark.parametrize('name, domain', [('controller-crash', 192), ('lossy-network', 193),
-                                          ('corrupt-everything', 194), ('link-cut', 195)])
+                                          ('corrupt-everything', 194)])
 def test_the_stack_comes_through_each_fault_case(name, domain, tmp_path):
     case = fault_report.case_named(name)
     summary = fault_report.run_case(case, tmp_path / name, domain)
@@ -289,6 +289,29 @@ def test_the_stack_comes_through_each_fault_case(name, domain, tmp_path):
     # Every fault of the case acted, and the summary says what it did.
     assert len(summary['faults']) == len(case.faults)
     assert all(f['events'] for f in summary['faults'])
+
+
+def test_firefleet_faults_runs_a_case_and_writes_the_same_figures_to_json_and_the_report(
+        tmp_path):
+    report = tmp_path / 'reliability.md'
+    report.write_text('# Reliability\n\nprose kept\n\n<!-- faults-report:begin -->\nold\n'
+                      '<!-- faults-report:end -->\n\nafter\n')
+    result = subprocess.run([str(FIREFLEET), 'faults', '--cases', 'link-cut', '--domain-id',
+                             '195', '--out', str(tmp_path / 'suite'), '--json',
+                             str(tmp_path / 'faults.json'), '--report', str(report)],
+                            capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert processes_on_domain(195) == []
+    (row,) = json.loads((tmp_path / 'faults.json').read_text())['cases']
+    assert row['case'] == 'link-cut' and row['came_through'] and row['checks_failed'] == []
+    assert row['a_entries'] == 0 and row['collisions'] == 0
+    # The autopilot held when the link was cut, and flew OFFBOARD again after it returned.
+    assert 'Hold after' in row['outcomes'][0] and 'never' not in row['outcomes'][0]
+    text = report.read_text()
+    assert 'prose kept' in text and 'after' in text and '\nold\n' not in text
+    table_row = next(line for line in text.splitlines() if line.startswith('| link-cut'))
+    assert row['outcomes'][0] in table_row and row['lost'] in table_row
+    assert table_row in result.stdout
 
 
 def test_a_killed_launcher_takes_every_node_with_it_and_the_records_close(tmp_path):

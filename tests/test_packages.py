@@ -98,7 +98,8 @@ ROS_MODULES = {'fire_env/messages.py', 'fire_env/ros_node.py', 'fire_env/fire_no
                'charger_planner/planner_node.py', 'px4_bridge/sim_vehicle.py',
                'px4_bridge/bridge_node.py', 'px4_bridge/px4_sim_node.py',
                'firefleet/mission_monitor.py', 'firefleet/bench_mission.py',
-               'ground_station/node.py', 'firefleet/bench_bridge.py'}
+               'ground_station/node.py', 'firefleet/bench_bridge.py',
+               'firefleet/fault_injector.py', 'firefleet/corruption.py'}
 
 
 def test_the_maths_imports_no_ros():
@@ -107,8 +108,9 @@ def test_the_maths_imports_no_ros():
             rel = f'{name}/{path.relative_to(SRC / name / name)}'
             if rel in ROS_MODULES:
                 continue
-            text = path.read_text()
-            ros = 'import rclpy' in text or 'from rclpy' in text or '_msgs' in text
+            imports = [line for line in path.read_text().splitlines()
+                       if line.lstrip().startswith(('import ', 'from '))]
+            ros = any('rclpy' in line or '_msgs' in line for line in imports)
             assert not ros, f'{rel} imports ROS; only the adapters may'
 
 

@@ -130,9 +130,11 @@ def test_the_controller_rate_counts_control_steps_not_the_watchdog_hovers(experi
         monitor.started_at = 0.0
         step = m.diagnostics_message(1.0, 'uav1/controller', 0, 'ok',
                                      {'status': 'ok', 'step': 1, 'step_ms': 2.5,
-                                      'latency_ms': 3.0})
+                                      'latency_ms': 3.0, 'vx_mps': 0.1, 'vy_mps': 0.0,
+                                      'flow_ps': 0.0})
         watchdog = m.diagnostics_message(1.5, 'uav1/controller', 1, 'stale input: pose',
-                                         {'status': 'hover', 'step': 1})
+                                         {'status': 'hover', 'step': 1, 'vx_mps': 0.0,
+                                          'vy_mps': 0.0, 'flow_ps': 0.0})
         for message in (step, watchdog, watchdog):
             monitor._on_diag(0, message)
         assert monitor.step_count == [1]

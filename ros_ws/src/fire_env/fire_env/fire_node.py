@@ -75,7 +75,7 @@ class FireNode(FleetNode):
             ns = drone_namespace(i)
             self.pub_thermal.append(self.create_publisher(PointCloud2, f'/{ns}/thermal',
                                                           msg.STREAM_QOS))
-            self.inputs.pose(f'true_pose{i}', f'/{ns}/true_pose')
+            self.inputs.pose(f'true_pose{i}', f'/{ns}/true_pose', self.grid)
             self.inputs.rate(f'spray{i}', f'/{ns}/spray')
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         self.timer = AlignedTimer(self, self.run.dt_s, self._tick)

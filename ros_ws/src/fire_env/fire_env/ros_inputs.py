@@ -130,9 +130,14 @@ class Inputs:
 
     # -- the topics of SPEC §4 -----------------------------------------------------------------
 
-    def pose(self, key: str, topic: str) -> None:
+    def pose(self, key: str, topic: str, grid: Grid | None = None) -> None:
+        """A pose: (x, y), z; with ``grid``, one outside the domain is refused (a true pose
+        is always inside: the vehicles keep to it)."""
         def decode(m: PoseStamped):
             stamp, xy, z = msg.pose_position(m)
+            if grid is not None and not grid.contains(*xy):
+                raise msg.MessageError(f'{key}: ({xy[0]:.3g}, {xy[1]:.3g}) is outside the '
+                                       f'domain')
             return stamp, (xy, z)
         self.subscribe(key, PoseStamped, topic, decode, msg.STREAM_QOS)
 
@@ -173,7 +178,7 @@ class Inputs:
         """What a watcher of the team (monitor, ground station) reads of drone ``i``:
         ``pose{i}``, ``true_pose{i}``, ``battery{i}``, ``water{i}``, ``path{i}``."""
         self.pose(f'pose{i}', f'{namespace}/pose')
-        self.pose(f'true_pose{i}', f'{namespace}/true_pose')
+        self.pose(f'true_pose{i}', f'{namespace}/true_pose', grid)
         self.battery(f'battery{i}', f'{namespace}/battery')
         self.water(f'water{i}', f'{namespace}/water')
         self.path(f'path{i}', f'{namespace}/charge_path', grid)

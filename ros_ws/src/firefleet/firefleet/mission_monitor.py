@@ -123,7 +123,7 @@ class MissionMonitor(FleetNode):
         self.inputs = inp = Inputs(self)
         for i in range(n):
             ns = f'/uav{i + 1}'
-            inp.watch_drone(i, ns)
+            inp.watch_drone(i, ns, self.grid)
             inp.records(f'diagnostics{i}', DiagnosticArray, f'{ns}/diagnostics', msg.RECORD_QOS)
         inp.temperature('temperature', self.grid)
         inp.subscribe('ground_station', Header, '/ground_station/ready',

@@ -133,7 +133,7 @@ class GroundStation(FleetNode):
         self.inputs = inp = Inputs(self)
         for i, name in enumerate(self.names):
             ns = f'/{name}'
-            inp.watch_drone(i, ns)
+            inp.watch_drone(i, ns, self.grid)
             inp.velocity(f'cmd{i}', f'{ns}/cmd_vel')
             inp.scans(f'map{i}', f'{ns}/local_map', self.grid, self.sensing.certainty_decay_s)
             # The newest only (depth 1): a frame shows the last step's figures, and decoding
