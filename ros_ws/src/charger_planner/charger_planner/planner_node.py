@@ -17,17 +17,16 @@ with two priorities, as ROS's twist_mux), so teammates, who read ``cmd_vel``, se
 controller as silent: no longer a cooperating neighbour, still an obstacle.
 
 Parameters: scenario sections ``run``, ``grid``, ``controller``, ``charger``, ``planner``,
-``sensing``; ``drone`` (1-based), ``team_size``, ``seed``.
+``sensing``, ``energy``; ``drone`` (1-based), ``team_size``, ``seed``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Path
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-
-from geometry_msgs.msg import TwistStamped
 from std_msgs.msg import Header
 
 from charger_planner.fallback import (FALLBACK_AFTER_S, clear_heading, distance_to_unsafe,
@@ -121,7 +120,6 @@ class PlannerNode(FleetNode):
             self.pub_path.publish(msg.path_message(now, path))
             self.published = path.copy()
 
-
     def _watch_controller(self, now: float) -> None:
         """Note the time of the controller's newest trustworthy control step (one that
         reports its compute time: a watchdog's hover for want of a pose is none)."""
@@ -155,7 +153,10 @@ class PlannerNode(FleetNode):
         self.pub_fallback.publish(msg.twist_message(now, velocity, climb_rate(z, True, clear)))
 
     def _say(self, now: float, level: int, text: str) -> None:
-        self.get_logger().warning(text) if level else self.get_logger().info(text)
+        if level:
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
         self.pub_diag.publish(msg.diagnostics_message(
             now, f'uav{self.drone}/fallback_pilot', level, text,
             {'flying_home': self.flying_home}))

@@ -181,6 +181,8 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
         processes[k] = start(old.spec, params_file, log_dir, env,
                              f'{old.spec.label}.restart{count}.log')
         latest_cpu.pop(k, None)
+        if cpu_at_start is not None:
+            cpu_at_start[k] = None         # a new process: no CPU share over the mission
 
     try:
         for spec in specs:
