@@ -275,6 +275,27 @@ def test_what_a_fault_did_is_read_from_the_monitors_timelines():
                    'offboard_again_after_s': 2.0}
 
 
+def test_the_mavlink_backend_budgets_the_descent_onto_the_pad(experiment):
+    from firefleet.mission_config import with_landing_reserve
+    from px4_bridge.px4_sim import Px4SimParams
+    from uav_density_controller.energy import energy_disc, path_energy
+    from uav_density_controller.layers import TRANSIT_ALTITUDE_M
+
+    e = experiment.energy
+    landing = with_landing_reserve(experiment).energy
+    descent_s = TRANSIT_ALTITUDE_M / Px4SimParams().land_speed_mps
+    # What hovering down from the transit layer costs, on top of E_min.
+    assert landing.landing_reserve == pytest.approx(e.hover_cost * descent_s)
+    assert with_landing_reserve(with_landing_reserve(experiment)) == \
+        with_landing_reserve(experiment)
+    home = path_energy(np.array([0.5, 0.5]), np.array([experiment.charger.center_m]),
+                       experiment.charger, e)
+    plain, reserved = (energy_disc(0.6, home, params, 0.5).barrier for params in (e, landing))
+    assert plain - reserved == pytest.approx(landing.landing_reserve)
+    with pytest.raises(ValueError, match='energy.landing_reserve'):
+        EnergyParams(landing_reserve=0.75)
+
+
 # -- the suite's cases, as missions -------------------------------------------------------------
 
 @pytest.mark.parametrize('name, domain', [('controller-crash', 192), ('lossy-network', 193),

@@ -56,13 +56,6 @@ def safe(summary: dict, case: Case) -> list[str]:
     return failed
 
 
-def safe_in_air(summary: dict, case: Case) -> list[str]:
-    """Nobody in A, no collision. (The MAVLink backend's drones land from the transit layer,
-    a descent the energy barrier does not budget for: they break E_min on the pad without
-    any fault, so its energy is reported, not checked; docs/reliability.md.)"""
-    return [f for f in safe(summary, case) if not f.startswith('energy_violations')]
-
-
 def completed(summary: dict, case: Case) -> list[str]:
     """The mission ran to its end and every node that no fault took down exited cleanly."""
     failed = []
@@ -144,9 +137,9 @@ CASES = (
          ('corrupt:all@2-20,hz=5',), record=True, checks=(completed, safe, corrupt_refused)),
     Case('link-cut', 'a drone\'s MAVLink link cut for 5 s (PX4-like autopilot)',
          ('cut:uav1@6-11',), backend='mavlink',
-         checks=(completed, safe_in_air, holds_and_rejoins)),
+         checks=(completed, safe, holds_and_rejoins)),
     Case('baseline-mavlink', 'no fault, MAVLink backend (the reference of link-cut)', (),
-         backend='mavlink', checks=(completed, safe_in_air)),
+         backend='mavlink', checks=(completed, safe)),
     Case('slow-network', 'every pose delayed by 0.3 s', ('delay:pose@2-24,s=0.3',),
          checks=(completed, safe)),
     Case('planner-crash', 'a charger planner killed, restarted 6 s later',
@@ -157,7 +150,7 @@ CASES = (
     Case('ground-station-crash', 'the ground station killed (SIGKILL) while recording',
          ('kill:ground_station@8',), record=True, checks=(completed, safe)),
     Case('bridge-crash', 'a MAVLink bridge node killed, restarted 6 s later',
-         ('kill:uav1_bridge@6-12',), backend='mavlink', checks=(completed, safe_in_air)),
+         ('kill:uav1_bridge@6-12',), backend='mavlink', checks=(completed, safe)),
 )
 CASE_NAMES = tuple(c.name for c in CASES)
 

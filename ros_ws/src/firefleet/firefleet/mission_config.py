@@ -164,6 +164,23 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
     return nodes
 
 
+def with_landing_reserve(scenario: Scenario) -> Scenario:
+    """The scenario for the MAVLink backend: with the energy the PX4-like autopilot's descent
+    onto the pad costs (E_land = c_2 × transit altitude / AUTO.LAND speed), unless the
+    scenario sets its own ``energy.landing_reserve``. The built-in vehicle docks where it
+    arrives; PX4 lands at its landing speed, and without the reserve every drone dipped below
+    E_min on the way down (docs/reliability.md)."""
+    from px4_bridge.px4_sim import Px4SimParams
+    from uav_density_controller.layers import TRANSIT_ALTITUDE_M
+
+    energy = scenario.energy
+    if energy.landing_reserve > 0.0:
+        return scenario
+    reserve = energy.hover_cost * TRANSIT_ALTITUDE_M / Px4SimParams().land_speed_mps
+    return dataclasses.replace(scenario, energy=dataclasses.replace(
+        energy, landing_reserve=round(reserve, 6)))
+
+
 def parameters_document(scenario: Scenario) -> dict[str, Any]:
     """The scenario as a ROS parameter file for every node (``/**``).
 

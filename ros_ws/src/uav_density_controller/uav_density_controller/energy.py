@@ -5,12 +5,14 @@ SPEC §2.5::
     outside C:  Ė = −c_1 |u|² − c_2;   docked in C: Ė = +charge rate
     P(g, x) = e_m L(x),  L(x) = |x − g_1| + (length of the rest of the path),
     e_m = (c_1 v_r² + c_2) / v_r,  ∇P = e_m (x − g_1)/|x − g_1|
-    h_E = E − E_min − P,   ḣ_E = −c_1|u|² − c_2 − ∇P·u
+    h_E = E − E_min − E_land − P,   ḣ_E = −c_1|u|² − c_2 − ∇P·u
     CBF:  c_1 |u|² + ∇P·u ≤ α_E h_E − c_2,
           i.e. the disc |u − u_c|² ≤ R²,  u_c = −∇P/(2 c_1),  R² = (α_E h_E − c_2)/c_1 + |u_c|²
 
 Flying home along the path at v_r keeps h_E constant, so the disc is non-empty whenever
-h_E ≥ 0. Docking (hysteresis): a drone in C below ``dock_energy``, out of water, or idle there,
+h_E ≥ 0. E_land (``landing_reserve``, 0 in the paper) is what the descent onto the pad costs
+a vehicle that lands rather than docks on arrival (PX4's AUTO.LAND from the transit layer:
+c_2 × altitude / landing speed), so that E_min still holds on the pad. Docking (hysteresis): a drone in C below ``dock_energy``, out of water, or idle there,
 docks (lands
 on a pad) and stays, charging and refilling its tank, until E ≥ E_full and the tank is full
 (``ready``). A ready drone stays parked on its pad until its controller commands it to move.
@@ -97,7 +99,7 @@ def path_energy(position: np.ndarray, waypoints: np.ndarray, charger: ChargerPar
 def energy_disc(energy: float, path: PathEnergy, params: EnergyParams,
                 alpha_energy: float) -> EnergyDisc:
     """The energy CBF c_1|u|² + ∇P·u ≤ α_E h_E − c_2 as a disc in u."""
-    barrier = energy - params.min_energy - path.energy
+    barrier = energy - params.min_energy - params.landing_reserve - path.energy
     c1 = params.motion_cost
     centre = -path.gradient / (2.0 * c1)
     radius_sq = (alpha_energy * barrier - params.hover_cost) / c1 + float(centre @ centre)

@@ -20,6 +20,7 @@ d_c            ``collision_radius_m``           m
 κ, β           ``target_scale``, ``deploy_boost``   target ρ_d = κ·clip(..)·(1 + β 1_D)
 c_1, c_2       ``motion_cost``, ``hover_cost``  1/(m²/s), 1/s  (battery fraction)
 E_min          ``min_energy``                   1
+E_land         ``landing_reserve`` (not in the paper: the descent onto the pad)   1
 v_r            ``return_speed_mps``             m/s
 C              ``charger`` disc                 m
 d              ``detection_radius_m``           m
@@ -100,6 +101,9 @@ class EnergyParams:
     motion_cost: float = param(0.08, 's/m^2', 'c_1: battery per second per (m/s)² of speed')
     hover_cost: float = param(0.02, '1/s', 'c_2: battery per second of flight')
     min_energy: float = param(0.1, '1', 'E_min: battery that must be left on arrival at C')
+    landing_reserve: float = param(0.0, '1', 'E_land: battery for the descent onto the pad, '
+                                   'kept on top of E_min (0: the vehicle docks where it '
+                                   'arrives, as in the paper)')
     dock_energy: float = param(0.8, '1', 'a drone in C below this docks and charges')
     full_energy: float = param(0.91, '1', 'E_full: a docked drone leaves at this level')
     initial_energy: float = param(0.65, '1', 'E_0: battery at the start')
@@ -116,6 +120,11 @@ class EnergyParams:
         require_positive(s + 'hover_cost', self.hover_cost)
         for name in ('min_energy', 'dock_energy', 'full_energy', 'initial_energy'):
             require_range(s + name, getattr(self, name), 0.0, 1.0)
+        require_range(s + 'landing_reserve', self.landing_reserve, 0.0, 1.0)
+        if not self.min_energy + self.landing_reserve < self.dock_energy:
+            raise ParameterError(
+                f'{s}min_energy + {s}landing_reserve ({self.min_energy} + '
+                f'{self.landing_reserve}) must be below {s}dock_energy ({self.dock_energy})')
         if not self.min_energy < self.dock_energy <= self.full_energy:
             raise ParameterError(
                 f'{s}min_energy ({self.min_energy}) < {s}dock_energy ({self.dock_energy}) <= '
