@@ -253,6 +253,54 @@ def test_the_fallback_pilots_heading_turns_away_from_a_fire_on_its_way():
     assert np.allclose(clear_heading(x, clear, grid, distance), clear)
 
 
+class _Node:
+    """A stand-in for a launched node: a real process in its own group."""
+
+    def __init__(self, spec):
+        self.spec = spec
+        self.popen = subprocess.Popen(['sleep', '60'], start_new_session=True)
+
+
+def test_the_plan_kills_stops_restarts_and_cuts_at_their_mission_times(experiment, tmp_path):
+    specs = mission_nodes(experiment, 2, backend='mavlink')
+    faults = [parse_fault('kill:uav1_controller@1-3'), parse_fault('stop:uav2_controller@2'),
+              parse_fault('cut:uav1@1-2')]
+    plan = FaultPlan(faults, specs, 2, 'decentralized', 'mavlink', tmp_path / 'i.json')
+    bridge = next(s for s in plan.specs if s.label == 'uav1_bridge')
+    px4 = next(s for s in plan.specs if s.label == 'uav1_px4')
+    relay = plan.relays['uav1']
+    assert bridge.parameters['peer_port'] == relay.port == px4.parameters['client_port']
+    processes = [_Node(s) for s in plan.specs]
+    labels = [p.spec.label for p in processes]
+    restarted = []
+
+    def restart(k):
+        restarted.append(labels[k])
+        processes[k] = _Node(processes[k].spec)
+    try:
+        plan.tick(0.5, processes, restart)
+        assert not plan.down and not relay.cut
+        plan.tick(1.0, processes, restart)
+        victim = processes[labels.index('uav1_controller')]
+        assert victim.popen.wait(timeout=5) == -signal.SIGKILL
+        assert plan.expected_down('uav1_controller') and relay.cut
+        plan.tick(2.0, processes, restart)
+        stopped = processes[labels.index('uav2_controller')]
+        assert stopped.popen.wait(timeout=5) == -signal.SIGINT and not relay.cut
+        plan.tick(3.0, processes, restart)
+        assert restarted == ['uav1_controller'] and not plan.expected_down('uav1_controller')
+        assert plan.expected_down('uav2_controller')          # no END: it stays down
+        events = [e.what for item in plan.faults for e in item.events]
+        assert events[0].startswith('SIGKILL to uav1_controller')
+        assert 'uav1_controller restarted' in events[1] and events[2].startswith('SIGINT')
+        assert events[3:] == ['uav1 MAVLink link cut', 'uav1 MAVLink link restored']
+    finally:
+        plan.close()
+        for p in processes:
+            p.popen.kill()
+            p.popen.wait()
+
+
 def test_what_a_fault_did_is_read_from_the_monitors_timelines():
     times = [0.5 * k for k in range(40)]             # 0 .. 19.5 s
     # uav1 counts uav2 as a neighbour until 7 s, and again from 16 s.

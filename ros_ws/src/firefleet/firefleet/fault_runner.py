@@ -113,39 +113,41 @@ class FaultPlan:
             f = item.fault
             if not item.begun and t_s >= f.start_s:
                 item.begun = True
-                if f.kind in NODE_KINDS:
-                    p = processes[labels.index(f.target)]
-                    self.down.add(f.target)
-                    if f.kind == 'kill':
-                        _signal(p, signal.SIGKILL)
-                        item.events.append(Event(t_s, f'SIGKILL to {f.target} '
-                                                      f'(pid {p.popen.pid})'))
-                    else:
-                        _signal(p, signal.SIGINT)
-                        self.stopping[f.target] = t_s
-                        item.events.append(Event(t_s, f'SIGINT to {f.target} '
-                                                      f'(pid {p.popen.pid})'))
-                elif f.kind == 'cut':
-                    self.relays[f.target].cut = True
-                    item.events.append(Event(t_s, f'{f.target} MAVLink link cut'))
-                else:
-                    item.events.append(Event(t_s, f'{f.kind} begins (fault injector)'))
+                process = processes[labels.index(f.target)] if f.kind in NODE_KINDS else None
+                item.events.append(Event(t_s, self._begin(f, process, t_s)))
             if item.begun and not item.ended and f.end_s is not None and t_s >= f.end_s:
                 k = labels.index(f.target) if f.kind in NODE_KINDS else -1
                 if k >= 0 and processes[k].popen.poll() is None:
                     continue                  # a stopped node still exiting: restart after
                 item.ended = True
-                if f.kind in NODE_KINDS:
-                    self.restarts[f.target] = self.restarts.get(f.target, 0) + 1
-                    restart(k)
-                    self.down.discard(f.target)
-                    item.events.append(Event(t_s, f'{f.target} restarted (pid '
-                                                  f'{processes[k].popen.pid})'))
-                elif f.kind == 'cut':
-                    self.relays[f.target].cut = False
-                    item.events.append(Event(t_s, f'{f.target} MAVLink link restored'))
-                else:
-                    item.events.append(Event(t_s, f'{f.kind} ends'))
+                item.events.append(Event(t_s, self._end(f, k, processes, restart)))
+
+    def _begin(self, f: Fault, process, t_s: float) -> str:
+        """Start fault ``f`` at mission time ``t_s`` (``process``: its node's, for kill and
+        stop); what was done."""
+        if f.kind in NODE_KINDS:
+            self.down.add(f.target)
+            sig = signal.SIGKILL if f.kind == 'kill' else signal.SIGINT
+            if f.kind == 'stop':
+                self.stopping[f.target] = t_s     # killed if not gone in STOP_GRACE_S
+            _signal(process, sig)
+            return f'{sig.name} to {f.target} (pid {process.popen.pid})'
+        if f.kind == 'cut':
+            self.relays[f.target].cut = True
+            return f'{f.target} MAVLink link cut'
+        return f'{f.kind} begins (fault injector)'
+
+    def _end(self, f: Fault, k: int, processes: list, restart: Callable[[int], None]) -> str:
+        """End fault ``f``: restart its node (``processes[k]``) or restore its link."""
+        if f.kind in NODE_KINDS:
+            self.restarts[f.target] = self.restarts.get(f.target, 0) + 1
+            restart(k)
+            self.down.discard(f.target)
+            return f'{f.target} restarted (pid {processes[k].popen.pid})'
+        if f.kind == 'cut':
+            self.relays[f.target].cut = False
+            return f'{f.target} MAVLink link restored'
+        return f'{f.kind} ends'
 
     def expected_down(self, label: str) -> bool:
         return label in self.down
