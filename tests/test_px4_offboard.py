@@ -144,7 +144,9 @@ def test_with_signing_on_only_commands_signed_with_the_key_are_obeyed(tmp_path):
             try:
                 rejected = sim.link.bad
                 client.start(time.monotonic())
-                run(sim, client, 3.0, command=([0.0, 0.0], 0.3),
+                # The signed pair stops as soon as it is in OFFBOARD: a long limit costs
+                # nothing and rides out a busy machine (a full suite run once needed > 3 s).
+                run(sim, client, 8.0 if obeyed else 3.0, command=([0.0, 0.0], 0.3),
                     until=lambda: client.in_offboard)
                 assert sim.armed == obeyed and client.in_offboard == obeyed, key_file
                 if not obeyed:
