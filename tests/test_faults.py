@@ -29,6 +29,7 @@ from firefleet.faults import (CORRUPTIONS, FaultError, check_faults, mission_top
 from firefleet.link_relay import LinkRelay
 from firefleet.mission_config import mission_nodes
 from firefleet.scenario import load_scenario
+from tests.test_ground_station import sigint_default
 from tests.test_mission_launcher import FIREFLEET, processes_on_domain
 from uav_density_controller import checkpoint
 from uav_density_controller.local_map import LocalMap
@@ -258,7 +259,8 @@ class _Node:
 
     def __init__(self, spec):
         self.spec = spec
-        self.popen = subprocess.Popen(['sleep', '60'], start_new_session=True)
+        self.popen = subprocess.Popen(['sleep', '60'], start_new_session=True,
+                                      preexec_fn=sigint_default)
 
 
 def test_the_plan_kills_stops_restarts_and_cuts_at_their_mission_times(experiment, tmp_path):

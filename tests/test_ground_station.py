@@ -181,6 +181,12 @@ def test_bad_recording_arguments_are_refused_by_name(args, message, capsys, tmp_
     assert message in capsys.readouterr().err
 
 
+def sigint_default() -> None:
+    """In a child: SIGINT back to its default (a suite started in the background, as
+    `cmd &`, hands its children an ignored SIGINT, and the test stops them with SIGINT)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(('127.0.0.1', 0))
@@ -211,7 +217,8 @@ def test_the_ground_station_records_a_live_mission_to_a_file_and_a_viewer(tmp_pa
     receiver = subprocess.Popen([*rerun_command(), '--serve-grpc', '--bind', '127.0.0.1',
                                  '--port', str(port), '--save', str(tmp_path / 'live.rrd')],
                                 env=viewer_environment(), start_new_session=True,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                preexec_fn=sigint_default)
     try:
         assert wait_for(lambda: socket.socket().connect_ex(('127.0.0.1', port)) == 0, 20)
         station = GroundStationSpec(recording_path=str(tmp_path / 'mission.rrd'),
