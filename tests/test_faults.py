@@ -6,11 +6,9 @@ real DDS missions, each on its own ROS_DOMAIN_ID, and assert every check of the 
 
 import json
 import math
-import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 

@@ -12,8 +12,6 @@ all and writes the table of docs/reliability.md from what the runs printed.
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
 import time
 from pathlib import Path
 from typing import Any, Callable
