@@ -129,3 +129,60 @@ def test_a_two_drone_mission_over_mavlink_has_the_same_kind_of_summary(tmp_path)
     assert 'in OFFBOARD and armed' in bridge_log
     assert summary['water_used'] > 0.0 and summary['a_entries'] == 0
     assert all(min(c) > 15.0 for c in [summary['dds']['controller_rate_hz']])
+
+
+def test_a_px4_backend_mission_waits_for_sitl_like_autopilots_where_the_scenario_says(
+        tmp_path):
+    """`--backend px4`: only bridges, pointed at autopilots the mission does not start —
+    here stand-ins for PX4 SITL multi-vehicle (tests/px4_standin.py: each local frame begins
+    at its spawn point, each sends to base_port + instance)."""
+    from tests.udp_kit import free_udp_block
+    base, autopilots = free_udp_block(2), free_udp_block(2)
+    standin = subprocess.Popen([sys.executable, '-m', 'tests.px4_standin', 'experiment', '2',
+                                str(base), str(autopilots)], start_new_session=True,
+                               cwd=Path(__file__).parent.parent)
+    out = tmp_path / 'px4'
+    try:
+        result = subprocess.run([str(FIREFLEET), 'mission', '--scenario', 'experiment',
+                                 '--drones', '2', '--duration', '12', '--domain-id', '197',
+                                 '--backend', 'px4', '--set', f'px4.base_port={base}',
+                                 '--out', str(out), '--json', str(out / 'summary.json')],
+                                capture_output=True, text=True, timeout=240)
+    finally:
+        standin.send_signal(signal.SIGTERM)
+        standin.wait(timeout=10)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert processes_on_domain(197) == []
+    summary = json.loads((out / 'summary.json').read_text())
+    labels = [n['node'] for n in summary['nodes']]
+    assert {'uav1_bridge', 'uav2_bridge'} <= set(labels)
+    assert not any(label.endswith(('_vehicle', '_px4')) for label in labels)
+    assert summary['vehicle_backend'] == 'px4' and not summary['not_ready']
+    assert summary['duration_s'] >= 12.0 - 1e-6 and summary['a_entries'] == 0
+    assert 'in OFFBOARD and armed' in (out / 'logs' / 'uav2_bridge.log').read_text()
+    assert summary['water_used'] > 0.0             # the modelled tanks sprayed on the fire
+
+
+def test_the_px4_backend_puts_each_autopilot_where_the_scenario_says():
+    from firefleet.mission_config import mission_nodes, team_start
+    from firefleet.scenario import load_scenario as load
+    sitl = load('experiment', ['px4.base_port=15000'])
+    starts, _ = team_start(sitl, 3)
+    bridges = [s for s in mission_nodes(sitl, 3, backend='px4') if s.executable == 'bridge_node']
+    assert [b.parameters['port'] for b in bridges] == [15000, 15001, 15002]
+    assert [b.parameters['target_system'] for b in bridges] == [1, 2, 3]
+    # SITL: each local frame begins at the vehicle's spawn point, the drone's start.
+    assert [(b.parameters['origin_x_m'], b.parameters['origin_y_m']) for b in bridges] == starts
+    assert all(b.parameters['world'] and b.parameters['tank'] == 'model' for b in bridges)
+    fleet = load('experiment', ['px4.local_origin=shared', 'px4.origin_m=[1.0, -2.0]'])
+    bridge = next(s for s in mission_nodes(fleet, 2, backend='px4') if s.label == 'uav2_bridge')
+    assert (bridge.parameters['origin_x_m'], bridge.parameters['origin_y_m']) == (1.0, -2.0)
+    for bad, name in (('px4.local_origin=gps', 'px4.local_origin'),
+                      ('px4.base_port=80', 'px4.base_port'), ('px4.bind_host=drone', 'bind_host'),
+                      ('px4.tank=bucket', 'px4.tank')):
+        try:
+            load('experiment', [bad])
+        except ValueError as exc:
+            assert name in str(exc)
+        else:
+            raise AssertionError(f'{bad} was accepted')

@@ -509,8 +509,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
                    help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one for this mission)')
     p.add_argument('--backend', choices=BACKENDS, default='sim',
-                   help='each drone\'s vehicle: sim (sim_vehicle) or mavlink (bridge node and '
-                        'a PX4-like simulator over MAVLink; docs/px4_bridge.md)')
+                   help='each drone\'s vehicle: sim (sim_vehicle), mavlink (bridge node and '
+                        'a PX4-like simulator over MAVLink) or px4 (bridge nodes to real PX4 '
+                        'or PX4 SITL where the scenario\'s px4 section says; '
+                        'docs/px4_bridge.md)')
     _add_executor(p)
     _add_pictures(p)
     p.add_argument('--fault', action='append', default=[], type=_fault, dest='faults',

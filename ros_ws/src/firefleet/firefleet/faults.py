@@ -189,7 +189,7 @@ def mission_topics(n: int, controller: str = 'decentralized', backend: str = 'si
     for i in range(1, n + 1):
         ns = f'uav{i}'
         vehicle = f'{ns}_vehicle' if backend == 'sim' else f'{ns}_bridge'
-        world = f'{ns}_vehicle' if backend == 'sim' else f'{ns}_px4'
+        world = {'sim': f'{ns}_vehicle', 'mavlink': f'{ns}_px4', 'px4': f'{ns}_bridge'}[backend]
         command = f'{ns}_controller' if decentralized else 'team_controller'
         add(f'/{ns}/pose', POSE, 'stream', vehicle)
         add(f'/{ns}/battery', BATTERY, 'stream', vehicle)
@@ -203,8 +203,8 @@ def mission_topics(n: int, controller: str = 'decentralized', backend: str = 'si
         add(f'/{ns}/fallback_cmd_vel', TWIST, 'stream', planner)
         add(f'/{ns}/thermal', CLOUD, 'stream', 'fire_env')
         add(f'/{ns}/charge_path', PATH, 'latched', planner)
-        diagnostics = [command] + ([f'{ns}_bridge', f'{ns}_px4'] if backend == 'mavlink'
-                                   else [])
+        diagnostics = [command] + {'sim': [], 'mavlink': [f'{ns}_bridge', f'{ns}_px4'],
+                                   'px4': [f'{ns}_bridge']}[backend]
         add(f'/{ns}/diagnostics', DIAGNOSTICS, 'record', *diagnostics)
         if decentralized:
             add(f'/{ns}/local_map', CLOUD, 'stream', f'{ns}_controller')

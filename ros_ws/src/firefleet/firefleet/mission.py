@@ -26,7 +26,7 @@ from typing import Any
 from firefleet.faults import Fault
 from firefleet.fault_runner import FaultPlan
 from firefleet.mission_config import (GroundStationSpec, NodeSpec, mission_nodes,
-                                      with_landing_reserve, write_params_file)
+                                      backend_scenario, write_params_file)
 from firefleet.scenario import Scenario
 from fire_env.ros_node import DIE_WITH_PARENT
 
@@ -152,8 +152,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     # Controllers' checkpoints are this mission's only: a restarted node resumes from them,
     # a new mission must not.
     shutil.rmtree(out_dir / 'state', ignore_errors=True)
-    if backend == 'mavlink':
-        scenario = with_landing_reserve(scenario)
+    scenario = backend_scenario(scenario, backend)
     params_file = write_params_file(scenario, out_dir / 'params.yaml')
     domain = pick_domain_id() if domain_id is None else domain_id
     specs = mission_nodes(scenario, drones, controller, seed, duration,

@@ -20,9 +20,10 @@ from firefleet.scenario import Scenario
 from firefleet.team_start import scenario_start_positions, start_energies
 
 CONTROLLERS = ('decentralized', 'centralized')
-# How each drone's vehicle is simulated: sim_vehicle (kinematics, in ROS), or a PX4-like
-# autopilot over MAVLink behind the bridge node that would fly a real PX4.
-BACKENDS = ('sim', 'mavlink')
+# Each drone's vehicle: sim_vehicle (kinematics, in ROS); a PX4-like autopilot over MAVLink
+# behind the bridge node that would fly a real PX4 (mavlink); or real PX4 / PX4 SITL, which
+# the bridges wait for where the scenario's px4 section says (px4).
+BACKENDS = ('sim', 'mavlink', 'px4')
 # The ground station records and never commands: it yields the CPU to every other node.
 GROUND_STATION_NICE = 10
 # The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
@@ -104,7 +105,10 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
     node's own default. With ``ground_station``, a ground-station node records the mission
     and the monitor waits for it before the start. ``backend`` mavlink: each drone's vehicle
     is a PX4-like simulator (UDP ``port_base + 2 (i − 1)``) and its bridge node
-    (``port_base + 2 (i − 1) + 1``). With ``state_dir``, each controller keeps its
+    (``port_base + 2 (i − 1) + 1``); px4: only the bridge node, waiting for the autopilot
+    where the scenario's ``px4`` section says, and standing for the world as well (its
+    ``true_pose`` and ``spray``: a real flight has no other truth). With ``state_dir``,
+    each controller keeps its
     checkpoint there and a restarted one resumes from it.
     """
     if backend not in BACKENDS:
@@ -125,6 +129,15 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
         if backend == 'sim':
             nodes.append(NodeSpec('px4_bridge', 'sim_vehicle', 'px4_bridge.sim_vehicle',
                                   'vehicle', ns, {**drone, **start}))
+        elif backend == 'px4':
+            px4 = scenario.px4
+            ox, oy = px4.origin_of(starts[i])
+            nodes.append(NodeSpec('px4_bridge', 'bridge_node', 'px4_bridge.bridge_node',
+                                  'bridge', ns, {**drone, 'port': px4.base_port + i,
+                                                 'bind_host': px4.bind_host,
+                                                 'target_system': px4.system_id_base + i,
+                                                 'origin_x_m': ox, 'origin_y_m': oy,
+                                                 'world': True, 'tank': px4.tank}))
         else:
             autopilot, bridge = port_base + 2 * i, port_base + 2 * i + 1
             nodes.append(NodeSpec('px4_bridge', 'px4_sim_node', 'px4_bridge.px4_sim_node',
@@ -179,6 +192,12 @@ def with_landing_reserve(scenario: Scenario) -> Scenario:
     reserve = energy.hover_cost * TRANSIT_ALTITUDE_M / Px4SimParams().land_speed_mps
     return dataclasses.replace(scenario, energy=dataclasses.replace(
         energy, landing_reserve=round(reserve, 6)))
+
+
+def backend_scenario(scenario: Scenario, backend: str) -> Scenario:
+    """The scenario as the nodes of a ``backend`` mission read it: vehicles that land on
+    the pad (mavlink, px4) get their descent budgeted (``with_landing_reserve``)."""
+    return with_landing_reserve(scenario) if backend in ('mavlink', 'px4') else scenario
 
 
 def parameters_document(scenario: Scenario) -> dict[str, Any]:

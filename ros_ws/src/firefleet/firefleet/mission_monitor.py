@@ -51,6 +51,8 @@ from uav_density_controller.densities import Region
 from uav_density_controller.energy import VehicleEnergy
 
 CONTROLLERS = ('decentralized', 'centralized')
+# How long the monitor, done, waits for the ground station to record the last step [s].
+STATION_GRACE_S = 5.0
 # The fire node is taken for silent after this long without a step [s]: longer than a
 # busy machine stalls it (1 s was seen with the fault injector and a test run beside).
 FIRE_SILENT_S = 3.0
@@ -128,6 +130,9 @@ class MissionMonitor(FleetNode):
         inp.temperature('temperature', self.grid)
         inp.subscribe('ground_station', Header, '/ground_station/ready',
                       lambda m: (msg.seconds(m.stamp), True), msg.LATCHED_QOS)
+        inp.subscribe('station_recorded', Header, '/ground_station/recorded',
+                      lambda m: (msg.seconds(m.stamp), msg.seconds(m.stamp)), msg.LATCHED_QOS)
+        self.finished_at: float | None = None
         # The fire's step is the monitor's clock: its callback takes every other input.
         self.create_subscription(DiagnosticArray, '/fire/diagnostics', self._on_fire,
                                  msg.RECORD_QOS)
@@ -413,6 +418,19 @@ class MissionMonitor(FleetNode):
             tmp.replace(path)
         self.get_logger().info('mission recorded' + (' (interrupted)' if interrupted else ''))
         if not interrupted and self.exit_when_done:
+            if self.wait_for_ground_station:
+                # The launcher stops every node when the monitor exits: first let the ground
+                # station record the mission's last step.
+                self.finished_at = time.monotonic()
+                self.create_timer(0.05, self._exit_after_station)
+            else:
+                rclpy.try_shutdown(context=self.context)
+
+    def _exit_after_station(self) -> None:
+        recorded = self.inputs.get('station_recorded', self.inputs.now_s())
+        last = self.fire.time_s[-1] if self.fire.time_s else 0.0
+        if (recorded is not None and recorded.value >= last - 1e-6) \
+                or time.monotonic() - self.finished_at > STATION_GRACE_S:
             rclpy.try_shutdown(context=self.context)
 
     def close(self) -> None:

@@ -14,6 +14,7 @@ Layout::
         sensing: {...}        # uav_density_controller.params.SensingParams
         planner: {...}        # charger_planner.planner.PlannerParams
         team:    {...}        # firefleet.team_start.TeamParams
+        px4:     {...}        # px4_bridge.px4_params.Px4Params (--backend px4 only)
 
 Nested keys are what ``--params-file`` turns into dotted ROS parameter names
 (``fire.diffusivity_m2ps``). Loading validates everything once; every error names the
@@ -38,6 +39,7 @@ from charger_planner.planner import PlannerParams
 from fire_env.regions import RegionThresholds
 from fire_env.run import RunParams
 from firefleet.team_start import TeamParams
+from px4_bridge.px4_params import Px4Params
 from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
                                            SensingParams)
 
@@ -54,6 +56,7 @@ SECTIONS: dict[str, type] = {
     'sensing': SensingParams,
     'planner': PlannerParams,
     'team': TeamParams,
+    'px4': Px4Params,
 }
 
 
@@ -71,6 +74,7 @@ class Scenario:
     sensing: SensingParams = SensingParams()
     planner: PlannerParams = PlannerParams()
     team: TeamParams = TeamParams()
+    px4: Px4Params = Px4Params()
     source: str = ''          # file it came from ('' when built in code)
 
     def __post_init__(self) -> None:
@@ -106,7 +110,7 @@ class Scenario:
         return {'run': self.run, 'grid': self.grid_params, 'fire': self.fire,
                 'regions': self.regions, 'controller': self.controller, 'energy': self.energy,
                 'charger': self.charger, 'sensing': self.sensing, 'planner': self.planner,
-                'team': self.team}
+                'team': self.team, 'px4': self.px4}
 
     def to_document(self) -> dict[str, Any]:
         """The scenario as a YAML document in the ros__parameters layout (round-trips)."""
@@ -135,7 +139,7 @@ def scenario_from_parameters(params: Mapping[str, Any], source: str = '') -> Sce
                     regions=built['regions'], controller=built['controller'],
                     energy=built['energy'], charger=built['charger'],
                     sensing=built['sensing'], planner=built['planner'], team=built['team'],
-                    source=source)
+                    px4=built['px4'], source=source)
 
 
 def scenario_from_document(document: Any, source: str = '') -> Scenario:

@@ -21,13 +21,14 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from firefleet.mission_config import GroundStationSpec, mission_nodes, write_params_file
+from firefleet.mission_config import (GroundStationSpec, backend_scenario, mission_nodes,
+                                      write_params_file)
 from firefleet.scenario import load_scenario
 
 
 def _nodes(context):
     value = lambda name: LaunchConfiguration(name).perform(context)   # noqa: E731
-    scenario = load_scenario(value('scenario'))
+    scenario = backend_scenario(load_scenario(value('scenario')), value('backend'))
     drones = int(value('drones')) if value('drones') else scenario.team.size
     duration = float(value('duration')) if value('duration') else None
     seed = int(value('seed')) if value('seed') else None
@@ -66,7 +67,8 @@ def generate_launch_description():
                               description='where the monitor writes the summary'),
         DeclareLaunchArgument('backend', default_value='sim',
                               description='sim | mavlink (bridge nodes and PX4-like '
-                                          'simulators)'),
+                                          'simulators) | px4 (bridge nodes to PX4 SITL or '
+                                          'real drones, the scenario\'s px4 section)'),
         DeclareLaunchArgument('record', default_value='',
                               description='ground station: rerun recording (.rrd)'),
         DeclareLaunchArgument('snapshots', default_value='',

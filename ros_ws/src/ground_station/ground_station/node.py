@@ -148,6 +148,10 @@ class GroundStation(FleetNode):
                                  msg.STREAM_QOS)
         self.create_timer(self.dt, self._own_tick)
         self.pub_ready = self.create_publisher(Header, '/ground_station/ready', msg.LATCHED_QOS)
+        # The mission time of the last frame recorded (stamp), so that the monitor ends the
+        # mission only once the recording holds its end.
+        self.pub_recorded = self.create_publisher(Header, '/ground_station/recorded',
+                                                  msg.LATCHED_QOS)
         self.ready_sent = False
 
     # -- clock ---------------------------------------------------------------------------------
@@ -206,6 +210,7 @@ class GroundStation(FleetNode):
             self.snapshots.offer(frame)
         self.frames += 1
         self.last_time_s = time_s
+        self.pub_recorded.publish(msg.header(time_s))
         if not self.ready_sent:
             # Latched: the mission monitor starts the mission once the station records.
             self.ready_sent = True

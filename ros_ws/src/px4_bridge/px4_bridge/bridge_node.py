@@ -16,10 +16,17 @@ older than ``command_timeout_s`` streams as hover, a setpoint that would leave t
 loses its outward part (geofence), and a lost link is reported and recovered
 (``offboard``).
 
+Against real PX4 or PX4 SITL (``firefleet mission --backend px4``): ``origin_x_m``,
+``origin_y_m`` say where the autopilot's local frame begins in the map (SITL: where the
+vehicle was spawned); ``tank`` model integrates the pump's flow (and refills on the pad),
+since PX4 reports no tank; ``world`` publishes ``true_pose`` and ``spray`` for the fire
+simulator, from the autopilot's estimate and the pump: a real flight has no other truth.
+
 Parameters: the scenario sections run, grid, controller, energy, charger; ``drone``; the link's
 ``port`` (default 14540 + drone − 1), ``peer_host`` ('' : wait to be spoken to),
 ``peer_port`` (14580 + drone − 1), ``target_system`` (drone), ``command_timeout_s``,
-``link_timeout_s``, ``geofence_margin_m``, ``autostart``, ``signing_key_file``.
+``link_timeout_s``, ``geofence_margin_m``, ``autostart``, ``signing_key_file``,
+``origin_x_m``, ``origin_y_m``, ``tank`` (telemetry | model), ``world``.
 """
 
 from __future__ import annotations
@@ -77,12 +84,25 @@ class BridgeNode(FleetNode):
                 link_timeout_s=read_param(self, 'link_timeout_s', defaults.link_timeout_s,
                                           float),
                 signing_key_file=read_param(self, 'signing_key_file', '', str))
+            self.origin = np.array([read_param(self, 'origin_x_m', 0.0, float),
+                                    read_param(self, 'origin_y_m', 0.0, float)])
+            if not np.isfinite(self.origin).all():
+                raise ParameterError(f'origin_x_m, origin_y_m must be finite, got '
+                                     f'{self.origin.tolist()}')
+            # The fence is checked on the autopilot's own (local) positions.
             x_min, x_max, y_min, y_max = grid.bounds
-            fence = Geofence(x_min, x_max, y_min, y_max,
+            ox, oy = self.origin
+            fence = Geofence(x_min - ox, x_max - ox, y_min - oy, y_max - oy,
                              read_param(self, 'geofence_margin_m', 0.1, float))
         except ValueError as exc:          # ParameterError is one
             raise ParameterError(str(exc)) from exc
         self.autostart = read_param(self, 'autostart', True, bool)
+        self.world = read_param(self, 'world', False, bool)
+        self.tank = read_param(self, 'tank', 'telemetry', str,
+                               lambda v: v in ('telemetry', 'model'), 'telemetry or model')
+        self.water_model = 1.0                  # the tank, with tank: model
+        self.released_ps = 0.0
+        self.tank_s: float | None = None
         try:
             self.client = OffboardClient(link, fence)
         except ValueError as exc:          # the signing key
@@ -98,6 +118,9 @@ class BridgeNode(FleetNode):
         self.pub_battery = self.create_publisher(BatteryState, 'battery', msg.STREAM_QOS)
         self.pub_water = self.create_publisher(Float32, 'water', msg.STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', msg.RECORD_QOS)
+        if self.world:
+            self.pub_true = self.create_publisher(PoseStamped, 'true_pose', msg.STREAM_QOS)
+            self.pub_spray = self.create_publisher(Float32, 'spray', msg.STREAM_QOS)
         self.inputs = Inputs(self)
         self.inputs.rate('flow_cmd', 'flow_cmd')
         # cmd_vel is forwarded the moment it arrives (one callback per command; taking it on
@@ -151,8 +174,34 @@ class BridgeNode(FleetNode):
                 velocity, climb = fallback.value
                 client.set_command(limit_speed(velocity, self.p.max_speed_mps), climb, now)
         client.tick(now)
+        self._update_tank(now)
         self._dock(now)
         self._publish(now)
+
+    def map_position(self) -> np.ndarray:
+        """The autopilot's position [m; map frame, ENU]: its local one plus the origin."""
+        local = self.client.telemetry.position_enu
+        return np.array([local[0] + self.origin[0], local[1] + self.origin[1], local[2]])
+
+    def water(self) -> float:
+        """The tank level: the vehicle's report, or (tank: model) the bridge's own."""
+        return self.water_model if self.tank == 'model' else self.client.telemetry.water
+
+    def _update_tank(self, now: float) -> None:
+        """tank: model: the pump drains the tank while airborne; the pad refills it."""
+        dt = 0.0 if self.tank_s is None else min(max(now - self.tank_s, 0.0), 0.2)
+        self.tank_s = now
+        t, c = self.client.telemetry, self.client
+        airborne = t.landed is False and t.armed
+        flow = (c.pump or 0.0) * self.p.max_flow_ps if airborne else 0.0
+        self.released_ps = flow if self.water() > 0.0 else 0.0
+        if self.tank != 'model':
+            return
+        if airborne:
+            self.water_model = max(0.0, self.water_model - flow * dt)
+        elif t.landed and np.isfinite(t.position_enu).all() \
+                and self.charger.contains(*self.map_position()[:2]):
+            self.water_model = min(1.0, self.water_model + self.energy.refill_rate_ps * dt)
 
     def _dock(self, now: float) -> None:
         """Charging: in C and low, out of water, or idle, land on the pad (the built-in
@@ -160,10 +209,10 @@ class BridgeNode(FleetNode):
         c, t = self.client, self.client.telemetry
         if not (np.isfinite(t.position_enu).all() and math.isfinite(t.battery)):
             return
-        water = t.water if math.isfinite(t.water) else 1.0
+        water = self.water() if math.isfinite(self.water()) else 1.0
         fresh = c.command is not None and now - c.command_s <= c.p.command_timeout_s
         command = c.command if fresh else np.zeros(2)
-        in_c = self.charger.contains(*t.position_enu[:2])
+        in_c = self.charger.contains(*self.map_position()[:2])
         if c.phase == 'offboard' and docks(t.battery, water, command, in_c, self.energy):
             c.report(f'docking: battery {t.battery:.2f}, water {water:.2f}')
             c.land(now)
@@ -179,14 +228,17 @@ class BridgeNode(FleetNode):
         if t.position_s > self.last_position_s and np.isfinite(t.position_enu).all() \
                 and now - self.pose_sent_s >= self.pose_period - 1e-3:
             self.last_position_s, self.pose_sent_s = t.position_s, now
-            x, y, z = t.position_enu
+            x, y, z = self.map_position()
             self.pub_pose.publish(msg.pose_message(now, x, y, z))
+            if self.world:
+                self.pub_true.publish(msg.pose_message(now, x, y, z))
+                self.pub_spray.publish(Float32(data=float(self.released_ps)))
             if math.isfinite(t.battery):
                 docked = bool(t.landed) and self.charger.contains(x, y)
                 self.pub_battery.publish(msg.battery_message(now, t.battery, docked,
                                                              t.battery >= 0.999))
-        if math.isfinite(t.water):
-            self.pub_water.publish(Float32(data=float(t.water)))
+        if math.isfinite(self.water()):
+            self.pub_water.publish(Float32(data=float(self.water())))
 
     def _diagnose(self) -> None:
         c, t = self.client, self.client.telemetry
