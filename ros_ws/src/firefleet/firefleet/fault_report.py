@@ -18,10 +18,10 @@ from typing import Any, Callable
 
 from firefleet.faults import Fault, parse_fault
 
-# The controller's default neighbour timeout (controller_node) and what may come on top:
-# one fire step of sampling and one control period.
+# The controller's default neighbour timeout (controller_node) and what may come on top: a
+# fire step of sampling, a control period, and a busy machine's delivery (1.09-1.15 s seen).
 NEIGHBOUR_TIMEOUT_S = 1.0
-SAMPLING_SLACK_S = 0.3
+SAMPLING_SLACK_S = 0.5
 # A restarted Python node needs a few seconds to import and set up before it steps again.
 REJOIN_WITHIN_S = 10.0
 
