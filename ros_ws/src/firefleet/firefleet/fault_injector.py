@@ -33,8 +33,9 @@ from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_param, read_section
                                read_seed, read_team_size, run_node)
 from fire_env.run import RunParams
 from firefleet.corruption import corrupt_message, message_type
-from firefleet.faults import (RAW_PREFIX, FaultError, check_faults, interposed_topics,
-                              mission_topics, parse_fault, resolve_topics)
+from firefleet.faults import (INTERPOSED_KINDS, RAW_PREFIX, TOPIC_KINDS, FaultError,
+                              check_faults, interposed_topics, mission_topics, parse_fault,
+                              resolve_topics)
 
 QOS = {'stream': msg.STREAM_QOS, 'latched': msg.LATCHED_QOS, 'record': msg.RECORD_QOS}
 # How often delayed messages are released and corrupt ones sent [s]: the delay's resolution.
@@ -61,7 +62,7 @@ class FaultInjector(FleetNode):
         self.topics = mission_topics(n, controller, backend, station)
         try:
             self.faults = [parse_fault(text) for text in specs if text]
-            check_faults([f for f in self.faults if f.kind not in ('kill', 'stop', 'cut')],
+            check_faults([f for f in self.faults if f.kind in TOPIC_KINDS],
                          [], self.topics, backend)
         except FaultError as exc:
             raise ParameterError(f'faults: {exc}') from exc
@@ -79,7 +80,7 @@ class FaultInjector(FleetNode):
             self.create_subscription(kind, RAW_PREFIX + name,
                                      lambda data, name=name: self._relay(name, data), qos,
                                      raw=True)
-            self.by_topic[name] = [f for f in self.faults if f.kind in ('drop', 'delay')
+            self.by_topic[name] = [f for f in self.faults if f.kind in INTERPOSED_KINDS
                                    and name in resolve_topics(f, self.topics)]
         # Corrupt faults: (fault, its topics, next send time, which kind next).
         self.corrupt = [[f, resolve_topics(f, self.topics), f.start_s, 0]

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from firefleet.faults import Fault, parse_fault
+from firefleet.faults import TOPIC_KINDS, Fault, parse_fault
 
 # The controller's default neighbour timeout (controller_node) and what may come on top: a
 # fire step of sampling, a control period, and a busy machine's delivery (1.09-1.15 s seen).
@@ -213,7 +213,7 @@ def fault_outcome_text(fault: dict[str, Any]) -> str:
         return (f'Hold after {_s(fault.get("hold_after_s"))}, link loss reported after '
                 f'{_s(fault.get("link_lost_reported_after_s"))}, OFFBOARD again '
                 f'{_s(fault.get("offboard_again_after_s"))} after the link returned')
-    if kind in ('drop', 'delay', 'corrupt'):
+    if kind in TOPIC_KINDS:
         counts = fault.get('messages', {})
         return ', '.join(f'{k} {v}' for k, v in sorted(counts.items())) or 'no messages'
     return '; '.join(e['what'] for e in fault.get('events', [])) or 'nothing happened'

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import os
 import signal
 from pathlib import Path
 from typing import Any, Callable
 
-from firefleet.faults import (NODE_KINDS, Fault, FaultError, check_faults, mission_topics,
-                              publisher_remaps, resolve_topics)
+from firefleet.faults import (NODE_KINDS, TOPIC_KINDS, Fault, FaultError, check_faults,
+                              mission_topics, publisher_remaps, resolve_topics)
 from firefleet.link_relay import LinkRelay
 from firefleet.mission_config import NodeSpec
 
@@ -67,7 +68,6 @@ class FaultPlan:
         self.relays: dict[str, LinkRelay] = {}
         self.down: set[str] = set()              # labels a fault has taken down
         self.stopping: dict[str, float] = {}     # label -> mission time of its SIGINT
-        self.restarts: dict[str, int] = {}
         self.specs = self._apply(specs, n, controller, backend, station)
 
     def _apply(self, specs: list[NodeSpec], n: int, controller: str, backend: str,
@@ -85,7 +85,7 @@ class FaultPlan:
                 **out[px4].parameters, 'client_port': relay.port})
             out[bridge] = dataclasses.replace(out[bridge], parameters={
                 **out[bridge].parameters, 'peer_port': relay.port})
-        if any(s.fault.kind in ('drop', 'delay', 'corrupt') for s in self.faults):
+        if any(s.fault.kind in TOPIC_KINDS for s in self.faults):
             seed = next((s.parameters['seed'] for s in out if 'seed' in s.parameters), 0)
             injector = NodeSpec('firefleet', 'fault_injector', 'firefleet.fault_injector',
                                 'fault_injector', '',
@@ -140,7 +140,6 @@ class FaultPlan:
     def _end(self, f: Fault, k: int, processes: list, restart: Callable[[int], None]) -> str:
         """End fault ``f``: restart its node (``processes[k]``) or restore its link."""
         if f.kind in NODE_KINDS:
-            self.restarts[f.target] = self.restarts.get(f.target, 0) + 1
             restart(k)
             self.down.discard(f.target)
             return f'{f.target} restarted (pid {processes[k].popen.pid})'
@@ -171,7 +170,7 @@ class FaultPlan:
             elif f.kind == 'cut':
                 entry.update(link_outcome(summary, f))
                 entry['relay'] = dict(self.relays[f.target].counts)
-            elif f.kind in ('drop', 'delay', 'corrupt'):
+            elif f.kind in TOPIC_KINDS:
                 names = resolve_topics(f, self.topics)
                 totals: dict[str, int] = {}
                 for name in names:
@@ -189,7 +188,6 @@ def _signal(process, sig: int) -> None:
 
 
 def _read_json(path: Path) -> dict:
-    import json
     try:
         return json.loads(Path(path).read_text())
     except (OSError, ValueError):

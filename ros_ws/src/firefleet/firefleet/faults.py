@@ -32,6 +32,8 @@ from typing import Any
 KINDS = ('kill', 'stop', 'drop', 'delay', 'corrupt', 'cut')
 NODE_KINDS = ('kill', 'stop')
 TOPIC_KINDS = ('drop', 'delay', 'corrupt')
+# Topic faults carried out by routing the topic through the injector (corrupt adds to it).
+INTERPOSED_KINDS = ('drop', 'delay')
 CORRUPTIONS = ('nan', 'size', 'frame', 'absurd')
 # Faulty streams are published here by the injector's upstream side (the original publisher,
 # remapped): /faults/uav1/pose carries what /uav1/pose would have carried.
@@ -233,7 +235,7 @@ def resolve_topics(fault: Fault, topics: dict[str, TopicInfo]) -> list[str]:
         raise FaultError(f'{fault.spec}: no topic {target!r} in this mission (a drone\'s '
                          f'{", ".join(known)}; or an absolute name like /uav1/pose or '
                          f'/fire/temperature)')
-    if fault.kind in ('drop', 'delay'):
+    if fault.kind in INTERPOSED_KINDS:
         for name in names:
             if 'mission_monitor' in topics[name].publishers:
                 raise FaultError(f'{fault.spec}: {name} comes from the mission monitor, '
@@ -275,7 +277,7 @@ def interposed_topics(faults: list[Fault], topics: dict[str, TopicInfo]) -> list
     """Topics that pass through the injector (dropped or delayed at some time)."""
     names: list[str] = []
     for fault in faults:
-        if fault.kind in ('drop', 'delay'):
+        if fault.kind in INTERPOSED_KINDS:
             names += [n for n in resolve_topics(fault, topics) if n not in names]
     return names
 
