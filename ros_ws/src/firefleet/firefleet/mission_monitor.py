@@ -116,10 +116,11 @@ class MissionMonitor(FleetNode):
         self.steps_series: list[list[int]] = []
         self.vehicle_series: list[list[dict]] = []
         self.last_fire_t = -math.inf                # the fire's last step [s]
-        self.last_fire_clock = -math.inf            # node clock when it was taken
+        # Node clock when the last fire step was taken (the start, before the first): the
+        # fire's silence and its steps' pace are both measured from it.
+        self.last_fire_clock = -math.inf
         self.last_sample_t = -math.inf              # the timeline's last time [s]
         self.fire_late = 0                          # steps behind own-clock samples
-        self.last_fire_wall = time.monotonic()
         self.fire_silent_steps = 0
 
         self.inputs = inp = Inputs(self)
@@ -233,8 +234,7 @@ class MissionMonitor(FleetNode):
         if missing:
             self.not_ready = missing
             self.get_logger().warning(f'starting without: {", ".join(missing)}')
-        self.started_at = self.now_s()
-        self.last_fire_wall = time.monotonic()       # the fire's silence counts from here
+        self.started_at = self.last_fire_clock = self.now_s()
         self.get_logger().info(f'every node is up after {waited:.1f} s: mission start')
         self.pub_start.publish(msg.header(self.started_at))
         if self.summary_path:
@@ -259,15 +259,13 @@ class MissionMonitor(FleetNode):
         if values.get('started') != 'True':
             return
         t = msg.diagnostic_number(values, 'time_s')
-        since = self.now_s() - (self.started_at if self.last_fire_t < 0 else self.last_fire_clock)
-        problem = msg.fire_step_problem(t, self.last_fire_t, since)
+        problem = msg.fire_step_problem(t, self.last_fire_t, self.now_s() - self.last_fire_clock)
         if problem:
             self.fire_refused += 1
             self.get_logger().warning(f'fire step ignored: {problem}',
                                       throttle_duration_sec=5.0)
             return
-        self.last_fire_clock = self.now_s()
-        self.last_fire_t, self.last_fire_wall = t, time.monotonic()
+        self.last_fire_t, self.last_fire_clock = t, self.now_s()
         if t <= self.last_sample_t:
             # Behind the samples taken on the own clock while the fire was silent: the
             # timeline does not go back.
@@ -279,7 +277,7 @@ class MissionMonitor(FleetNode):
     def _watch_fire(self) -> None:
         """No fire step for FIRE_SILENT_S: sample on the own clock (fire figures NaN)."""
         if self.started_at is None or self.done \
-                or time.monotonic() - self.last_fire_wall < FIRE_SILENT_S:
+                or self.now_s() - self.last_fire_clock < FIRE_SILENT_S:
             return
         t = self.now_s() - self.started_at
         if t <= self.last_sample_t:
