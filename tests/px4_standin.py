@@ -13,7 +13,7 @@ import time
 
 from firefleet.mission_config import team_start
 from firefleet.scenario import load_scenario
-from px4_bridge.px4_sim import Px4Sim, Px4SimParams
+from px4_bridge.px4_sim import Px4Sim, Px4SimParams, scenario_physics
 
 
 def main(argv: list[str]) -> int:
@@ -27,12 +27,8 @@ def main(argv: list[str]) -> int:
         cx, cy = charger.center_m
         sims.append(Px4Sim(Px4SimParams(
             system_id=k + 1, host='127.0.0.1', port=autopilot_port + k,
-            client_port=base_port + k, max_speed_mps=c.max_speed_mps,
-            motion_diffusion_m2ps=c.motion_diffusion_m2ps, hover_drain_ps=e.hover_cost,
-            motion_drain_ps2_m2=e.motion_cost, pump_flow_ps=c.max_flow_ps,
-            start_enu_m=(0.0, 0.0, 0.0), start_battery=energies[k],
-            pad_enu_m=(cx - sx, cy - sy), pad_radius_m=charger.radius_m,
-            charge_rate_ps=e.charge_rate_ps, refill_rate_ps=e.refill_rate_ps, seed=k)))
+            client_port=base_port + k, start_enu_m=(0.0, 0.0, 0.0), start_battery=energies[k],
+            pad_enu_m=(cx - sx, cy - sy), seed=k, **scenario_physics(c, e, charger))))
     running = [True]
 
     def stop(*_):

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -35,6 +36,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from fire_env.params import param, require_positive, require_range
 from px4_bridge.mavlink_link import UdpLink, load_signing_key
 from px4_bridge.px4_protocol import AutoMode, MainMode, custom_mode, enu_to_ned, ned_to_enu
+from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
 A = mavlink
 # base_mode PX4 reports when disarmed: custom mode enabled, auto, guided, stabilize (SPEC §5).
@@ -79,6 +81,18 @@ class Px4SimParams:
                      'takeoff_speed_mps', 'land_speed_mps'):
             require_positive(f'px4_sim.{name}', getattr(self, name))
         require_range('px4_sim.start_battery', self.start_battery, 0.0, 1.0)
+
+
+def scenario_physics(controller: ControllerParams, energy: EnergyParams,
+                     charger: ChargerParams) -> dict[str, Any]:
+    """The ``Px4SimParams`` fields a scenario sets: top speed, motion noise, battery costs,
+    pump, the pad's size and its charge and refill rates. (Where the pad is depends on the
+    vehicle's local frame, so the caller gives ``pad_enu_m``.)"""
+    return {'max_speed_mps': controller.max_speed_mps,
+            'motion_diffusion_m2ps': controller.motion_diffusion_m2ps,
+            'hover_drain_ps': energy.hover_cost, 'motion_drain_ps2_m2': energy.motion_cost,
+            'pump_flow_ps': controller.max_flow_ps, 'pad_radius_m': charger.radius_m,
+            'charge_rate_ps': energy.charge_rate_ps, 'refill_rate_ps': energy.refill_rate_ps}
 
 
 class Px4Sim:

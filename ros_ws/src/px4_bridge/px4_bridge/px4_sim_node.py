@@ -31,7 +31,7 @@ from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, 
                                read_seed, run_node, start_signal)
 from fire_env.run import RunParams
 from px4_bridge.px4_protocol import mode_name
-from px4_bridge.px4_sim import Px4Sim, Px4SimParams
+from px4_bridge.px4_sim import Px4Sim, Px4SimParams, scenario_physics
 from px4_bridge.sim_vehicle import read_start
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
@@ -59,13 +59,9 @@ class Px4SimNode(FleetNode):
                 system_id=k, host='127.0.0.1',
                 port=read_param(self, 'port', 14580 + k - 1, int),
                 client_port=read_param(self, 'client_port', 14540 + k - 1, int),
-                max_speed_mps=controller.max_speed_mps,
-                motion_diffusion_m2ps=controller.motion_diffusion_m2ps,
-                hover_drain_ps=energy.hover_cost, motion_drain_ps2_m2=energy.motion_cost,
-                pump_flow_ps=controller.max_flow_ps, start_enu_m=(x0, y0, 0.0),
-                start_battery=e0, pad_enu_m=(float(cx), float(cy)),
-                pad_radius_m=charger.radius_m, charge_rate_ps=energy.charge_rate_ps,
-                refill_rate_ps=energy.refill_rate_ps, seed=read_seed(self, s['run'].seed) + k)
+                start_enu_m=(x0, y0, 0.0), start_battery=e0, pad_enu_m=(float(cx), float(cy)),
+                seed=read_seed(self, s['run'].seed) + k,
+                **scenario_physics(controller, energy, charger))
             self.sim = Px4Sim(params)
         except OSError as exc:
             raise ParameterError(f'port: cannot listen on 127.0.0.1:{params.port}: {exc}') \
