@@ -6,7 +6,9 @@ scans, so what this drone measured would be lost) and whether it is committed to
 home. The vehicle, battery and tank are re-read from their streams.
 
 ``save`` writes atomically (a temporary file, then a rename), so a crash while writing leaves
-the previous checkpoint; ``load`` refuses, with the reason, a checkpoint of another drone or
+the previous checkpoint, and keeps only the cells ever measured: the write costs what the
+drone has seen, not the grid's size (a dense 1000×1000 map would be 16 MB every second,
+inside the control step); ``load`` refuses, with the reason, a checkpoint of another drone or
 grid, a corrupt file, or one older than ``max_age_s`` (a left-over of an earlier flight).
 Times are the node clock's (system time), which a restarted process shares.
 """
@@ -42,9 +44,11 @@ def save(path: Path, drone: int, now_s: float, local_map: LocalMap, returning: b
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + '.part')
+    rows, cols = np.nonzero(np.isfinite(local_map.stamp))
     with open(tmp, 'wb') as out:
-        np.savez(out, drone=drone, saved_s=now_s, temperature=local_map.temperature,
-                 stamp=local_map.stamp, returning=returning)
+        np.savez(out, drone=drone, saved_s=now_s, shape=np.array(local_map.stamp.shape),
+                 rows=rows, cols=cols, temperature=local_map.temperature[rows, cols],
+                 stamp=local_map.stamp[rows, cols], returning=returning)
     os.replace(tmp, path)
 
 
@@ -56,15 +60,20 @@ def load(path: Path, drone: int, shape: tuple[int, int], now_s: float,
         return None, 'no checkpoint'
     try:
         with np.load(path, allow_pickle=False) as data:
-            found = Checkpoint(int(data['drone']), float(data['saved_s']),
-                               np.array(data['temperature'], dtype=float),
-                               np.array(data['stamp'], dtype=float), bool(data['returning']))
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+            saved_shape = tuple(int(n) for n in data['shape'])
+            if data['drone'] != drone:
+                return None, f'checkpoint of drone {int(data["drone"])}, not {drone}'
+            if saved_shape != tuple(shape):
+                return None, f'checkpoint grid {saved_shape}, expected {tuple(shape)}'
+            temperature = np.full(saved_shape, np.nan)
+            stamp = np.full(saved_shape, -np.inf)
+            cells = (data['rows'], data['cols'])
+            temperature[cells] = data['temperature']
+            stamp[cells] = data['stamp']
+            found = Checkpoint(drone, float(data['saved_s']), temperature, stamp,
+                               bool(data['returning']))
+    except (OSError, ValueError, KeyError, IndexError, zipfile.BadZipFile, EOFError) as exc:
         return None, f'unreadable checkpoint {path}: {exc}'
-    if found.drone != drone:
-        return None, f'checkpoint of drone {found.drone}, not {drone}'
-    if found.temperature.shape != tuple(shape) or found.stamp.shape != tuple(shape):
-        return None, f'checkpoint grid {found.temperature.shape}, expected {tuple(shape)}'
     age = now_s - found.saved_s
     if not (math.isfinite(age) and 0.0 <= age <= max_age_s):
         return None, f'checkpoint is {age:.0f} s old (at most {max_age_s:g} s is resumed)'
