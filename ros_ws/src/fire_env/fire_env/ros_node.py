@@ -16,6 +16,8 @@ import ctypes
 import os
 import signal
 import sys
+import threading
+import time
 from typing import Any, Callable, Mapping
 
 import rclpy
@@ -208,6 +210,21 @@ def die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
     if os.getppid() != parent:              # it died before the request took effect
         os.kill(os.getpid(), signal.SIGTERM)
+    # A backstop: a node whose clean stop hangs after SIGTERM (one controller was seen
+    # spinning on after its launcher was SIGKILLed) exits ORPHAN_GRACE_S after its parent.
+    threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True,
+                     name='orphan-watch').start()
+
+
+# Seconds an orphaned node gets to stop cleanly (SIGTERM) before it exits regardless.
+ORPHAN_GRACE_S = 10.0
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    time.sleep(ORPHAN_GRACE_S)
+    os._exit(3)
 
 
 def run_node(make_node: Callable[[], Node], description: str,
