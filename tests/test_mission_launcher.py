@@ -31,6 +31,14 @@ def processes_on_domain(domain_id: int) -> list[int]:
     return found
 
 
+def unclean_stops(summary: dict) -> list[tuple]:
+    """Nodes that did not exit with status 0: name, status, the signal that ended them, and
+    the end of their log (where a hung stop writes its threads' stacks)."""
+    return [(n['node'], n['exit_status'], n.get('stopped_by'), n.get('stop_s'),
+             Path(n['log']).read_text(errors='replace')[-3000:])
+            for n in summary['nodes'] if n['exit_status'] != 0]
+
+
 def test_a_four_drone_mission_runs_every_node_as_a_process_and_leaves_nothing_behind(tmp_path):
     out = tmp_path / 'mission'
     result = subprocess.run([str(FIREFLEET), 'mission', '--scenario', 'experiment',
@@ -45,7 +53,7 @@ def test_a_four_drone_mission_runs_every_node_as_a_process_and_leaves_nothing_be
     labels = [n['node'] for n in summary['nodes']]
     # fire, 4 × (vehicle, controller, planner), ground station, monitor
     assert len(labels) == 1 + 4 * 3 + 1 + 1 and 'ground_station' in labels
-    assert all(n['exit_status'] == 0 for n in summary['nodes']), summary['nodes']
+    assert not unclean_stops(summary), unclean_stops(summary)
     assert all(Path(n['log']).stat().st_size > 0 for n in summary['nodes'])
     # The same summary as `firefleet simulate`, for the same scenario.
     baseline = simulate(load_scenario('experiment'), 'none', duration_s=20.0)
@@ -119,7 +127,7 @@ def test_a_two_drone_mission_over_mavlink_has_the_same_kind_of_summary(tmp_path)
     labels = [n['node'] for n in summary['nodes']]
     assert {'uav1_px4', 'uav1_bridge', 'uav2_px4', 'uav2_bridge'} <= set(labels)
     assert not any(label.endswith('_vehicle') for label in labels)
-    assert all(n['exit_status'] == 0 for n in summary['nodes']), summary['nodes']
+    assert not unclean_stops(summary), unclean_stops(summary)
     baseline = simulate(load_scenario('experiment'), 'none', duration_s=12.0)
     assert set(baseline) - {'wall_time_s'} <= set(summary)
     assert summary['vehicle_backend'] == 'mavlink' and not summary['not_ready']

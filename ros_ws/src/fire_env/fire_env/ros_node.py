@@ -13,6 +13,7 @@ import argparse
 import array
 import contextlib
 import ctypes
+import faulthandler
 import os
 import signal
 import sys
@@ -227,6 +228,54 @@ def _exit_when_orphaned(parent: int) -> None:
     os._exit(3)
 
 
+# A node still closing its records this long after its context shut down (SIGINT, SIGTERM)
+# writes every thread's stack to its log; one whose records are closed but whose teardown
+# (executor, DDS, interpreter exit) has not ended TEARDOWN_EXIT_S later exits regardless.
+STOP_DUMP_S, TEARDOWN_EXIT_S = 2.5, 2.0
+
+
+class StopWatch:
+    """Bounds a node's stop: about once in twenty missions a node was seen not to end within
+    the launcher's grace time after SIGINT, so that it was killed (status −9) and the run
+    failed without a word on where it hung.
+
+    A daemon thread waits for the context to shut down. A node whose records are not closed
+    (``closed()``) ``STOP_DUMP_S`` later dumps every thread's stack to stderr (its log) and
+    is left to the launcher: closing may be slow, and killing it would lose data. Once the
+    records are closed nothing is left to lose: a teardown that has not ended
+    ``TEARDOWN_EXIT_S`` later dumps the stacks and ends the process with status 0.
+    ``finished`` disarms the watch (for callers that go on living).
+    """
+
+    def __init__(self, context, dump_s: float = STOP_DUMP_S,
+                 teardown_s: float = TEARDOWN_EXIT_S, poll_s: float = 0.1) -> None:
+        self.context, self.dump_s, self.teardown_s = context, dump_s, teardown_s
+        self.poll_s = poll_s
+        self.records_closed = threading.Event()
+        self.finished = threading.Event()
+        threading.Thread(target=self._watch, daemon=True, name='stop-watch').start()
+
+    def closed(self) -> None:
+        """The node's records are closed: a hang from here on loses nothing."""
+        self.records_closed.set()
+
+    def _dump(self, what: str) -> None:
+        print(f'stop-watch: {what}; its threads:', file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+
+    def _watch(self) -> None:
+        while self.context.ok() and not self.finished.is_set():
+            time.sleep(self.poll_s)
+        if not self.records_closed.wait(self.dump_s) and not self.finished.is_set():
+            self._dump(f'the node is still closing {self.dump_s:.1f} s after shutdown')
+            self.records_closed.wait()
+        if self.finished.wait(self.teardown_s):
+            return
+        self._dump(f'the teardown has not ended {self.teardown_s:.1f} s after the records '
+                   'were closed; exiting without it')
+        os._exit(0)
+
+
 def run_node(make_node: Callable[[], Node], description: str,
              argv: list[str] | None = None) -> int:
     """Main of an executable: ``--help``, start-up checks, spin until SIGINT/SIGTERM.
@@ -257,6 +306,7 @@ def run_node(make_node: Callable[[], Node], description: str,
         return 2
     executor = MultiThreadedExecutor(2) if kind == 'multi' else SingleThreadedExecutor()
     executor.add_node(node)
+    watch = StopWatch(node.context)
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -271,7 +321,9 @@ def run_node(make_node: Callable[[], Node], description: str,
         close = getattr(node, 'close', None)
         if close is not None:
             close()
+        watch.closed()
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
+    # The watch stays armed through the interpreter's exit (atexit handlers, DDS destructors).
     return 0

@@ -60,6 +60,10 @@ class Process:
     spec: NodeSpec
     popen: subprocess.Popen
     log: Path
+    # How the launcher ended it: None (it ended by itself), or the last signal it was sent
+    # (SIGINT, SIGTERM, SIGKILL) and the seconds from the first signal to its exit.
+    stopped_by: str | None = None
+    stop_s: float | None = None
 
     def cpu_s(self) -> float | None:
         """CPU time (user + system) the process has used so far, from /proc (Linux)."""
@@ -106,16 +110,25 @@ def start(spec: NodeSpec, params_file: Path, log_dir: Path, env: dict[str, str],
 
 
 def stop(processes: list[Process]) -> None:
-    """Stop every process and its group: SIGINT, SIGTERM, SIGKILL, each after a grace time."""
+    """Stop every process and its group: SIGINT, SIGTERM, SIGKILL, each after a grace time.
+
+    Each process's ``stopped_by`` and ``stop_s`` say which signal ended it and how long it
+    took (the summary lists them: a node that needed SIGTERM or SIGKILL hung at its stop).
+    """
+    first = time.monotonic()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         alive = [p for p in processes if p.popen.poll() is None]
         if not alive:
             break
         for p in alive:
+            p.stopped_by = sig.name
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(p.popen.pid, sig)
         deadline = time.monotonic() + STOP_GRACE_S
-        while time.monotonic() < deadline and any(p.popen.poll() is None for p in alive):
+        while alive and time.monotonic() < deadline:
+            for p in [p for p in alive if p.popen.poll() is not None]:
+                p.stop_s = round(time.monotonic() - first, 2)
+                alive.remove(p)
             time.sleep(0.05)
     for p in processes:
         with contextlib.suppress(subprocess.TimeoutExpired):
@@ -225,7 +238,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     nodes = []
     for k, p in enumerate(processes):
         entry = {'node': p.spec.label, 'pid': p.popen.pid, 'exit_status': p.popen.returncode,
-                 'log': str(p.log)}
+                 'log': str(p.log), 'stopped_by': p.stopped_by, 'stop_s': p.stop_s}
         if plan is not None and plan.expected_down(p.spec.label):
             entry['taken_down_by_fault'] = True
         before = cpu_at_start[k] if cpu_at_start else None
@@ -242,6 +255,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     for p in retired:       # a fault's victim, before it was restarted
         nodes.append({'node': p.spec.label, 'pid': p.popen.pid,
                       'exit_status': p.popen.returncode, 'log': str(p.log),
+                      'stopped_by': p.stopped_by, 'stop_s': p.stop_s,
                       'taken_down_by_fault': True})
     summary.update({'domain_id': domain, 'launcher_wall_time_s': wall, 'nodes': nodes,
                     'params_file': str(params_file), 'vehicle_backend': backend,

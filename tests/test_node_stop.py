@@ -1,0 +1,59 @@
+"""How a node stops: a hung teardown after its records are closed is cut short and says
+where it hung; a node still closing its records is never killed by its own watch."""
+
+import subprocess
+import sys
+import textwrap
+import time
+
+# A process with a StopWatch on a context that has already shut down; ``closed`` says
+# whether its records were closed before it hangs (in a function named after the phase).
+SCRIPT = textwrap.dedent('''
+    import sys, time
+    from fire_env.ros_node import StopWatch
+
+    class ShutDown:
+        def ok(self):
+            return False
+
+    watch = StopWatch(ShutDown(), dump_s=0.3, teardown_s=0.5, poll_s=0.01)
+
+    def hung_in_teardown():
+        time.sleep(30)
+
+    def hung_closing_records():
+        time.sleep(30)
+
+    if sys.argv[1] == 'closed':
+        watch.closed()
+        hung_in_teardown()
+    else:
+        hung_closing_records()
+''')
+
+
+def run(phase: str):
+    return subprocess.Popen([sys.executable, '-c', SCRIPT, phase], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def test_a_teardown_that_hangs_after_the_records_are_closed_ends_with_status_0_and_its_stack():
+    started = time.monotonic()
+    proc = run('closed')
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert time.monotonic() - started < 15          # not the 30 s sleep
+    assert 'the teardown has not ended' in err
+    assert 'hung_in_teardown' in err                # the stack says where it hung
+
+
+def test_a_node_still_closing_its_records_is_dumped_but_not_killed():
+    proc = run('open')
+    try:
+        time.sleep(3.0)
+        assert proc.poll() is None               # still alive well past dump + teardown
+    finally:
+        proc.kill()
+    _, err = proc.communicate(timeout=10)
+    assert 'still closing' in err and 'hung_closing_records' in err
+    assert 'exiting without it' not in err
