@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from fire_env.grid import Grid
-from uav_density_controller.coefficients import (clf_terms, safety_share_terms, safety_terms,
+from uav_density_controller.coefficients import (clf_terms, guard_band, safety_share_terms,
+                                                 safety_terms,
                                                  safety_value, spray_footprint_sigma)
 from uav_density_controller.densities import Region, SeparableGaussians, normalisation
 
@@ -201,3 +202,26 @@ def test_the_shares_add_up_to_the_team_barrier_and_the_value_helpers_agree(world
     team = safety_terms(region, unsafe, POSITIONS, SIGMA_L, 0.01).value
     assert sum(shares) == pytest.approx(team, rel=1e-9)
     assert safety_value(region, unsafe, POSITIONS, SIGMA_L, 0.01) == pytest.approx(team)
+
+
+@pytest.mark.parametrize('margin', [0.05, 0.1, 0.15, 0.2])
+def test_the_guard_band_keeps_h_nonnegative_at_every_true_position_within_the_margin(world,
+                                                                                      margin):
+    """h on χ widened by δ at the estimate bounds h on χ at the truth for every error |e| ≤ δ
+    (errors on the grid's lattice, where the densities' samples translate exactly)."""
+    grid, _, _, unsafe = world
+    region = Region.whole(grid)
+    guarded = guard_band(unsafe.astype(float), grid.cell_m, margin)
+    assert (guarded >= unsafe).all() and guarded.max() <= 1.0
+    k = int(round(margin / grid.cell_m))
+    errors = [np.array([dx, dy]) * grid.cell_m for dx in range(-k, k + 1)
+              for dy in range(-k, k + 1) if (dx * dx + dy * dy) * grid.cell_m ** 2
+              <= margin ** 2 + 1e-12]
+    assert len(errors) > 1
+    for x_hat in POSITIONS:
+        at_estimate = safety_value(region, guarded, x_hat[None, :], SIGMA_L, 0.0)
+        for e in errors:
+            at_truth = safety_value(region, unsafe, (x_hat + e)[None, :], SIGMA_L, 0.0)
+            assert at_truth >= at_estimate - 1e-12
+    # A margin below one cell widens nothing.
+    assert guard_band(unsafe, grid.cell_m, 0.5 * grid.cell_m) is unsafe

@@ -58,6 +58,33 @@ def test_barrier_holds_for_1000_steps_and_the_drone_gets_as_close_as_it_allows(p
     assert max(speeds) <= paper.controller.max_speed_mps + 1e-12
 
 
+def fly_with_a_biased_estimate(paper, bias_m, **changes):
+    """The drone of the test above, given an estimate ``bias_m`` farther from the fire than
+    it truly is (the worst direction); returns the lowest h_s on its TRUE positions."""
+    centre = np.array([0.3, 0.2])
+    temperature = ring_fire(paper.grid, centre=tuple(centre))
+    unsafe = unsafe_of(paper, temperature)
+    ctl = decentralized(paper, **changes)
+    path = straight_path(paper.charger)
+    x, h_min = np.array([-1.0, 0.5]), math.inf
+    for k in range(600):
+        t = k * DT
+        away = (x - centre) / np.linalg.norm(x - centre)
+        result = ctl.step(t, state(*(x + bias_m * away)), [], known_map(paper, temperature, t),
+                          unsafe, path)
+        assert result.status == 'ok', result.reason
+        x = x + result.velocity_mps * DT
+        h_min = min(h_min, true_safety(paper, unsafe, x))
+    return h_min
+
+
+def test_the_safety_margin_keeps_the_true_position_safe_under_a_biased_estimate(paper):
+    """Guarding A widened by δ (``safety_margin_m``) keeps h_s ≥ 0 at the truth while the
+    estimate is off by less than δ; without it, the same bias breaks the barrier."""
+    assert fly_with_a_biased_estimate(paper, 0.08) < 0.0
+    assert fly_with_a_biased_estimate(paper, 0.08, safety_margin_m=0.15) >= 0.0
+
+
 @pytest.mark.parametrize('seed', range(5))
 def test_worst_case_neighbour_term_covers_any_neighbour_motion(paper, seed):
     """δ_i: whatever velocities |u_j| ≤ u_max the neighbours pick, α_h h_i + ḣ_i ≥ 0 for the

@@ -28,6 +28,7 @@ import dataclasses
 import math
 
 import numpy as np
+from scipy import ndimage
 
 from uav_density_controller.densities import Region, SeparableGaussians, normalisation
 
@@ -85,6 +86,24 @@ def clf_terms(region: Region, target: np.ndarray, positions: np.ndarray, water: 
         c=-motion_diffusion_m2ps * (water * amplitude * m.laplacian
                                     - np.sum(ww * overlap * (dist_sq / (4.0 * s ** 4)
                                                              - 1.0 / (s * s)), axis=1)))
+
+
+def guard_band(unsafe: np.ndarray, cell_m: float, margin_m: float) -> np.ndarray:
+    """χ widened by ``margin_m``: χ_δ(r) = max of χ over the disc of radius δ around r.
+
+    The barrier is kept on the MEASURED position x̂; with the true position x = x̂ + e,
+    ∫ χ ρ(·; x)² = ∫ χ(r + e) ρ(r; x̂)² ≤ ∫ χ_δ ρ(·; x̂)² whenever |e| ≤ δ, so h_s ≥ 0 on χ_δ
+    at the estimate gives h_s ≥ 0 on χ at the truth (for one drone; for several, up to the
+    cross terms of drones with different errors). On a grid the disc is the cells whose
+    centres lie within δ; the part given (a drone's window) is widened on itself, which the
+    window's size (a few σ_l past the densities) makes exact where the densities matter.
+    """
+    radius = int(math.floor(margin_m / cell_m + 1e-9))
+    if radius == 0:
+        return unsafe
+    offsets = np.arange(-radius, radius + 1) * cell_m
+    footprint = offsets[:, None] ** 2 + offsets[None, :] ** 2 <= margin_m ** 2 + 1e-12
+    return ndimage.maximum_filter(unsafe, footprint=footprint, mode='constant', cval=0.0)
 
 
 def safety_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,

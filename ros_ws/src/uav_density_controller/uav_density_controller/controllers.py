@@ -27,7 +27,7 @@ import numpy as np
 from fire_env.grid import Grid
 from fire_env.regions import RegionThresholds
 from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collision_gradient,
-                                                 collision_value,
+                                                 collision_value, guard_band,
                                                  safety_share_terms, safety_share_value,
                                                  safety_terms, safety_value,
                                                  spray_footprint_sigma,
@@ -212,6 +212,11 @@ class _Program:
                 return 'unsafe weights must be finite and in [0, 1]'
         return ''
 
+    def guarded(self, unsafe_part: np.ndarray) -> np.ndarray:
+        """The no-fly weight the barrier guards on a region's part of the grid: χ widened by
+        ``safety_margin_m`` (``coefficients.guard_band``)."""
+        return guard_band(unsafe_part, self.grid.cell_m, self.p.safety_margin_m)
+
     def safety_drift(self, time_s: float, region: Region, unsafe: np.ndarray,
                      positions: np.ndarray, value: float, share: bool = False) -> float:
         """∂h_s/∂t from the no-fly weight's change since the last step, at today's densities.
@@ -227,8 +232,8 @@ class _Program:
         if previous is None or not time_s > then:
             return 0.0
         before = (safety_share_value if share else safety_value)(
-            region, region.take(previous), positions, self.p.sigma_localization_m,
-            self.safety_epsilon)
+            region, self.guarded(region.take(previous)), positions,
+            self.p.sigma_localization_m, self.safety_epsilon)
         return min(0.0, (value - before) / (time_s - then))
 
     def energy_row(self, state: DroneState, path: np.ndarray | None
@@ -397,7 +402,7 @@ class DecentralizedController(_Program):
             clf_a, clf_b = clf.a[:1], clf.b[:1]
             clf_rhs = -p.alpha_clf * clf.value - clf.c[0] - others
         unsafe = np.asarray(unsafe, dtype=float)
-        near_unsafe = region.take(unsafe)
+        near_unsafe = self.guarded(region.take(unsafe))
         previous = self._previous_unsafe
         if not near_unsafe.any() and (previous is None or not region.take(previous).any()):
             # Nothing unsafe near this drone, now or a step ago: the integrals are exactly 0.
@@ -560,8 +565,8 @@ class CentralizedController(_Program):
         clf = clf_terms(self.region, target, positions, waters, p.sigma_localization_m,
                         self.spray_sigma_m, p.motion_diffusion_m2ps)
         unsafe = np.asarray(unsafe, dtype=float)
-        safety = safety_terms(self.region, unsafe, positions, p.sigma_localization_m,
-                              p.safety_epsilon)
+        safety = safety_terms(self.region, self.guarded(unsafe), positions,
+                              p.sigma_localization_m, p.safety_epsilon)
         drift = self.safety_drift(time_s, self.region, unsafe, positions, safety.value)
         fences = np.array([self.geofence_row(x) if not h else np.zeros(4)
                            for x, h in zip(positions, held)])

@@ -14,6 +14,7 @@ f_max          ``max_flow_ps``                  1/s
 ζ              ``flow_weight``                  —
 α_h            ``alpha_safety``                 1/s
 ε              ``safety_epsilon``               1/m²
+δ_A            ``safety_margin_m`` (not in the paper: the band around A the barrier also guards)   m
 α_E            ``alpha_energy``                 1/s
 α_c            ``alpha_collision``              1/s
 d_c            ``collision_radius_m``           m
@@ -56,6 +57,9 @@ class ControllerParams:
     deploy_boost: float = param(2.0, '1', 'β: ρ_d is multiplied by (1 + β) inside D')
     alpha_safety: float = param(2.0, '1/s', 'α_h: spatial-safety CBF rate')
     safety_epsilon: float = param(0.01, '1/m^2', 'ε: density mass ∫_A ρ² tolerated in A')
+    safety_margin_m: float = param(0.0, 'm', 'δ_A: the barrier guards A widened by this '
+                                   'much, so that h_s ≥ 0 holds at the true position '
+                                   'while the estimate is within δ_A of it')
     alpha_energy: float = param(0.5, '1/s', 'α_E: energy CBF rate')
     alpha_collision: float = param(1.0, '1/s', 'α_c: collision CBF rate')
     collision_radius_m: float = param(0.7, 'm', 'd_c: smallest allowed distance between drones')
@@ -80,7 +84,7 @@ class ControllerParams:
                      'window_sigmas', 'energy_slack_weight', 'safety_slack_weight'):
             require_positive(s + name, getattr(self, name))
         for name in ('motion_diffusion_m2ps', 'deploy_boost', 'collision_radius_m',
-                     'geofence_margin_m'):
+                     'geofence_margin_m', 'safety_margin_m'):
             require_non_negative(s + name, getattr(self, name))
         if self.polygon_sides < 4:
             raise ParameterError(f'{s}polygon_sides must be >= 4, got {self.polygon_sides}')
