@@ -5,17 +5,25 @@ nodes) and as many PX4-like simulators in this process, on loopback; publishes e
 ``cmd_vel`` at ``rate_hz`` for ``duration_s``, each command's east velocity a sequence number
 (×1e-4 m/s) so that the simulator can tell which command a setpoint carries; and prints
 
-* the latency from publishing a cmd_vel to its SET_POSITION_TARGET_LOCAL_NED arriving at the
-  simulator's socket (p50 / p95; one clock: both ends are in this process, the bridge is
-  not), and the share of commands that never arrived;
+* the latency from publishing a cmd_vel to the first SET_POSITION_TARGET_LOCAL_NED that
+  carries it, or a newer command, arriving at the simulator's socket (p50 / p95), and how
+  many commands only a newer one delivered, or nothing did. The arrival
+  is the kernel's receive timestamp of the datagram (SO_TIMESTAMPNS), the publish time the
+  wall clock just before ``publish``: one clock, both read in this process. The time at
+  which the simulators' thread got to the setpoint is printed beside it: the simulators and
+  the publisher share this process's interpreter, so that figure adds the harness's own
+  waiting to the bridge's latency;
 * setpoints per second each simulator received (stream and forwarded commands);
 * CPU per bridge process while it ran (share of one core).
 """
 
 from __future__ import annotations
 
+import math
 import select
+import socket
 import statistics
+import struct
 import threading
 import time
 from pathlib import Path
@@ -31,7 +39,7 @@ from fire_env import messages as msg
 from firefleet.mission import _environment, start, stop
 from firefleet.mission_config import NodeSpec, write_params_file
 from firefleet.scenario import Scenario
-from px4_bridge.mavlink_link import free_udp_ports
+from px4_bridge.mavlink_link import MAX_DATAGRAM, free_udp_ports
 from px4_bridge.px4_sim import Px4Sim, Px4SimParams
 
 # East velocity step that numbers the commands [m/s]: small, far inside every limit.
@@ -39,20 +47,62 @@ CODE_MPS = 1e-4
 WARMUP_S = 3.0
 
 
+# Linux's socket option (and control message) for nanosecond receive timestamps.
+SO_TIMESTAMPNS = getattr(socket, 'SO_TIMESTAMPNS', 35)
+_TIMESPEC = struct.Struct('@qq')
+
+
+def stamped_receive(link):
+    """A ``UdpLink.receive`` that also returns each message's kernel receive time [s, wall
+    clock]: [(message, stamp)], decoded as ``receive`` decodes."""
+    out = []
+    while True:
+        try:
+            data, ancillary, _, sender = link.sock.recvmsg(MAX_DATAGRAM,
+                                                           socket.CMSG_SPACE(_TIMESPEC.size))
+        except (BlockingIOError, InterruptedError):
+            return out
+        except OSError:
+            continue                          # an ICMP from a closed port, not data
+        stamp = time.time()
+        for level, kind, value in ancillary:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                sec, nsec = _TIMESPEC.unpack(value[:_TIMESPEC.size])
+                stamp = sec + nsec * 1e-9
+        try:
+            messages = [m for m in link.mav.parse_buffer(data) or []
+                        if m.get_type() != 'BAD_DATA']
+        except Exception:                     # pymavlink's MAVError: not a frame of ours
+            continue
+        if messages:
+            link.peer, link.last_heard_s = sender, time.monotonic()
+        out.extend((m, stamp) for m in messages)
+
+
 class Autopilots:
-    """The simulators, stepped by one thread that wakes on any socket (arrivals timed)."""
+    """The simulators, stepped by one thread that wakes on any socket. Each setpoint's
+    arrival is recorded twice: the kernel's receive stamp, and when the thread handled it."""
 
     def __init__(self, sims: list[Px4Sim]) -> None:
         self.sims = sims
-        self.arrivals: list[list[tuple[float, float]]] = [[] for _ in sims]   # (t, east)
+        # (kernel stamp, handled, east), wall clock [s]
+        self.arrivals: list[list[tuple[float, float, float]]] = [[] for _ in sims]
         self.stop = threading.Event()
         for i, sim in enumerate(sims):
-            original = sim.handle
+            sim.link.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            stamps: dict[int, float] = {}
 
-            def handle(m, now, i=i, original=original):
-                if m.get_type() == 'SET_POSITION_TARGET_LOCAL_NED':
-                    self.arrivals[i].append((time.monotonic(), float(m.vy)))   # NED y: east
+            def receive(link=sim.link, stamps=stamps):
+                pairs = stamped_receive(link)
+                stamps.update((id(m), t) for m, t in pairs)
+                return [m for m, _ in pairs]
+
+            def handle(m, now, i=i, original=sim.handle, stamps=stamps):
+                stamp = stamps.pop(id(m), None)
+                if m.get_type() == 'SET_POSITION_TARGET_LOCAL_NED' and stamp is not None:
+                    self.arrivals[i].append((stamp, time.time(), float(m.vy)))   # NED y: east
                 original(m, now)
+            sim.link.receive = receive
             sim.handle = handle
         self.thread = threading.Thread(target=self._run, daemon=True)
 
@@ -85,7 +135,7 @@ class Commander(Node):
         self.seq += 1
         now = self.get_clock().now().nanoseconds * 1e-9
         for i, pub in enumerate(self.pubs):
-            sent = time.monotonic()
+            sent = time.time()
             pub.publish(msg.twist_message(now, np.array([self.seq * CODE_MPS, 0.0]), 0.0))
             if self.measuring:
                 self.sent[i][self.seq] = sent
@@ -119,7 +169,7 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
         for a in autopilots.arrivals:
             a.clear()
         cpu0 = [p.cpu_s() for p in processes]
-        started = time.monotonic()
+        started, started_wall = time.monotonic(), time.time()
         commander.measuring = True
         while time.monotonic() - started < duration_s:
             executor.spin_once(timeout_sec=0.01)
@@ -139,26 +189,44 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
         autopilots.thread.join(timeout=5)
         for sim in sims:
             sim.close()
-    latencies, lost, sent_total, rates = [], 0, 0, []
+    latencies, handled, lost, superseded, sent_total = [], [], 0, 0, 0
+    rates, gaps = [], []
     for i in range(bridges):
-        first: dict[int, float] = {}
-        for t, east in autopilots.arrivals[i]:
-            first.setdefault(int(round(east / CODE_MPS)), t)
-        for seq, t_sent in commander.sent[i].items():
+        # A command reaches the vehicle with the first setpoint that carries it or a newer one
+        # (the bridge forwards the newest command: one that a newer one overtook in its
+        # queue is delivered by that one, late, and counts so).
+        delivered: dict[int, tuple[float, float]] = {}
+        for stamp, took, east in sorted(autopilots.arrivals[i]):
+            seq = int(round(east / CODE_MPS))
+            delivered.setdefault(seq, (stamp, took))
+        newest: tuple[float, float] | None = None
+        for seq in sorted(commander.sent[i], reverse=True):
+            if seq in delivered and (newest is None or delivered[seq][0] < newest[0]):
+                newest = delivered[seq]
             sent_total += 1
-            if seq in first and first[seq] >= t_sent:
-                latencies.append((first[seq] - t_sent) * 1e3)
-            else:
+            t_sent = commander.sent[i][seq]
+            if newest is None or newest[0] < t_sent:
                 lost += 1
-        in_window = [t for t, _ in autopilots.arrivals[i] if started <= t <= started + measured]
-        rates.append(len(in_window) / measured)
+                continue
+            latencies.append((newest[0] - t_sent) * 1e3)
+            handled.append((newest[1] - t_sent) * 1e3)
+            superseded += seq not in delivered
+        in_window = sorted(t for t, _, _ in autopilots.arrivals[i]
+                           if started_wall <= t <= started_wall + measured)
+        # Intervals per second between the first and the last setpoint of the window (a
+        # count over the window would be off by one at its ends: 19.9 for a steady 20 Hz).
+        span = in_window[-1] - in_window[0] if len(in_window) > 1 else 0.0
+        rates.append((len(in_window) - 1) / span if span > 0 else 0.0)
+        gaps.append(float(np.diff(in_window).max()) * 1e3 if len(in_window) > 1 else math.inf)
     cpu = [(b - a) / measured for a, b in zip(cpu0, cpu1) if a is not None and b is not None]
     return {
         'bridges': bridges, 'duration_s': measured, 'cmd_rate_hz': rate_hz,
         'latency_ms_p50': float(np.percentile(latencies, 50)) if latencies else None,
         'latency_ms_p95': float(np.percentile(latencies, 95)) if latencies else None,
-        'commands': sent_total, 'commands_lost': lost,
-        'setpoint_rate_hz': rates,
+        'handled_ms_p50': float(np.percentile(handled, 50)) if handled else None,
+        'handled_ms_p95': float(np.percentile(handled, 95)) if handled else None,
+        'commands': sent_total, 'commands_lost': lost, 'commands_superseded': superseded,
+        'setpoint_rate_hz': rates, 'longest_gap_ms': gaps,
         'cpu_share_per_bridge': cpu,
         'cpu_share_median': statistics.median(cpu) if cpu else None,
     }
@@ -170,9 +238,13 @@ def format_bridge_table(r: dict[str, Any]) -> str:
         f'bridge: {r["bridges"]} bridges (one process each), cmd_vel at '
         f'{r["cmd_rate_hz"]:.0f} Hz for {r["duration_s"]:.1f} s',
         f'  cmd_vel -> setpoint on the wire [ms]  p50 {r["latency_ms_p50"]:.2f}  p95 '
-        f'{r["latency_ms_p95"]:.2f}  (target p95 <= 5); {r["commands_lost"]} of '
-        f'{r["commands"]} commands never arrived',
+        f'{r["latency_ms_p95"]:.2f}  (target p95 <= 5); of {r["commands"]} commands '
+        f'{r["commands_superseded"]} delivered by a newer one, {r["commands_lost"]} never',
+        f'  ... handled by the simulator [ms]   p50 {r["handled_ms_p50"]:.2f}  p95 '
+        f'{r["handled_ms_p95"]:.2f}  (adds the harness\'s own waiting)',
         f'  setpoints per second per bridge     min {min(rates):.1f}  median '
         f'{statistics.median(rates):.1f}  max {max(rates):.1f}  (target >= 20)',
+        f'  longest gap between setpoints [ms]  max {max(r["longest_gap_ms"]):.1f}  (PX4 holds after '
+        'COM_OF_LOSS_T, 1000)',
         f'  CPU per bridge [share of a core]    median {r["cpu_share_median"]:.3f}  max '
         f'{max(r["cpu_share_per_bridge"]):.3f}'])
