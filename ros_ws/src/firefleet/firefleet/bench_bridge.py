@@ -1,30 +1,32 @@
 """``firefleet bench bridge``: the MAVLink bridges under load, each its own process.
 
 Starts ``bridges`` bridge nodes (``px4_bridge bridge_node``, as ``firefleet mission`` starts
-nodes) and as many PX4-like simulators in this process, on loopback; publishes every drone's
-``cmd_vel`` at ``rate_hz`` for ``duration_s``, each command's east velocity a sequence number
-(×1e-4 m/s) so that the simulator can tell which command a setpoint carries; and prints
+nodes) and as many PX4-like simulators, in one niced process of their own, on loopback;
+publishes every drone's ``cmd_vel`` at ``rate_hz`` for ``duration_s``, each command's east
+velocity a sequence number (×1e-4 m/s) so that the simulator can tell which command a
+setpoint carries; and prints
 
 * the latency from publishing a cmd_vel to the first SET_POSITION_TARGET_LOCAL_NED that
   carries it, or a newer command, arriving at the simulator's socket (p50 / p95), and how
-  many commands only a newer one delivered, or nothing did. The arrival
-  is the kernel's receive timestamp of the datagram (SO_TIMESTAMPNS), the publish time the
-  wall clock just before ``publish``: one clock, both read in this process. The time at
-  which the simulators' thread got to the setpoint is printed beside it: the simulators and
-  the publisher share this process's interpreter, so that figure adds the harness's own
-  waiting to the bridge's latency;
-* setpoints per second each simulator received (stream and forwarded commands);
+  many commands only a newer one delivered, or nothing did. The arrival is the kernel's
+  receive timestamp of the datagram (SO_TIMESTAMPNS), the publish time the wall clock just
+  before ``publish``: one clock, the machine's. The time at which the niced simulators got
+  to the setpoint is printed beside it: it adds their own waiting;
+* setpoints per second each simulator received (stream and forwarded commands), and the
+  longest gap between two;
 * CPU per bridge process while it ran (share of one core).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import multiprocessing
+import os
 import select
 import socket
 import statistics
 import struct
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -45,6 +47,8 @@ from px4_bridge.px4_sim import Px4Sim, Px4SimParams
 # East velocity step that numbers the commands [m/s]: small, far inside every limit.
 CODE_MPS = 1e-4
 WARMUP_S = 3.0
+# Niceness of the simulators' process (see run_autopilots).
+SIMULATOR_NICE = 10
 
 
 # Linux's socket option (and control message) for nanosecond receive timestamps.
@@ -80,14 +84,13 @@ def stamped_receive(link):
 
 
 class Autopilots:
-    """The simulators, stepped by one thread that wakes on any socket. Each setpoint's
-    arrival is recorded twice: the kernel's receive stamp, and when the thread handled it."""
+    """The simulators, stepped by one loop that wakes on any socket. Each setpoint's arrival
+    is recorded twice: the kernel's receive stamp, and when the loop handled it."""
 
     def __init__(self, sims: list[Px4Sim]) -> None:
         self.sims = sims
         # (kernel stamp, handled, east), wall clock [s]
         self.arrivals: list[list[tuple[float, float, float]]] = [[] for _ in sims]
-        self.stop = threading.Event()
         for i, sim in enumerate(sims):
             sim.link.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
             stamps: dict[int, float] = {}
@@ -104,12 +107,11 @@ class Autopilots:
                 original(m, now)
             sim.link.receive = receive
             sim.handle = handle
-        self.thread = threading.Thread(target=self._run, daemon=True)
 
-    def _run(self) -> None:
+    def run(self, stop) -> None:
         socks = {sim.link.sock: sim for sim in self.sims}
         next_tick = time.monotonic()
-        while not self.stop.is_set():
+        while not stop.is_set():
             ready, _, _ = select.select(list(socks), [], [], 0.005)
             for sock in ready:
                 socks[sock].step()
@@ -117,6 +119,31 @@ class Autopilots:
                 next_tick += 0.02
                 for sim in self.sims:
                     sim.step()
+
+
+def run_autopilots(ports: list[int], ready, stop, results) -> None:
+    """The simulators' process: binds them, says so, runs until ``stop``, then sends back
+    their arrivals.
+
+    On a vehicle the autopilot has its own processor; here ten MAVLink vehicles in Python
+    take most of a core beside the bridges. Their own process, niced, yields the cores to
+    the bridges (a niced thread of the publisher's process would hold the interpreter lock
+    while descheduled, and stall the publisher: one run here had a p95 of 315 ms); the
+    arrival stamps are the kernel's, so the simulators' own waiting does not count.
+    """
+    with contextlib.suppress(OSError):
+        os.nice(SIMULATOR_NICE)
+    n = len(ports) // 2
+    sims = [Px4Sim(Px4SimParams(system_id=i + 1, port=ports[2 * i],
+                                client_port=ports[2 * i + 1])) for i in range(n)]
+    autopilots = Autopilots(sims)
+    ready.set()
+    try:
+        autopilots.run(stop)
+    finally:
+        for sim in sims:
+            sim.close()
+        results.put(autopilots.arrivals)
 
 
 class Commander(Node):
@@ -145,8 +172,14 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
                  rate_hz: float = 20.0, domain_id: int = 141,
                  out_dir: Path = Path('out/bench/bridge')) -> dict[str, Any]:
     ports = free_udp_ports(2 * bridges)
-    sims = [Px4Sim(Px4SimParams(system_id=i + 1, port=ports[2 * i],
-                                client_port=ports[2 * i + 1])) for i in range(bridges)]
+    spawn = multiprocessing.get_context('spawn')
+    ready, stop_sims, results = spawn.Event(), spawn.Event(), spawn.Queue()
+    simulators = spawn.Process(target=run_autopilots, args=(ports, ready, stop_sims, results),
+                               daemon=True, name='autopilots')
+    simulators.start()
+    if not ready.wait(60.0):
+        simulators.kill()
+        raise RuntimeError('the PX4-like simulators did not start within 60 s')
     specs = [NodeSpec('px4_bridge', 'bridge_node', 'px4_bridge.bridge_node', 'bridge',
                       f'uav{i + 1}', {'drone': i + 1, 'team_size': bridges,
                                       'port': ports[2 * i + 1], 'bind_host': '127.0.0.1',
@@ -155,8 +188,6 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
              for i in range(bridges)]
     out_dir.mkdir(parents=True, exist_ok=True)
     params = write_params_file(scenario, out_dir / 'params.yaml')
-    autopilots = Autopilots(sims)
-    autopilots.thread.start()
     processes = [start(spec, params, out_dir, _environment(domain_id)) for spec in specs]
     rclpy.init(domain_id=domain_id)
     commander = Commander(bridges, rate_hz)
@@ -166,8 +197,6 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
         end = time.monotonic() + WARMUP_S
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.01)
-        for a in autopilots.arrivals:
-            a.clear()
         cpu0 = [p.cpu_s() for p in processes]
         started, started_wall = time.monotonic(), time.time()
         commander.measuring = True
@@ -185,10 +214,13 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
         executor.shutdown()
         rclpy.try_shutdown()
         stop(processes)
-        autopilots.stop.set()
-        autopilots.thread.join(timeout=5)
-        for sim in sims:
-            sim.close()
+        stop_sims.set()
+        try:
+            arrivals = results.get(timeout=30.0)
+        finally:
+            simulators.join(timeout=5.0)
+            if simulators.is_alive():
+                simulators.kill()
     latencies, handled, lost, superseded, sent_total = [], [], 0, 0, 0
     rates, gaps = [], []
     for i in range(bridges):
@@ -196,7 +228,7 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
         # (the bridge forwards the newest command: one that a newer one overtook in its
         # queue is delivered by that one, late, and counts so).
         delivered: dict[int, tuple[float, float]] = {}
-        for stamp, took, east in sorted(autopilots.arrivals[i]):
+        for stamp, took, east in sorted(arrivals[i]):
             seq = int(round(east / CODE_MPS))
             delivered.setdefault(seq, (stamp, took))
         newest: tuple[float, float] | None = None
@@ -211,7 +243,7 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
             latencies.append((newest[0] - t_sent) * 1e3)
             handled.append((newest[1] - t_sent) * 1e3)
             superseded += seq not in delivered
-        in_window = sorted(t for t, _, _ in autopilots.arrivals[i]
+        in_window = sorted(t for t, _, _ in arrivals[i]
                            if started_wall <= t <= started_wall + measured)
         # Intervals per second between the first and the last setpoint of the window (a
         # count over the window would be off by one at its ends: 19.9 for a steady 20 Hz).
