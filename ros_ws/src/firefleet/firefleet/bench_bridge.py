@@ -46,9 +46,11 @@ from px4_bridge.px4_sim import Px4Sim, Px4SimParams
 
 # East velocity step that numbers the commands [m/s]: small, far inside every limit.
 CODE_MPS = 1e-4
-WARMUP_S = 3.0
+# The measurement starts once every bridge has forwarded each command, the newest or the one
+# before, for WARMUP_S; bridges still starting or discovering after WARMUP_LIMIT_S fail it.
+WARMUP_S, WARMUP_LIMIT_S = 1.0, 60.0
 # Niceness of the simulators' process (see run_autopilots).
-SIMULATOR_NICE = 10
+SIMULATOR_NICE = 19
 
 
 # Linux's socket option (and control message) for nanosecond receive timestamps.
@@ -87,8 +89,10 @@ class Autopilots:
     """The simulators, stepped by one loop that wakes on any socket. Each setpoint's arrival
     is recorded twice: the kernel's receive stamp, and when the loop handled it."""
 
-    def __init__(self, sims: list[Px4Sim]) -> None:
+    def __init__(self, sims: list[Px4Sim], latest=None) -> None:
         self.sims = sims
+        # The newest command number each simulator got (shared with the publisher's process).
+        self.latest = latest if latest is not None else [0] * len(sims)
         # (kernel stamp, handled, east), wall clock [s]
         self.arrivals: list[list[tuple[float, float, float]]] = [[] for _ in sims]
         for i, sim in enumerate(sims):
@@ -104,6 +108,7 @@ class Autopilots:
                 stamp = stamps.pop(id(m), None)
                 if m.get_type() == 'SET_POSITION_TARGET_LOCAL_NED' and stamp is not None:
                     self.arrivals[i].append((stamp, time.time(), float(m.vy)))   # NED y: east
+                    self.latest[i] = max(self.latest[i], int(round(m.vy / CODE_MPS)))
                 original(m, now)
             sim.link.receive = receive
             sim.handle = handle
@@ -121,7 +126,7 @@ class Autopilots:
                     sim.step()
 
 
-def run_autopilots(ports: list[int], ready, stop, results) -> None:
+def run_autopilots(ports: list[int], ready, stop, results, latest) -> None:
     """The simulators' process: binds them, says so, runs until ``stop``, then sends back
     their arrivals.
 
@@ -136,7 +141,7 @@ def run_autopilots(ports: list[int], ready, stop, results) -> None:
     n = len(ports) // 2
     sims = [Px4Sim(Px4SimParams(system_id=i + 1, port=ports[2 * i],
                                 client_port=ports[2 * i + 1])) for i in range(n)]
-    autopilots = Autopilots(sims)
+    autopilots = Autopilots(sims, latest)
     ready.set()
     try:
         autopilots.run(stop)
@@ -174,7 +179,9 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
     ports = free_udp_ports(2 * bridges)
     spawn = multiprocessing.get_context('spawn')
     ready, stop_sims, results = spawn.Event(), spawn.Event(), spawn.Queue()
-    simulators = spawn.Process(target=run_autopilots, args=(ports, ready, stop_sims, results),
+    latest = spawn.Array('l', bridges, lock=False)
+    simulators = spawn.Process(target=run_autopilots,
+                               args=(ports, ready, stop_sims, results, latest),
                                daemon=True, name='autopilots')
     simulators.start()
     if not ready.wait(60.0):
@@ -194,9 +201,17 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
     executor = SingleThreadedExecutor()
     executor.add_node(commander)
     try:
-        end = time.monotonic() + WARMUP_S
-        while time.monotonic() < end:
+        warm_since, limit = None, time.monotonic() + WARMUP_LIMIT_S
+        while warm_since is None or time.monotonic() - warm_since < WARMUP_S:
             executor.spin_once(timeout_sec=0.01)
+            behind = [i + 1 for i in range(bridges) if latest[i] < commander.seq - 1]
+            if behind or commander.seq == 0:
+                warm_since = None
+            elif warm_since is None:
+                warm_since = time.monotonic()
+            if time.monotonic() > limit:
+                raise RuntimeError(f'bridges {behind} did not forward the commands within '
+                                   f'{WARMUP_LIMIT_S:.0f} s (logs in {out_dir})')
         cpu0 = [p.cpu_s() for p in processes]
         started, started_wall = time.monotonic(), time.time()
         commander.measuring = True
@@ -255,6 +270,8 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
         'bridges': bridges, 'duration_s': measured, 'cmd_rate_hz': rate_hz,
         'latency_ms_p50': float(np.percentile(latencies, 50)) if latencies else None,
         'latency_ms_p95': float(np.percentile(latencies, 95)) if latencies else None,
+        'latency_ms_p99': float(np.percentile(latencies, 99)) if latencies else None,
+        'latency_ms_max': float(max(latencies)) if latencies else None,
         'handled_ms_p50': float(np.percentile(handled, 50)) if handled else None,
         'handled_ms_p95': float(np.percentile(handled, 95)) if handled else None,
         'commands': sent_total, 'commands_lost': lost, 'commands_superseded': superseded,
@@ -270,7 +287,8 @@ def format_bridge_table(r: dict[str, Any]) -> str:
         f'bridge: {r["bridges"]} bridges (one process each), cmd_vel at '
         f'{r["cmd_rate_hz"]:.0f} Hz for {r["duration_s"]:.1f} s',
         f'  cmd_vel -> setpoint on the wire [ms]  p50 {r["latency_ms_p50"]:.2f}  p95 '
-        f'{r["latency_ms_p95"]:.2f}  (target p95 <= 5); of {r["commands"]} commands '
+        f'{r["latency_ms_p95"]:.2f}  p99 {r["latency_ms_p99"]:.2f}  max {r["latency_ms_max"]:.1f}  '
+        f'(target p95 <= 5); of {r["commands"]} commands '
         f'{r["commands_superseded"]} delivered by a newer one, {r["commands_lost"]} never',
         f'  ... handled by the simulator [ms]   p50 {r["handled_ms_p50"]:.2f}  p95 '
         f'{r["handled_ms_p95"]:.2f}  (adds the harness\'s own waiting)',
