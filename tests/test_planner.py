@@ -166,3 +166,24 @@ def test_a_low_drone_behind_a_fire_flies_around_it_and_reaches_c(paper):
             break
     assert vehicle.docked, f'did not reach the charger; at {x}'
     assert lowest >= paper.energy.min_energy
+
+
+def test_with_the_controllers_guard_band_the_planner_keeps_the_same_margin_from_a(paper):
+    """A path keeps out of A widened by controller.safety_margin_m, as the controller does."""
+    from uav_density_controller.coefficients import guard_band
+    unsafe = fire_at(paper, 6.0)
+    margin = 0.2
+    plain = BarrierField(paper.grid, unsafe, np.empty((0, 2)), SIGMA, EPS, 0.025)
+    guarded = BarrierField(paper.grid, unsafe, np.empty((0, 2)), SIGMA, EPS, 0.025, margin)
+    widened = BarrierField(paper.grid, guard_band(unsafe.astype(float), paper.grid.cell_m,
+                                                  margin) > 0, np.empty((0, 2)), SIGMA, EPS,
+                           0.025)
+    assert np.array_equal(guarded.safe, widened.safe)
+    assert guarded.safe.sum() < plain.safe.sum()
+    planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(), SIGMA, EPS,
+                             margin_m=margin)
+    start = (1.5, 1.5)
+    result = planner.update(0.0, start, unsafe)
+    assert result.status == 'ok', result.reason
+    for x, y in samples(np.array(start), result.path):
+        assert guarded.is_safe(x, y), (x, y)

@@ -35,6 +35,7 @@ from scipy import ndimage
 
 from fire_env.grid import Grid
 from fire_env.params import ParameterError, param, require_positive
+from uav_density_controller.coefficients import guard_band
 from uav_density_controller.params import ChargerParams
 
 _SEEDED: list[int] = []
@@ -73,10 +74,13 @@ class BarrierField:
     """h(x) of the drone's spatial-safety barrier on the grid, and a fine validity mask."""
 
     def __init__(self, grid: Grid, unsafe: np.ndarray, neighbours: np.ndarray,
-                 sigma_m: float, epsilon: float, resolution_m: float) -> None:
+                 sigma_m: float, epsilon: float, resolution_m: float,
+                 margin_m: float = 0.0) -> None:
         self.grid = grid
-        a = np.asarray(unsafe, dtype=float)
         d = grid.cell_m
+        # A widened by the controller's guard band (controller.safety_margin_m), so that a
+        # path keeps to where the controller's barrier holds.
+        a = guard_band(np.asarray(unsafe, dtype=float), d, margin_m)
         own = ndimage.gaussian_filter(a, sigma_m / (math.sqrt(2.0) * d), mode='constant',
                                       truncate=5.0) / (4.0 * math.pi * sigma_m ** 2)
         h = epsilon - own
@@ -126,7 +130,8 @@ class BarrierField:
 
 def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
                     charger: ChargerParams, params: PlannerParams, sigma_m: float,
-                    epsilon: float, neighbours: np.ndarray | None = None) -> PlanResult:
+                    epsilon: float, neighbours: np.ndarray | None = None,
+                    margin_m: float = 0.0) -> PlanResult:
     """One RRT-Connect plan from ``start`` to C; never raises for bad input."""
     from ompl import base as ob, geometric as og
 
@@ -150,7 +155,7 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     neighbours = np.empty((0, 2)) if neighbours is None else np.asarray(neighbours, float)
     neighbours = neighbours.reshape(-1, 2)[np.isfinite(neighbours).reshape(-1, 2).all(axis=1)]
     field = BarrierField(grid, unsafe.astype(bool), neighbours, sigma_m, epsilon,
-                         params.check_resolution_m)
+                         params.check_resolution_m, margin_m)
     if not field.is_valid(sx, sy):
         return result('start_unsafe', 'the start breaks the spatial-safety barrier')
     cx, cy = charger.center_m
@@ -260,13 +265,14 @@ class ChargerPlanner:
     """
 
     def __init__(self, grid: Grid, charger: ChargerParams, params: PlannerParams,
-                 sigma_m: float, epsilon: float, seed: int = 0) -> None:
+                 sigma_m: float, epsilon: float, seed: int = 0,
+                 margin_m: float = 0.0) -> None:
         if params.goal_margin_m >= charger.radius_m:
             raise ParameterError(f'planner.goal_margin_m ({params.goal_margin_m}) must be '
                                  f'below charger.radius_m ({charger.radius_m})')
         seed_ompl(seed)
         self.grid, self.charger, self.params = grid, charger, params
-        self.sigma_m, self.epsilon = sigma_m, epsilon
+        self.sigma_m, self.epsilon, self.margin_m = sigma_m, epsilon, margin_m
         self.path: np.ndarray | None = None
         self.last: PlanResult | None = None
         self._planned_at = -math.inf
@@ -279,7 +285,7 @@ class ChargerPlanner:
         result = None
         if self._needs_plan(time_s, x, unsafe):
             result = plan_to_charger(self.grid, x, unsafe, self.charger, self.params,
-                                     self.sigma_m, self.epsilon, neighbours)
+                                     self.sigma_m, self.epsilon, neighbours, self.margin_m)
             self.last = result
             self._planned_at = time_s
             if result.status == 'ok':

@@ -87,7 +87,8 @@ class TeamRun:
         # Each planner checks the drone's share of the barrier, as its controller keeps it.
         share = sc.controller.safety_epsilon / (n if mode == 'decentralized' else 1)
         self.planners = [ChargerPlanner(self.grid, sc.charger, sc.planner,
-                                        sc.controller.sigma_localization_m, share, seed)
+                                        sc.controller.sigma_localization_m, share, seed,
+                                        sc.controller.safety_margin_m)
                          for _ in range(n)]
         self.plan_times: list[float] = []
         self.noise_m = sc.controller.sigma_localization_m
