@@ -354,7 +354,7 @@ def test_the_stack_comes_through_each_fault_case(name, domain, tmp_path):
     assert processes_on_domain(domain) == []
     assert summary['checks_failed'] == [], json.dumps(
         {k: summary.get(k) for k in ('checks_failed', 'faults', 'a_entries_by_drone',
-                                     'diagnostics_refused')}, indent=1)
+                                     'diagnostics_refused', 'nodes')}, indent=1)
     # Every fault of the case acted, and the summary says what it did.
     assert len(summary['faults']) == len(case.faults)
     assert all(f['events'] for f in summary['faults'])

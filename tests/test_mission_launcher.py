@@ -16,8 +16,9 @@ from firefleet.simulate import simulate
 FIREFLEET = Path(sys.executable).parent / 'firefleet'
 
 
-def processes_on_domain(domain_id: int) -> list[int]:
-    """Pids of live processes started for this ROS domain (orphans, after a mission)."""
+def processes_on_domain(domain_id: int) -> list[str]:
+    """Live processes started for this ROS domain (orphans, after a mission): pid, state and
+    command line of each."""
     mark = f'ROS_DOMAIN_ID={domain_id}'.encode()
     found = []
     for entry in Path('/proc').iterdir():
@@ -25,8 +26,10 @@ def processes_on_domain(domain_id: int) -> list[int]:
             continue
         try:
             if mark in (entry / 'environ').read_bytes().split(b'\0'):
-                found.append(int(entry.name))
-        except OSError:
+                state = (entry / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+                command = (entry / 'cmdline').read_bytes().replace(b'\0', b' ')[:200]
+                found.append(f'{entry.name} [{state}] {command.decode(errors="replace")}')
+        except (OSError, IndexError):
             continue
     return found
 

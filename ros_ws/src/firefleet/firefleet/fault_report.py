@@ -11,7 +11,9 @@ all and writes the table of docs/reliability.md from what the runs printed.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -185,6 +187,9 @@ def run_case(case: Case, out_dir: Path, domain_id: int | None = None,
     if case.record and 'mission_failed' not in summary:
         failed += recording_readable(out_dir / 'mission.rrd')
     summary['checks_failed'] = failed
+    # The whole summary beside the case's logs, for a look afterwards.
+    with contextlib.suppress(OSError, TypeError, ValueError):
+        (out_dir / 'summary.json').write_text(json.dumps(summary, indent=1, default=str))
     return summary
 
 
