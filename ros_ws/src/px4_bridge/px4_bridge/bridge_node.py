@@ -68,7 +68,7 @@ class BridgeNode(FleetNode):
         # pose goes out at the scenario's rate (the controller steps on each one), from the
         # newest of PX4's 30 Hz LOCAL_POSITION_NED.
         self.pose_period = s['run'].dt_s
-        self.pose_sent_s = -math.inf
+        self.pose_sent_s = self.water_sent_s = -math.inf
         grid = s['grid'].grid()
         self.drone = k = read_drone(self)
         defaults = OffboardParams()
@@ -237,7 +237,10 @@ class BridgeNode(FleetNode):
                 docked = bool(t.landed) and self.charger.contains(x, y)
                 self.pub_battery.publish(msg.battery_message(now, t.battery, docked,
                                                              t.battery >= 0.999))
-        if math.isfinite(self.water()):
+        # The tank at the scenario's rate too, as the built-in vehicle sends it, not at every
+        # tick (50 Hz): each message wakes the drone's controller, the monitor and the station.
+        if math.isfinite(self.water()) and now - self.water_sent_s >= self.pose_period - 1e-3:
+            self.water_sent_s = now
             self.pub_water.publish(Float32(data=float(self.water())))
 
     def _diagnose(self) -> None:
