@@ -187,25 +187,3 @@ def test_with_the_controllers_guard_band_the_planner_keeps_the_same_margin_from_
     assert result.status == 'ok', result.reason
     for x, y in samples(np.array(start), result.path):
         assert guarded.is_safe(x, y), (x, y)
-
-
-def test_paths_keep_the_controllers_geofence_margin_from_the_walls(paper):
-    """The controller holds its drone geofence_margin_m inside Ω: paths stay there too."""
-    margin = paper.controller.geofence_margin_m
-    assert margin > 0
-    none = np.zeros(paper.grid.shape, dtype=bool)
-    field = BarrierField(paper.grid, none, np.empty((0, 2)), SIGMA, EPS, 0.025,
-                         wall_margin_m=margin)
-    x_min, x_max, y_min, y_max = paper.grid.bounds
-    assert not field.is_valid(x_min + 0.5 * margin, 0.0)
-    assert not field.is_valid(0.0, y_max - 0.5 * margin)
-    assert field.is_valid(x_min + 2.0 * margin, 0.0)
-    # A drone in the far corner: its path home keeps off the walls by the margin.
-    planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(), SIGMA, EPS,
-                             wall_margin_m=margin)
-    start = np.array([x_max - 2.0 * margin, y_max - 2.0 * margin])
-    result = planner.update(0.0, start, none)
-    assert result.status == 'ok', result.reason
-    for x, y in samples(start, result.path):
-        assert x_min + margin - 1e-9 <= x <= x_max - margin + 1e-9
-        assert y_min + margin - 1e-9 <= y <= y_max - margin + 1e-9

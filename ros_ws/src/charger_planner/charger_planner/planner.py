@@ -75,7 +75,7 @@ class BarrierField:
 
     def __init__(self, grid: Grid, unsafe: np.ndarray, neighbours: np.ndarray,
                  sigma_m: float, epsilon: float, resolution_m: float,
-                 margin_m: float = 0.0, wall_margin_m: float = 0.0) -> None:
+                 margin_m: float = 0.0) -> None:
         self.grid = grid
         d = grid.cell_m
         # A widened by the controller's guard band (controller.safety_margin_m), so that a
@@ -104,16 +104,6 @@ class BarrierField:
         fine = ndimage.zoom(h, self.factor, order=1, mode='nearest', grid_mode=True)
         self.fine_cell = d / self.factor
         self.safe = fine >= 0.0
-        if wall_margin_m > 0.0:
-            # The controller keeps its drone wall_margin_m inside Ω (its geofence row): a
-            # path nearer the walls than that is one it cannot fly (a trace showed a drone
-            # sent home along a wall its geofence held it off).
-            x_min, x_max, y_min, y_max = grid.bounds
-            fx = x_min + (np.arange(fine.shape[1]) + 0.5) * self.fine_cell
-            fy = y_min + (np.arange(fine.shape[0]) + 0.5) * self.fine_cell
-            inside_x = (fx >= x_min + wall_margin_m) & (fx <= x_max - wall_margin_m)
-            inside_y = (fy >= y_min + wall_margin_m) & (fy <= y_max - wall_margin_m)
-            self.safe &= inside_y[:, None] & inside_x[None, :]
         # Planning uses the safe cells whose 8 neighbours are safe too: an edge checked every
         # fine cell then never passes through an unsafe one between two checks.
         self.valid = ndimage.binary_erosion(self.safe, np.ones((3, 3), dtype=bool),
@@ -141,7 +131,7 @@ class BarrierField:
 def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
                     charger: ChargerParams, params: PlannerParams, sigma_m: float,
                     epsilon: float, neighbours: np.ndarray | None = None,
-                    margin_m: float = 0.0, wall_margin_m: float = 0.0) -> PlanResult:
+                    margin_m: float = 0.0) -> PlanResult:
     """One RRT-Connect plan from ``start`` to C; never raises for bad input."""
     from ompl import base as ob, geometric as og
 
@@ -165,7 +155,7 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     neighbours = np.empty((0, 2)) if neighbours is None else np.asarray(neighbours, float)
     neighbours = neighbours.reshape(-1, 2)[np.isfinite(neighbours).reshape(-1, 2).all(axis=1)]
     field = BarrierField(grid, unsafe.astype(bool), neighbours, sigma_m, epsilon,
-                         params.check_resolution_m, margin_m, wall_margin_m)
+                         params.check_resolution_m, margin_m)
     if not field.is_valid(sx, sy):
         return result('start_unsafe', 'the start breaks the spatial-safety barrier')
     cx, cy = charger.center_m
@@ -276,14 +266,13 @@ class ChargerPlanner:
 
     def __init__(self, grid: Grid, charger: ChargerParams, params: PlannerParams,
                  sigma_m: float, epsilon: float, seed: int = 0,
-                 margin_m: float = 0.0, wall_margin_m: float = 0.0) -> None:
+                 margin_m: float = 0.0) -> None:
         if params.goal_margin_m >= charger.radius_m:
             raise ParameterError(f'planner.goal_margin_m ({params.goal_margin_m}) must be '
                                  f'below charger.radius_m ({charger.radius_m})')
         seed_ompl(seed)
         self.grid, self.charger, self.params = grid, charger, params
         self.sigma_m, self.epsilon, self.margin_m = sigma_m, epsilon, margin_m
-        self.wall_margin_m = wall_margin_m
         self.path: np.ndarray | None = None
         self.last: PlanResult | None = None
         self._planned_at = -math.inf
@@ -296,8 +285,7 @@ class ChargerPlanner:
         result = None
         if self._needs_plan(time_s, x, unsafe):
             result = plan_to_charger(self.grid, x, unsafe, self.charger, self.params,
-                                     self.sigma_m, self.epsilon, neighbours, self.margin_m,
-                                     self.wall_margin_m)
+                                     self.sigma_m, self.epsilon, neighbours, self.margin_m)
             self.last = result
             self._planned_at = time_s
             if result.status == 'ok':

@@ -68,7 +68,7 @@ class PlannerNode(FleetNode):
         share = c.safety_epsilon / (1 if centralized else self.team_size)
         self.planner = ChargerPlanner(self.grid, s['charger'], s['planner'],
                                       c.sigma_localization_m, share, seed + self.drone,
-                                      c.safety_margin_m, c.geofence_margin_m)
+                                      c.safety_margin_m)
         self.inputs = Inputs(self)
         self.inputs.pose('pose', 'pose')
         self.inputs.unsafe('unsafe', self.grid)

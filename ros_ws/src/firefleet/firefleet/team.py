@@ -88,8 +88,7 @@ class TeamRun:
         share = sc.controller.safety_epsilon / (n if mode == 'decentralized' else 1)
         self.planners = [ChargerPlanner(self.grid, sc.charger, sc.planner,
                                         sc.controller.sigma_localization_m, share, seed,
-                                        sc.controller.safety_margin_m,
-                                        sc.controller.geofence_margin_m)
+                                        sc.controller.safety_margin_m)
                          for _ in range(n)]
         self.plan_times: list[float] = []
         self.noise_m = sc.controller.sigma_localization_m
