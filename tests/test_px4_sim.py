@@ -175,3 +175,29 @@ def test_the_pump_drains_the_tank_and_flight_drains_the_battery(vehicle):
     assert water[-1] < 1.0
     remaining = client.heard('SYS_STATUS')[-1].battery_remaining
     assert remaining == round(sim.battery * 100) or remaining == round(battery * 100)
+
+
+def test_a_link_stamps_each_message_with_its_arrival_and_counts_garbage():
+    """receive_stamped: the kernel's arrival time of each datagram (the bridge benchmark's
+    clock), between sending and reading; a datagram that is no MAVLink is counted as bad."""
+    a_port, b_port = free_ports(2)
+    a = UdpLink(('127.0.0.1', a_port), ('127.0.0.1', b_port), system_id=1)
+    b = UdpLink(('127.0.0.1', b_port), ('127.0.0.1', a_port), system_id=2)
+    try:
+        b.stamp_arrivals()
+        # Linux turns receive stamping on for the whole stack a moment later (a deferred
+        # switch), when no socket had it on.
+        time.sleep(0.2)
+        sent = time.time()
+        a.send(A.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+        a.sock.sendto(b'not mavlink at all', ('127.0.0.1', b_port))
+        time.sleep(0.2)
+        got = b.receive_stamped()
+        read = time.time()
+        assert [m.get_type() for m, _ in got] == ['HEARTBEAT']
+        (_, stamp), = got
+        assert sent <= stamp <= read - 0.1        # stamped on arrival, not when read
+        assert b.bad >= 1 and b.peer == ('127.0.0.1', a_port)
+    finally:
+        a.close()
+        b.close()

@@ -24,9 +24,7 @@ import math
 import multiprocessing
 import os
 import select
-import socket
 import statistics
-import struct
 import time
 from pathlib import Path
 from typing import Any
@@ -41,7 +39,7 @@ from fire_env import messages as msg
 from firefleet.mission import _environment, start, stop
 from firefleet.mission_config import NodeSpec, write_params_file
 from firefleet.scenario import Scenario
-from px4_bridge.mavlink_link import MAX_DATAGRAM, free_udp_ports
+from px4_bridge.mavlink_link import free_udp_ports
 from px4_bridge.px4_sim import Px4Sim, Px4SimParams
 
 # East velocity step that numbers the commands [m/s]: small, far inside every limit.
@@ -51,38 +49,6 @@ CODE_MPS = 1e-4
 WARMUP_S, WARMUP_LIMIT_S = 1.0, 60.0
 # Niceness of the simulators' process (see run_autopilots).
 SIMULATOR_NICE = 19
-
-
-# Linux's socket option (and control message) for nanosecond receive timestamps.
-SO_TIMESTAMPNS = getattr(socket, 'SO_TIMESTAMPNS', 35)
-_TIMESPEC = struct.Struct('@qq')
-
-
-def stamped_receive(link):
-    """A ``UdpLink.receive`` that also returns each message's kernel receive time [s, wall
-    clock]: [(message, stamp)], decoded as ``receive`` decodes."""
-    out = []
-    while True:
-        try:
-            data, ancillary, _, sender = link.sock.recvmsg(MAX_DATAGRAM,
-                                                           socket.CMSG_SPACE(_TIMESPEC.size))
-        except (BlockingIOError, InterruptedError):
-            return out
-        except OSError:
-            continue                          # an ICMP from a closed port, not data
-        stamp = time.time()
-        for level, kind, value in ancillary:
-            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
-                sec, nsec = _TIMESPEC.unpack(value[:_TIMESPEC.size])
-                stamp = sec + nsec * 1e-9
-        try:
-            messages = [m for m in link.mav.parse_buffer(data) or []
-                        if m.get_type() != 'BAD_DATA']
-        except Exception:                     # pymavlink's MAVError: not a frame of ours
-            continue
-        if messages:
-            link.peer, link.last_heard_s = sender, time.monotonic()
-        out.extend((m, stamp) for m in messages)
 
 
 class Autopilots:
@@ -96,22 +62,17 @@ class Autopilots:
         # (kernel stamp, handled, east), wall clock [s]
         self.arrivals: list[list[tuple[float, float, float]]] = [[] for _ in sims]
         for i, sim in enumerate(sims):
-            sim.link.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
-            stamps: dict[int, float] = {}
+            sim.link.stamp_arrivals()
 
-            def receive(link=sim.link, stamps=stamps):
-                pairs = stamped_receive(link)
-                stamps.update((id(m), t) for m, t in pairs)
+            def receive(i=i, link=sim.link):
+                # The simulator handles what this returns at once: "handled" is now.
+                pairs, handled = link.receive_stamped(), time.time()
+                for m, stamp in pairs:
+                    if m.get_type() == 'SET_POSITION_TARGET_LOCAL_NED':
+                        self.arrivals[i].append((stamp, handled, float(m.vy)))  # NED y: east
+                        self.latest[i] = max(self.latest[i], int(round(m.vy / CODE_MPS)))
                 return [m for m, _ in pairs]
-
-            def handle(m, now, i=i, original=sim.handle, stamps=stamps):
-                stamp = stamps.pop(id(m), None)
-                if m.get_type() == 'SET_POSITION_TARGET_LOCAL_NED' and stamp is not None:
-                    self.arrivals[i].append((stamp, time.time(), float(m.vy)))   # NED y: east
-                    self.latest[i] = max(self.latest[i], int(round(m.vy / CODE_MPS)))
-                original(m, now)
             sim.link.receive = receive
-            sim.handle = handle
 
     def run(self, stop) -> None:
         socks = {sim.link.sock: sim for sim in self.sims}

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import errno
 import socket
+import struct
 import time
 from pathlib import Path
 
@@ -20,6 +21,9 @@ from pymavlink.dialects.v20 import common as mavlink
 MAX_DATAGRAM = 2048
 # MAVLink 2 signing timestamps count 10 µs since 2015-01-01 (the MAVLink signing spec).
 SIGNING_EPOCH_S = 1420070400
+# Linux's socket option (and control message) for nanosecond receive stamps; a timespec.
+SO_TIMESTAMPNS = getattr(socket, 'SO_TIMESTAMPNS', 35)
+_TIMESPEC = struct.Struct('@qq')
 
 
 def load_signing_key(path: str | Path) -> bytes:
@@ -106,27 +110,48 @@ class UdpLink:
 
     def receive(self) -> list:
         """Every message that arrived since the last call (bad frames counted, dropped)."""
+        return [m for m, _ in self.receive_stamped()]
+
+    def stamp_arrivals(self) -> None:
+        """Have the kernel stamp each datagram's arrival (Linux SO_TIMESTAMPNS), for
+        ``receive_stamped``."""
+        self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+
+    def receive_stamped(self) -> list[tuple[object, float]]:
+        """``receive``, with each message's arrival time [s, wall clock]: the kernel's stamp
+        after ``stamp_arrivals``, else the time it was read."""
         out = []
         while True:
             try:
-                data, sender = self.sock.recvfrom(MAX_DATAGRAM)
+                data, ancillary, _, sender = self.sock.recvmsg(
+                    MAX_DATAGRAM, socket.CMSG_SPACE(_TIMESPEC.size))
             except BlockingIOError:
                 return out
             except OSError as exc:
                 if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN):
                     continue                  # the peer's port was closed: an ICMP, not data
                 return out
-            try:
-                messages = self.mav.parse_buffer(data) or []
-            except mavlink.MAVError:
-                self.bad += 1
-                continue
-            good = [m for m in messages if m.get_type() != 'BAD_DATA']
-            self.bad += len(messages) - len(good)
-            if good:
-                self.peer = sender
-                self.last_heard_s = time.monotonic()
-                out.extend(good)
+            stamp = time.time()
+            for level, kind, value in ancillary:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                    sec, nsec = _TIMESPEC.unpack(value[:_TIMESPEC.size])
+                    stamp = sec + nsec * 1e-9
+            out.extend((m, stamp) for m in self._decode(data, sender))
+
+    def _decode(self, data: bytes, sender) -> list:
+        """The good messages of one datagram; bad frames counted; a sender heard from
+        becomes the peer."""
+        try:
+            messages = self.mav.parse_buffer(data) or []
+        except mavlink.MAVError:
+            self.bad += 1
+            return []
+        good = [m for m in messages if m.get_type() != 'BAD_DATA']
+        self.bad += len(messages) - len(good)
+        if good:
+            self.peer = sender
+            self.last_heard_s = time.monotonic()
+        return good
 
     def close(self) -> None:
         self.sock.close()
