@@ -57,3 +57,22 @@ def test_a_node_still_closing_its_records_is_dumped_but_not_killed():
     _, err = proc.communicate(timeout=10)
     assert 'still closing' in err and 'hung_closing_records' in err
     assert 'exiting without it' not in err
+
+
+class Context:
+    """A context that shuts down ``after_s`` from now (never, for None)."""
+
+    def __init__(self, after_s):
+        self.at = None if after_s is None else time.monotonic() + after_s
+
+    def ok(self):
+        return self.at is None or time.monotonic() < self.at
+
+
+def test_a_callback_failure_during_a_shutdown_in_progress_is_the_end_not_an_error():
+    from fire_env.ros_node import shutting_down
+    assert shutting_down(Context(0.0), 0.5)             # already shut down
+    assert shutting_down(Context(0.1), 0.5)             # shutting down: a teardown failure
+    started = time.monotonic()
+    assert not shutting_down(Context(None), 0.2)        # still running: a real error
+    assert 0.2 <= time.monotonic() - started < 2.0

@@ -276,6 +276,20 @@ class StopWatch:
         os._exit(0)
 
 
+# How long a callback's failure waits for a shutdown in progress (see run_node).
+SHUTDOWN_RACE_S = 0.5
+
+
+def shutting_down(context, within_s: float, poll_s: float = 0.01) -> bool:
+    """Whether ``context`` is shut down, or shuts down within ``within_s``."""
+    deadline = time.monotonic() + within_s
+    while context.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll_s)
+    return True
+
+
 def run_node(make_node: Callable[[], Node], description: str,
              argv: list[str] | None = None) -> int:
     """Main of an executable: ``--help``, start-up checks, spin until SIGINT/SIGTERM.
@@ -313,10 +327,13 @@ def run_node(make_node: Callable[[], Node], description: str,
         pass
     except Exception:
         # A callback that was running when SIGINT/SIGTERM shut the context down may fail on
-        # handles being torn down: that is the end of the node, not an error of it.
-        if rclpy.ok(context=node.context):
+        # handles being torn down: that is the end of the node, not an error of it. The
+        # shutdown may still be under way when the failure arrives (a planner's take raised
+        # while its context still read ok, and the node exited with status 1), so give it
+        # a moment before calling the failure an error.
+        if not shutting_down(node.context, SHUTDOWN_RACE_S):
             raise
-        node.get_logger().debug('a callback failed while shutting down', once=True)
+        print(f'{prog}: a callback failed while shutting down (ignored)', file=sys.stderr)
     finally:
         close = getattr(node, 'close', None)
         if close is not None:
