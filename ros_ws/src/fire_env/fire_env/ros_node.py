@@ -243,8 +243,8 @@ class StopWatch:
     (``closed()``) ``STOP_DUMP_S`` later dumps every thread's stack to stderr (its log) and
     is left to the launcher: closing may be slow, and killing it would lose data. Once the
     records are closed nothing is left to lose: a teardown that has not ended
-    ``TEARDOWN_EXIT_S`` later dumps the stacks and ends the process with status 0.
-    ``finished`` disarms the watch (for callers that go on living).
+    ``TEARDOWN_EXIT_S`` later dumps the stacks and ends the process with status 0. It is
+    meant for a node's own process (``run_node``): it stays armed through interpreter exit.
     """
 
     def __init__(self, context, dump_s: float = STOP_DUMP_S,
@@ -252,7 +252,6 @@ class StopWatch:
         self.context, self.dump_s, self.teardown_s = context, dump_s, teardown_s
         self.poll_s = poll_s
         self.records_closed = threading.Event()
-        self.finished = threading.Event()
         threading.Thread(target=self._watch, daemon=True, name='stop-watch').start()
 
     def closed(self) -> None:
@@ -264,13 +263,12 @@ class StopWatch:
         faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
 
     def _watch(self) -> None:
-        while self.context.ok() and not self.finished.is_set():
+        while self.context.ok():
             time.sleep(self.poll_s)
-        if not self.records_closed.wait(self.dump_s) and not self.finished.is_set():
+        if not self.records_closed.wait(self.dump_s):
             self._dump(f'the node is still closing {self.dump_s:.1f} s after shutdown')
             self.records_closed.wait()
-        if self.finished.wait(self.teardown_s):
-            return
+        time.sleep(self.teardown_s)
         self._dump(f'the teardown has not ended {self.teardown_s:.1f} s after the records '
                    'were closed; exiting without it')
         os._exit(0)

@@ -55,10 +55,11 @@ class Autopilots:
     """The simulators, stepped by one loop that wakes on any socket. Each setpoint's arrival
     is recorded twice: the kernel's receive stamp, and when the loop handled it."""
 
-    def __init__(self, sims: list[Px4Sim], latest=None) -> None:
+    def __init__(self, sims: list[Px4Sim], latest) -> None:
         self.sims = sims
-        # The newest command number each simulator got (shared with the publisher's process).
-        self.latest = latest if latest is not None else [0] * len(sims)
+        # The newest command number each simulator got (an array shared with the
+        # publisher's process).
+        self.latest = latest
         # (kernel stamp, handled, east), wall clock [s]
         self.arrivals: list[list[tuple[float, float, float]]] = [[] for _ in sims]
         for i, sim in enumerate(sims):
