@@ -219,6 +219,8 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
             if cpu_at_start is None and started_flag.exists():
                 cpu_at_start = [p.cpu_s() for p in processes]
                 mission_started = time.monotonic()
+            if started_at_s is None and cpu_at_start is not None:
+                # Read until it parses: a stamp lost here would leave the fault plan unrun.
                 with contextlib.suppress(OSError, ValueError):
                     started_at_s = float(started_flag.read_text())
             if time.monotonic() - started > limit:

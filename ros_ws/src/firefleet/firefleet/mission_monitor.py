@@ -238,8 +238,13 @@ class MissionMonitor(FleetNode):
         self.get_logger().info(f'every node is up after {waited:.1f} s: mission start')
         self.pub_start.publish(msg.header(self.started_at))
         if self.summary_path:
-            # Tells the launcher the mission runs (it samples each node's CPU from here).
-            Path(self.summary_path + '.started').write_text(f'{self.started_at!r}\n')
+            # Tells the launcher the mission runs (it samples each node's CPU from here, and
+            # times the fault plan from the stamp): written whole, then renamed into place,
+            # so the launcher never reads a half-written stamp.
+            flag = Path(self.summary_path + '.started')
+            tmp = flag.with_name(flag.name + '.part')
+            tmp.write_text(f'{self.started_at!r}\n')
+            tmp.replace(flag)
 
     # -- recording ------------------------------------------------------------------------------
 
