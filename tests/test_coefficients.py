@@ -187,6 +187,14 @@ def test_a_decentralized_window_gives_the_same_coefficients_as_the_whole_grid(wo
     b = safety_terms(box, box.take(unsafe), POSITIONS, SIGMA_L, 0.01)
     np.testing.assert_allclose(b.g, a.g, rtol=1e-6, atol=1e-9)
     assert b.value == pytest.approx(a.value, abs=1e-9)
+    # A drone's share carries its own density: the cells within reach of it alone suffice.
+    own = Region.around(grid, POSITIONS[:1], 4.0 * spray_footprint_sigma(SIGMA_L, SIGMA_S))
+    sa = safety_share_terms(whole, unsafe, POSITIONS, SIGMA_L, 0.01)
+    sb = safety_share_terms(own, own.take(unsafe), POSITIONS, SIGMA_L, 0.01)
+    assert own.shape[0] * own.shape[1] < box.shape[0] * box.shape[1]
+    np.testing.assert_allclose(sb.g, sa.g, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(sb.q, sa.q, rtol=1e-6, atol=1e-8)
+    assert sb.value == pytest.approx(sa.value, abs=1e-9)
     ca = clf_terms(whole, target, POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
     cb = clf_terms(box, box.take(target), POSITIONS, WATER, SIGMA_L, SIGMA_S, D_M)
     np.testing.assert_allclose(cb.a, ca.a, rtol=1e-4, atol=1e-8)
@@ -202,6 +210,13 @@ def test_the_shares_add_up_to_the_team_barrier_and_the_value_helpers_agree(world
     team = safety_terms(region, unsafe, POSITIONS, SIGMA_L, 0.01).value
     assert sum(shares) == pytest.approx(team, rel=1e-9)
     assert safety_value(region, unsafe, POSITIONS, SIGMA_L, 0.01) == pytest.approx(team)
+    # value_before: the same barrier with another weight, at the same densities.
+    half = 0.5 * np.asarray(unsafe, dtype=float)
+    assert safety_terms(region, unsafe, POSITIONS, SIGMA_L, 0.01, half).value_before == \
+        pytest.approx(safety_value(region, half, POSITIONS, SIGMA_L, 0.01))
+    share_before = safety_share_terms(region, unsafe, POSITIONS, SIGMA_L, 0.01, half)
+    assert share_before.value_before == pytest.approx(
+        safety_share_terms(region, half, POSITIONS, SIGMA_L, 0.01).value)
 
 
 @pytest.mark.parametrize('margin', [0.05, 0.1, 0.15, 0.2])

@@ -317,6 +317,15 @@ def test_a_malformed_unsafe_region_and_bad_neighbours(paper):
     result = ctl.step(0.0, state(1.0, 1.0), junk, m, unsafe_of(paper, temperature),
                       straight_path(paper.charger))
     assert result.status == 'ok' and result.neighbours == 0
+    # Entries of the wrong shape or type are dropped; the good neighbour beside them counts.
+    shapeless = [DroneState(np.array([1.1, 1.0, 0.0]), 1.0, 0.5),
+                 DroneState(('a', 'b'), 1.0, 0.5),
+                 DroneState(np.array([1.1, 1.0]), 1.0, 0.5, velocity_mps=None),
+                 DroneState(np.array([1.1, 1.0]), 'full', 0.5),
+                 state(1.3, 1.0)]
+    result = ctl.step(0.05, state(1.0, 1.0), shapeless, m, unsafe_of(paper, temperature),
+                      straight_path(paper.charger))
+    assert result.status == 'ok' and result.neighbours == 1
 
 
 def test_centralized_team_with_one_broken_drone(paper):
@@ -409,12 +418,20 @@ def test_an_advancing_front_tightens_the_barrier_by_its_rate(paper):
     large = ring_fire(paper.grid, core_m=0.35)
     w_small = unsafe_weight(small, paper.regions)
     w_large = unsafe_weight(large, paper.regions)
-    value = lambda w: safety_share_terms(region, w, positions, paper.controller.sigma_localization_m,
-                                         ctl.safety_epsilon).value
-    assert ctl.safety_drift(0.0, region, w_small, positions, value(w_small), share=True) == 0.0
-    drift = ctl.safety_drift(0.05, region, w_large, positions, value(w_large), share=True)
-    assert drift == pytest.approx((value(w_large) - value(w_small)) / 0.05) and drift < 0
-    assert ctl.safety_drift(0.10, region, w_small, positions, value(w_small), share=True) == 0.0
+
+    def terms(w, before=None):
+        return safety_share_terms(region, w, positions, paper.controller.sigma_localization_m,
+                                  ctl.safety_epsilon, before)
+
+    assert ctl.previous_weight(0.0, region, w_small) == (None, pytest.approx(math.nan,
+                                                                             nan_ok=True))
+    before, elapsed = ctl.previous_weight(0.05, region, w_large)
+    assert np.array_equal(before, w_small) and elapsed == pytest.approx(0.05)
+    assert ctl.safety_drift(terms(w_small), math.nan) == 0.0
+    drift = ctl.safety_drift(terms(w_large, before), elapsed)
+    assert drift == pytest.approx((terms(w_large).value - terms(w_small).value) / 0.05)
+    assert drift < 0
+    assert ctl.safety_drift(terms(w_small, w_large), 0.05) == 0.0
 
 
 def test_with_altitudes_a_drone_climbing_to_the_transit_layer_avoids_both_layers(paper):

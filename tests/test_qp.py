@@ -92,7 +92,7 @@ def test_clarabel_backend_reaches_the_exact_optimum():
     for _ in range(200):
         data = random_instance(rng)
         sol = qp.solve(data)
-        assert sol.stage == 'none' and sol.status == 'clarabel: Solved'
+        assert sol.stage == 'none' and sol.status in ('clarabel: Solved', 'nominal: feasible')
         u_star, f_star = exact_socp(data)
         u, f = sol.velocity[0], float(sol.flow[0])
         assert cost(data, u, f) == pytest.approx(cost(data, u_star, f_star), rel=2e-3,
@@ -107,7 +107,7 @@ def test_polygon_qp_meets_the_exact_discs_and_is_near_the_socp_optimum():
     for _ in range(300):
         data = random_instance(rng)
         sol = qp.solve(data)
-        if sol.stage != 'none' or not sol.status.startswith('osqp'):
+        if sol.stage != 'none' or sol.status.split(':')[0] not in ('osqp', 'nominal'):
             continue            # relaxed, or left to the safety net: not a polygon answer
         u, f = sol.velocity[0], float(sol.flow[0])
         # The exact discs hold (the polygons are inside them).
@@ -123,6 +123,48 @@ def test_polygon_qp_meets_the_exact_discs_and_is_near_the_socp_optimum():
         compared += 1
     assert compared >= 280
     assert np.median(gaps) < 0.005 and np.percentile(gaps, 90) < 0.01
+
+
+@pytest.mark.parametrize('settings', [SETTINGS, EXACT], ids=['osqp', 'clarabel'])
+def test_a_feasible_nominal_point_is_the_answer_without_a_solver_call(settings):
+    """Where u = 0, f = 0 meets every row, it is the optimum (cost 0) and no solver runs;
+    where it misses any row by a hair, the solver answers."""
+    rng = np.random.default_rng(5)
+    qp = TeamQP(1, [(0, None)] * ROWS, settings)
+    nominal = solved = 0
+    for _ in range(200):
+        data = random_instance(rng)
+        sol = qp.solve(data)
+        if sol.status != 'nominal: feasible':
+            solved += 1
+            continue
+        nominal += 1
+        assert sol.iterations == 0
+        assert np.array_equal(sol.velocity, np.zeros((1, 2))) and sol.flow[0] == 0.0
+        u_star, f_star = exact_socp(data)
+        assert cost(data, u_star, f_star) == pytest.approx(0.0, abs=1e-6)
+    assert nominal >= 20 and solved >= 20
+    base = dataclasses.replace(random_instance(rng), clf_rhs=1.0, safety_rhs=0.01,
+                               collision_rhs=np.full(ROWS, np.inf),
+                               geofence=np.full((1, 4), 0.3))
+    assert qp.solve(base).status == 'nominal: feasible'
+    # The preferred velocity of a drone flying home passes unchanged when it is allowed.
+    home = dataclasses.replace(base, preferred=np.array([[0.1, -0.05]]),
+                               energy_centre=np.array([[0.1, -0.05]]))
+    sol = qp.solve(home)
+    assert sol.status == 'nominal: feasible'
+    assert np.array_equal(sol.velocity, home.preferred)
+    hair = -1e-6
+    for broken in (dataclasses.replace(base, clf_rhs=hair),
+                   dataclasses.replace(base, geofence=np.array([[0.3, 0.3, hair, 0.3]])),
+                   dataclasses.replace(base, collision_rhs=np.array([np.inf, hair, np.inf,
+                                                                     np.inf])),
+                   dataclasses.replace(home, speed_limit=0.1),
+                   dataclasses.replace(home, energy_centre=np.zeros((1, 2)),
+                                       energy_radius_sq=np.array([0.1 ** 2]))):
+        sol = qp.solve(broken)
+        assert sol.status.split(':')[0] in ('osqp', 'clarabel')
+        assert sol.iterations > 0
 
 
 @pytest.mark.parametrize('settings', [SETTINGS, EXACT], ids=['osqp', 'clarabel'])

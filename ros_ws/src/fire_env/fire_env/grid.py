@@ -133,9 +133,10 @@ class Grid:
         are far outside).
         """
         points = np.asarray(points, dtype=float).reshape(-1, 2)
-        (x_low, y_low), (x_high, y_high) = points.min(axis=0), points.max(axis=0)
-        low = self.window(float(x_low), float(y_low), radius_m)
-        high = self.window(float(x_high), float(y_high), radius_m)
+        (x_low, y_low), (x_high, y_high) = points.min(axis=0).tolist(), \
+            points.max(axis=0).tolist()
+        low = self.window(x_low, y_low, radius_m)
+        high = self.window(x_high, y_high, radius_m)
         return (slice(low[0].start, high[0].stop), slice(low[1].start, high[1].stop))
 
     def disc_coverage(self, x: float, y: float, radius_m: float,

@@ -84,5 +84,5 @@ def restore(local_map: LocalMap, checkpoint: Checkpoint) -> None:
     """Put a checkpoint's map into ``local_map`` (cells with impossible values stay unknown)."""
     ok = np.isfinite(checkpoint.temperature) & (checkpoint.temperature > 0) \
         & (checkpoint.stamp <= checkpoint.saved_s)
-    local_map.temperature = np.where(ok, checkpoint.temperature, np.nan)
-    local_map.stamp = np.where(ok, checkpoint.stamp, -np.inf)
+    local_map.load(np.where(ok, checkpoint.temperature, np.nan),
+                   np.where(ok, checkpoint.stamp, -np.inf))

@@ -45,11 +45,16 @@ class ClfTerms:
 
 @dataclasses.dataclass(frozen=True)
 class SafetyTerms:
-    """h_s and the coefficients of ḣ_s = Σ_j 2 u_j·g_j − 2 D_m q_j; arrays (n, 2) and (n,)."""
+    """h_s and the coefficients of ḣ_s = Σ_j 2 u_j·g_j − 2 D_m q_j; arrays (n, 2) and (n,).
+
+    ``value_before`` is h_s with the previous step's no-fly weight at today's densities (its
+    change in time, ``controllers._Program.safety_drift``); NaN when none was given.
+    """
 
     value: float
     g: np.ndarray
     q: np.ndarray
+    value_before: float = math.nan
 
 
 def spray_footprint_sigma(sigma_localization_m: float, spray_sigma_m: float) -> float:
@@ -74,18 +79,18 @@ def clf_terms(region: Region, target: np.ndarray, positions: np.ndarray, water: 
     # lower V by carrying its water density out through a wall (the boundary term of
     # ∫_Ω Φ_j ∇Φ_j), and the CLF pushed drones with little fire in view into the corners.
     d = positions[:, None, :] - positions[None, :, :]            # x_j − x_k, (n, n, 2)
-    dist_sq = np.sum(d * d, axis=-1)
+    dist_sq = np.einsum('jkc,jkc->jk', d, d)
     overlap = amplitude ** 2 * math.pi * s * s * np.exp(-dist_sq / (4.0 * s * s))
-    ww = water[:, None] * water[None, :]
+    pair = np.outer(water, water) * overlap                      # w_j w_k ∫ Φ_j Φ_k
+    pull = pair.sum(axis=1)[:, None] * positions - pair @ positions   # Σ_k pair_jk (x_j − x_k)
     return ClfTerms(
-        value=(0.5 * float(np.sum(target * target)) * region.cell_area_m2
-               - amplitude * float(water @ m.mass) + 0.5 * float(np.sum(ww * overlap))),
-        a=(water * amplitude)[:, None] * m.gradient
-        - np.einsum('jk,jkc->jc', ww * overlap, d) / (2.0 * s * s),
+        value=(0.5 * float(np.vdot(target, target)) * region.cell_area_m2
+               - amplitude * float(water @ m.mass) + 0.5 * float(pair.sum())),
+        a=(water * amplitude)[:, None] * m.gradient - pull / (2.0 * s * s),
         b=-amplitude * m.mass + overlap @ water,
         c=-motion_diffusion_m2ps * (water * amplitude * m.laplacian
-                                    - np.sum(ww * overlap * (dist_sq / (4.0 * s ** 4)
-                                                             - 1.0 / (s * s)), axis=1)))
+                                    - (pair * (dist_sq / (4.0 * s ** 4) - 1.0 / (s * s))
+                                       ).sum(axis=1)))
 
 
 def guard_band(unsafe: np.ndarray, cell_m: float, margin_m: float) -> np.ndarray:
@@ -107,25 +112,31 @@ def guard_band(unsafe: np.ndarray, cell_m: float, margin_m: float) -> np.ndarray
 
 
 def safety_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,
-                 sigma_localization_m: float, epsilon: float) -> SafetyTerms:
+                 sigma_localization_m: float, epsilon: float,
+                 before: np.ndarray | None = None) -> SafetyTerms:
     """The spatial-safety CBF on ``region`` for drones at ``positions`` (n, 2).
 
     ``unsafe`` is the no-fly weight χ on the region, shape (R, C): the indicator of A (bool or
     0/1), or the graded χ_A ≥ 1_A of ``fire_env.regions.unsafe_weight``; ∫_A ρ² becomes ∫ χ ρ².
+    ``before``, the previous step's χ on the region, gives ``value_before``.
     """
     rho_j = SeparableGaussians(region, positions, sigma_localization_m)
     norm = normalisation(sigma_localization_m)
     rho = norm * rho_j.field(np.ones(len(rho_j.gx)))
     in_unsafe = np.asarray(unsafe, dtype=float) * rho
     m = rho_j.moments(in_unsafe)
+    area = region.cell_area_m2
     return SafetyTerms(
-        value=epsilon - float(np.sum(in_unsafe * rho)) * region.cell_area_m2,
+        value=epsilon - float(np.vdot(in_unsafe, rho)) * area,
         g=norm * m.gradient,
-        q=norm * m.laplacian)
+        q=norm * m.laplacian,
+        value_before=math.nan if before is None else
+        epsilon - float(np.vdot(np.asarray(before, dtype=float) * rho, rho)) * area)
 
 
 def safety_share_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,
-                       sigma_localization_m: float, epsilon: float) -> SafetyTerms:
+                       sigma_localization_m: float, epsilon: float,
+                       before: np.ndarray | None = None) -> SafetyTerms:
     """Drone 0's share of the spatial barrier, among the drones at ``positions`` (0 first).
 
     The team's belief mass in A is a sum of per-drone shares, ∫ χ ρ² = Σ_i ∫ χ ρ_i ρ, and
@@ -140,6 +151,7 @@ def safety_share_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray
     paper's h_s,i = ε − ∫ χ ρ_N², a neighbour's own mass in A (∫ χ ρ_j²), which drone i
     can do nothing about, is not in i's barrier: with it, a drone far from A beside a
     neighbour at A's edge was handed a barrier its motion could not move (docs/controller.md).
+    ``before``, the previous step's χ on the region, gives ``value_before``.
     """
     rho_k = SeparableGaussians(region, positions, sigma_localization_m)
     norm = normalisation(sigma_localization_m)
@@ -147,14 +159,17 @@ def safety_share_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray
     total = norm * rho_k.field(np.ones(len(rho_k.gx)))                # ρ_N
     weight = np.asarray(unsafe, dtype=float)
     own = weight * rho_own
-    own_moments = rho_k.moments(weight * total + own)
-    cross_moments = rho_k.moments(own)
-    g = 0.5 * norm * cross_moments.gradient
-    q = 0.5 * norm * cross_moments.laplacian
-    g[0] = 0.5 * norm * own_moments.gradient[0]
-    q[0] = 0.5 * norm * own_moments.laplacian[0]
-    return SafetyTerms(value=epsilon - float(np.sum(own * total)) * region.cell_area_m2,
-                       g=g, q=q)
+    # Both fields in one product: [0] χ (ρ_N + ρ_i) for drone i's row, [1] χ ρ_i for the rest.
+    m = rho_k.moments(np.stack([weight * total + own, own]))
+    g = 0.5 * norm * m.gradient[1]
+    q = 0.5 * norm * m.laplacian[1]
+    g[0] = 0.5 * norm * m.gradient[0, 0]
+    q[0] = 0.5 * norm * m.laplacian[0, 0]
+    area = region.cell_area_m2
+    return SafetyTerms(
+        value=epsilon - float(np.vdot(own, total)) * area, g=g, q=q,
+        value_before=math.nan if before is None else
+        epsilon - float(np.vdot(np.asarray(before, dtype=float) * rho_own, total)) * area)
 
 
 def safety_value(region: Region, unsafe: np.ndarray, positions: np.ndarray,
@@ -162,15 +177,16 @@ def safety_value(region: Region, unsafe: np.ndarray, positions: np.ndarray,
     """h_s alone (no coefficients): ε − ∫ χ ρ² on ``region``."""
     rho = normalisation(sigma_localization_m) * SeparableGaussians(
         region, positions, sigma_localization_m).field(np.ones(len(positions)))
-    return epsilon - float(np.sum(np.asarray(unsafe, dtype=float) * rho * rho)) * \
+    return epsilon - float(np.vdot(np.asarray(unsafe, dtype=float) * rho, rho)) * \
         region.cell_area_m2
 
 
-def worst_case_neighbour_term(safety: SafetyTerms, neighbours: np.ndarray, max_speed: float,
-                              motion_diffusion_m2ps: float) -> float:
+def worst_case_neighbour_term(safety: SafetyTerms, neighbours: np.ndarray | slice,
+                              max_speed: float, motion_diffusion_m2ps: float) -> float:
     """δ_i = Σ_{j∈N_i} 2 u_max |g_ij| + 2 D_m q_ij: the most any neighbour can lower ḣ_s,i.
 
-    ``neighbours`` selects the rows of ``safety`` that are neighbours (not decision drones).
+    ``neighbours`` selects the rows of ``safety`` that are neighbours (not decision drones): an
+    index array, a mask or a slice.
     """
     g = safety.g[neighbours]
     return float(2.0 * max_speed * np.hypot(g[:, 0], g[:, 1]).sum()
@@ -185,16 +201,4 @@ def collision_gradient(x_i: np.ndarray, x_j: np.ndarray) -> np.ndarray:
 def collision_value(x_i: np.ndarray, x_j: np.ndarray, radius_m: float) -> np.ndarray | float:
     """h_ij = |x_i − x_j|² − d_c², for one x_j (2,) or several (k, 2)."""
     d = np.asarray(x_i, dtype=float) - np.asarray(x_j, dtype=float)
-    return np.sum(d * d, axis=-1) - radius_m * radius_m
-
-
-def safety_share_value(region: Region, unsafe: np.ndarray, positions: np.ndarray,
-                       sigma_localization_m: float, epsilon: float) -> float:
-    """h_i alone: ε_i − ∫ χ ρ_0 ρ_N on ``region`` (drone 0 first)."""
-    rho_k = SeparableGaussians(region, positions, sigma_localization_m)
-    norm = normalisation(sigma_localization_m)
-    own = norm * np.outer(rho_k.gy[0], rho_k.gx[0])
-    total = norm * rho_k.field(np.ones(len(rho_k.gx)))
-    return epsilon - float(np.sum(np.asarray(unsafe, dtype=float) * own * total)) * \
-        region.cell_area_m2
-
+    return (d * d).sum(axis=-1) - radius_m * radius_m

@@ -28,8 +28,7 @@ from fire_env.grid import Grid
 from fire_env.regions import RegionThresholds
 from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collision_gradient,
                                                  collision_value, guard_band,
-                                                 safety_share_terms, safety_share_value,
-                                                 safety_terms, safety_value,
+                                                 safety_share_terms, safety_terms,
                                                  spray_footprint_sigma,
                                                  worst_case_neighbour_term)
 from uav_density_controller.densities import Region
@@ -103,7 +102,7 @@ class StepResult:
     solve_time_s: float = 0.0
     iterations: int = 0
     neighbours: int = 0
-    solver: str = ''                 # 'osqp' or 'clarabel' (the one whose answer was used)
+    solver: str = ''                 # 'osqp', 'clarabel', or 'nominal' (no solver call needed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,16 +198,18 @@ class _Program:
             return f'water {state.water!r} or battery {state.energy!r} is not finite'
         return ''
 
-    def unsafe_problem(self, unsafe: np.ndarray, region: Region | None = None) -> str:
+    def unsafe_problem(self, unsafe: np.ndarray,
+                       window: tuple[slice, slice] | None = None) -> str:
         """Why the no-fly weight cannot be used ('' when it can); its values are checked on
-        ``region`` only (the part the program reads), so the check costs the same on any grid."""
+        ``window`` (rows, cols) only (the part the program reads), so the check costs the same
+        on any grid."""
         unsafe = np.asarray(unsafe)
         if unsafe.shape != self.grid.shape:
             return f'unsafe region has shape {unsafe.shape}, expected {self.grid.shape}'
         if unsafe.dtype != bool:
-            part = unsafe if region is None else region.take(unsafe)
-            if not (np.isfinite(part).all() and part.min(initial=0.0) >= 0.0
-                    and part.max(initial=0.0) <= 1.0):
+            part = unsafe if window is None else unsafe[window]
+            # NaN fails both comparisons, so min/max also catch non-finite weights.
+            if not (part.min(initial=0.0) >= 0.0 and part.max(initial=0.0) <= 1.0):
                 return 'unsafe weights must be finite and in [0, 1]'
         return ''
 
@@ -217,24 +218,29 @@ class _Program:
         ``safety_margin_m`` (``coefficients.guard_band``)."""
         return guard_band(unsafe_part, self.grid.cell_m, self.p.safety_margin_m)
 
-    def safety_drift(self, time_s: float, region: Region, unsafe: np.ndarray,
-                     positions: np.ndarray, value: float, share: bool = False) -> float:
+    def previous_weight(self, time_s: float, region: Region, unsafe: np.ndarray
+                        ) -> tuple[np.ndarray | None, float]:
+        """The last step's guarded no-fly weight on ``region`` and the time since then
+        ((None, NaN) on the first step); remembers this step's ``unsafe`` for the next."""
+        previous, then = self._previous_unsafe, self._previous_time
+        self._previous_unsafe, self._previous_time = unsafe, time_s
+        if previous is None or not time_s > then:
+            return None, math.nan
+        return self.guarded(region.take(previous)), time_s - then
+
+    @staticmethod
+    def safety_drift(safety: SafetyTerms, elapsed_s: float) -> float:
         """∂h_s/∂t from the no-fly weight's change since the last step, at today's densities.
 
         h_s = ε − ∫ χ(t) ρ² varies in time as the fire spreads; the paper's condition
         α h + ḣ ≥ 0 counts only the drones' motion, so a drone riding the barrier next to an
         advancing front found it broken at every step. The time-varying condition adds this
-        rate, estimated one step late (χ changes smoothly, ``unsafe_weight``); only its
-        adverse part is used. 0 on the first step.
+        rate, estimated one step late (χ changes smoothly, ``unsafe_weight``) from the terms'
+        ``value_before``; only its adverse part is used. 0 on the first step.
         """
-        previous, then = self._previous_unsafe, self._previous_time
-        self._previous_unsafe, self._previous_time = unsafe, time_s
-        if previous is None or not time_s > then:
+        if not math.isfinite(safety.value_before):
             return 0.0
-        before = (safety_share_value if share else safety_value)(
-            region, self.guarded(region.take(previous)), positions,
-            self.p.sigma_localization_m, self.safety_epsilon)
-        return min(0.0, (value - before) / (time_s - then))
+        return min(0.0, (safety.value - safety.value_before) / elapsed_s)
 
     def energy_row(self, state: DroneState, path: np.ndarray | None
                    ) -> tuple[float, np.ndarray, float]:
@@ -336,8 +342,11 @@ class DecentralizedController(_Program):
             raise ValueError(f'team_size must be >= 1, got {team_size}')
         # Each drone guards its share of the team's belief mass in A: ε_i = ε / N.
         self.safety_epsilon = self.p.safety_epsilon / team_size
-        rows = [(0, None)] * self.p.max_neighbours
-        self.qp = TeamQP(1, rows, self.settings)
+        # One workspace per number of collision rows (0 … max_neighbours), all set up now so
+        # that no step pays a set-up: an interior-point iteration costs a few percent more per
+        # row, and most steps have 0–2 neighbours to avoid.
+        self.programs = [TeamQP(1, [(0, None)] * k, self.settings)
+                         for k in range(self.p.max_neighbours + 1)]
         self.returning = False     # committed to flying home (see ``return_velocity``)
 
     def step(self, time_s: float, own: DroneState, neighbours: Sequence[DroneState],
@@ -361,8 +370,8 @@ class DecentralizedController(_Program):
             Waypoints to the charger.
         """
         problem = self.position_problem(own) or self.unsafe_problem(
-            unsafe, Region.around(self.grid, np.asarray(own.position_m, dtype=float)[None, :],
-                                  self.reach_m + self.sensing.detection_radius_m))
+            unsafe, self.grid.window(*own.position_m,
+                                     self.reach_m + self.sensing.detection_radius_m))
         if problem:
             return hover(problem)
         if own.docked and not ready(own.energy, own.water, self.energy):
@@ -375,10 +384,10 @@ class DecentralizedController(_Program):
         except PathError as exc:
             return hover(f'bad path to the charger: {exc}')
 
-        team = [own] + self._neighbours_of(x, neighbours)
-        positions = np.array([d.position_m for d in team], dtype=float)
-        waters = np.clip(np.array([d.water for d in team], dtype=float), 0.0, 1.0)
-        waters[0] = water
+        near = self._neighbours_of(x, neighbours)
+        team = [own] + near.states
+        positions = np.concatenate([x[None, :], near.position])
+        waters = np.concatenate([[water], near.water])
         region = Region.around(self.grid, positions, self.reach_m)
         target = target_density(region.take(local_map.temperature),
                                 local_map.certainty(time_s, region.rows, region.cols),
@@ -397,27 +406,29 @@ class DecentralizedController(_Program):
             notes.append('no fire in view')
             clf_a, clf_b, clf_rhs = np.zeros((1, 2)), np.zeros(1), math.inf
         else:
-            others = sum(float(clf.a[j] @ np.asarray(team[j].velocity_mps, dtype=float))
-                         + clf.c[j] for j in range(1, len(team)))
+            others = float(np.vdot(clf.a[1:], near.velocity) + clf.c[1:].sum())
             clf_a, clf_b = clf.a[:1], clf.b[:1]
             clf_rhs = -p.alpha_clf * clf.value - clf.c[0] - others
+        # Every term of this drone's share carries its own density ρ_i, so the share is
+        # integrated over the cells within reach of x_i alone, not the team's box: past
+        # reach_m (≥ window_sigmas σ_l) ρ_i is below exp(−window_sigmas²/2) of its peak
+        # (e^-40 with the defaults), on a fraction of the cells.
+        own_region = Region.around(self.grid, x[None, :], self.reach_m)
         unsafe = np.asarray(unsafe, dtype=float)
-        near_unsafe = self.guarded(region.take(unsafe))
-        previous = self._previous_unsafe
-        if not near_unsafe.any() and (previous is None or not region.take(previous).any()):
+        near_unsafe = self.guarded(own_region.take(unsafe))
+        before, elapsed = self.previous_weight(time_s, own_region, unsafe)
+        if not near_unsafe.any() and (before is None or not before.any()):
             # Nothing unsafe near this drone, now or a step ago: the integrals are exactly 0.
             n_team = len(team)
             safety = SafetyTerms(self.safety_epsilon, np.zeros((n_team, 2)), np.zeros(n_team))
-            self._previous_unsafe, self._previous_time = unsafe, time_s
-            drift = 0.0
         else:
-            safety = safety_share_terms(region, near_unsafe, positions,
-                                        p.sigma_localization_m, self.safety_epsilon)
-            drift = self.safety_drift(time_s, region, unsafe, positions, safety.value,
-                                      share=True)
-        delta = worst_case_neighbour_term(safety, np.arange(1, len(team)), p.max_speed_mps,
+            safety = safety_share_terms(own_region, near_unsafe, positions,
+                                        p.sigma_localization_m, self.safety_epsilon, before)
+        drift = self.safety_drift(safety, elapsed)
+        delta = worst_case_neighbour_term(safety, slice(1, None), p.max_speed_mps,
                                           p.motion_diffusion_m2ps)
-        coll_d, coll_rhs = self.collision_rows(own, team[1:], home is not None)
+        coll_d, coll_rhs = self.collision_rows(own, near.states, home is not None,
+                                               near.position)
         data = QPData(
             clf_a=clf_a, clf_b=clf_b, clf_rhs=clf_rhs,
             safety_g=safety.g[:1],
@@ -430,7 +441,7 @@ class DecentralizedController(_Program):
             max_flow=np.array([self.max_flow(water)]),
             preferred=None if home is None else home[None, :])
         first = 'energy' if radius_sq < 0 else 'none'
-        sol = self.qp.solve(data, first_stage=first)
+        sol = self.programs[len(coll_rhs)].solve(data, first_stage=first)
         if sol.status.startswith('failed'):
             return hover(f'solver {sol.status}', solver='', clf_value=clf.value,
                          safety_value=safety.value, energy_value=h_energy,
@@ -450,33 +461,40 @@ class DecentralizedController(_Program):
             neighbours=len(team) - 1, solver=sol.status.split(':')[0])
 
     def collision_rows(self, own: DroneState, neighbours: Sequence[DroneState],
-                       returning: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Rows d·u_i ≥ −r of the collision barriers with each neighbour (SPEC §2.6).
+                       returning: bool, positions: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """Rows d·u_i ≥ −r of the collision barriers with the neighbours to avoid (SPEC §2.6):
+        arrays (k, 2) and (k,), k ≤ ``max_neighbours`` (the nearest, ``neighbours`` being
+        sorted by distance).
 
         Reciprocal: each drone of a pair takes half of the decrease allowed,
         d·u_i ≥ −(α_c/2) h_ij, for the pairs that share a flight layer
-        (``same_layer``).
+        (``shares_airspace``). ``positions``: the neighbours' as an array, if at hand.
         """
         p = self.p
-        rows = p.max_neighbours
-        coll_d = np.zeros((rows, 2))
-        coll_rhs = np.full(rows, math.inf)
+        if not neighbours or self.below_traffic(own):   # on or over the pads: no one to avoid
+            return np.zeros((0, 2)), np.zeros(0)
+        x_j = (np.array([other.position_m for other in neighbours], dtype=float)
+               if positions is None else positions)
+        over_pads = self.charger.contains(x_j[:, 0], x_j[:, 1])
+        avoided = [k for k, other in enumerate(neighbours)
+                   if not (other.docked or over_pads[k])
+                   and self.same_air_layer(own, returning, other)][:p.max_neighbours]
         x = np.asarray(own.position_m, dtype=float)
-        k = 0
-        for other in neighbours:
-            if k == rows:
-                break
-            if not self.shares_airspace(own, returning, other):
-                continue
-            x_j = np.asarray(other.position_m, dtype=float)
-            coll_d[k] = collision_gradient(x, x_j)
-            coll_rhs[k] = 0.5 * p.alpha_collision * float(
-                collision_value(x, x_j, p.collision_radius_m))
-            k += 1
-        return coll_d, coll_rhs
+        x_j = x_j[avoided]
+        return (collision_gradient(x, x_j),
+                0.5 * p.alpha_collision * collision_value(x, x_j, p.collision_radius_m))
 
     def shares_airspace(self, own: DroneState, returning: bool, other: DroneState) -> bool:
-        """Whether this drone must avoid ``other`` (``same_layer``, with real altitudes).
+        """Whether this drone must avoid ``other``: both in the air (``below_traffic``), in
+        the same layer (``same_air_layer``)."""
+        if self.below_traffic(own) or self.below_traffic(other):
+            return False
+        return self.same_air_layer(own, returning, other)
+
+    @staticmethod
+    def same_air_layer(own: DroneState, returning: bool, other: DroneState) -> bool:
+        """For two drones in the air: whether they fly in one layer (``same_layer``).
 
         With altitudes (``own.in_transit`` known), a drone that has committed to flying home
         but is still climbing to the transit layer is in both layers: it avoids the drones
@@ -485,32 +503,51 @@ class DecentralizedController(_Program):
         climbs, each holding the other to a different layer.
         """
         if own.in_transit is None:
-            return self.same_layer(own, returning, other, other.returning)
-        if self.below_traffic(own) or self.below_traffic(other):
-            return False
+            return bool(returning) == bool(other.returning)
         if returning and not own.in_transit:
             return True
         return bool(own.in_transit) == bool(other.returning)
 
-    def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> list[DroneState]:
+    def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> _Neighbours:
         """N_i: teammates with finite data within the detection radius, nearest first."""
-        if not others:
-            return []
+        k = len(others)
+        if not k:
+            return _Neighbours([], np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
         try:
-            data = np.array([(*o.position_m, *o.velocity_mps, o.water) for o in others],
-                            dtype=float)
-        except (TypeError, ValueError):      # a malformed entry: check them one by one
+            position = np.array([o.position_m for o in others], dtype=float)
+            velocity = np.array([o.velocity_mps for o in others], dtype=float)
+            water = np.array([o.water for o in others], dtype=float)
+            malformed = position.shape != (k, 2) or velocity.shape != (k, 2) or \
+                water.shape != (k,)
+        except (TypeError, ValueError):
+            malformed = True
+        if malformed:                       # check them one by one
             return self._neighbours_of(x, [o for o in others if _well_formed(o)])
-        distance = np.hypot(data[:, 0] - x[0], data[:, 1] - x[1])
-        keep = np.isfinite(data).all(axis=1) & (distance <= self.sensing.detection_radius_m)
+        distance = np.hypot(position[:, 0] - x[0], position[:, 1] - x[1])
+        keep = (np.isfinite(position).all(axis=1) & np.isfinite(velocity).all(axis=1)
+                & np.isfinite(water) & (distance <= self.sensing.detection_radius_m))
         order = np.flatnonzero(keep)[np.argsort(distance[keep], kind='stable')]
-        return [others[k] for k in order]
+        return _Neighbours([others[k] for k in order], position[order], velocity[order],
+                           np.clip(water[order], 0.0, 1.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Neighbours:
+    """N_i as states and as arrays (nearest first): positions and last commanded velocities
+    (k, 2), tanks (k,) clipped to [0, 1]."""
+
+    states: list[DroneState]
+    position: np.ndarray
+    velocity: np.ndarray
+    water: np.ndarray
 
 
 def _well_formed(state: DroneState) -> bool:
+    """Whether a neighbour's entry converts to two (2,) vectors and a number (finite or not)."""
     try:
-        return (np.shape(state.position_m) == (2,) and np.shape(state.velocity_mps) == (2,)
-                and isinstance(float(state.water), float))
+        return (np.asarray(state.position_m, dtype=float).shape == (2,)
+                and np.asarray(state.velocity_mps, dtype=float).shape == (2,)
+                and np.asarray(state.water, dtype=float).shape == ())
     except (TypeError, ValueError):
         return False
 
@@ -565,9 +602,10 @@ class CentralizedController(_Program):
         clf = clf_terms(self.region, target, positions, waters, p.sigma_localization_m,
                         self.spray_sigma_m, p.motion_diffusion_m2ps)
         unsafe = np.asarray(unsafe, dtype=float)
+        before, elapsed = self.previous_weight(time_s, self.region, unsafe)
         safety = safety_terms(self.region, self.guarded(unsafe), positions,
-                              p.sigma_localization_m, p.safety_epsilon)
-        drift = self.safety_drift(time_s, self.region, unsafe, positions, safety.value)
+                              p.sigma_localization_m, p.safety_epsilon, before)
+        drift = self.safety_drift(safety, elapsed)
         fences = np.array([self.geofence_row(x) if not h else np.zeros(4)
                            for x, h in zip(positions, held)])
         preferred = np.zeros((n, 2))

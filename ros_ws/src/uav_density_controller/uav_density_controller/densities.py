@@ -61,17 +61,20 @@ class Region:
 
 @dataclasses.dataclass(frozen=True)
 class Moments:
-    """∫ F G_j, ∫ F ∂_x G_j, ∫ F ∂_y G_j, ∫ F ΔG_j for each drone j, each shape (n,)."""
+    """∫ F G_j, ∫ F ∇G_j, ∫ F ΔG_j for each drone j: shapes (n,), (n, 2), (n,) (with a leading
+    axis for several fields F)."""
 
     mass: np.ndarray
-    grad_x: np.ndarray
-    grad_y: np.ndarray
+    gradient: np.ndarray
     laplacian: np.ndarray
 
     @property
-    def gradient(self) -> np.ndarray:
-        """Shape (n, 2)."""
-        return np.column_stack([self.grad_x, self.grad_y])
+    def grad_x(self) -> np.ndarray:
+        return self.gradient[..., 0]
+
+    @property
+    def grad_y(self) -> np.ndarray:
+        return self.gradient[..., 1]
 
 
 class SeparableGaussians:
@@ -95,30 +98,40 @@ class SeparableGaussians:
         inv = -0.5 / (sigma * sigma)
         self.gx = np.exp(inv * self.dx * self.dx)
         self.gy = np.exp(inv * self.dy * self.dy)
+        self._factors: tuple[np.ndarray, np.ndarray] | None = None
 
     def field(self, weights: np.ndarray) -> np.ndarray:
         """Σ_j w_j G_j on the region, shape (R, C)."""
         return (self.gy * np.asarray(weights, dtype=float)[:, None]).T @ self.gx
 
+    def factors(self) -> tuple[np.ndarray, np.ndarray]:
+        """The stacked y factors (g_y, dy g_y, dy² g_y), (3n, R), and x factors, (3n, C);
+        built once per set of centres (a barrier takes several moments of the same drones)."""
+        if self._factors is None:
+            dy_gy, dx_gx = self.dy * self.gy, self.dx * self.gx
+            self._factors = (np.concatenate([self.gy, dy_gy, self.dy * dy_gy]),
+                             np.concatenate([self.gx, dx_gx, self.dx * dx_gx]))
+        return self._factors
+
     def moments(self, f: np.ndarray) -> Moments:
-        """The integrals of ``f`` (shape (R, C)) against each G_j and its derivatives."""
+        """The integrals of ``f`` (shape (R, C), or (k, R, C) for k fields at once) against
+        each G_j and its derivatives; the arrays of the result gain the same leading k."""
         n = len(self.gx)
         s2 = self.sigma * self.sigma
-        # One product for every drone and every factor: rows of y factors times f times the
-        # columns of x factors; the integrals are the diagonals of its (n × n) blocks.
-        y_factors = np.concatenate([self.gy, self.dy * self.gy, self.dy * self.dy * self.gy])
-        x_factors = np.concatenate([self.gx, self.dx * self.gx, self.dx * self.dx * self.gx])
-        blocks = y_factors @ f @ x_factors.T                 # (3n, 3n)
-        j = np.arange(n)
-        plain = blocks[j, j]                                 # ∫ f G
-        x_weighted = blocks[j, n + j]                        # ∫ f dx G
-        y_weighted = blocks[n + j, j]                        # ∫ f dy G
-        square = blocks[j, 2 * n + j] + blocks[2 * n + j, j]   # ∫ f (dx² + dy²) G
         area = self.region.cell_area_m2
+        # One product for every drone and every factor: rows of y factors times f times the
+        # columns of x factors; the integrals are the diagonals of its (n × n) blocks:
+        # diagonal[..., a, b, j] = ∫ f dy^a dx^b G_j.
+        y_factors, x_factors = self.factors()
+        blocks = y_factors @ f @ x_factors.T
+        diagonal = np.diagonal(blocks.reshape(blocks.shape[:-2] + (3, n, 3, n)),
+                               axis1=-3, axis2=-1)
+        plain = diagonal[..., 0, 0, :]
+        gradient = np.stack([diagonal[..., 0, 1, :], diagonal[..., 1, 0, :]], axis=-1)
         return Moments(mass=plain * area,
-                       grad_x=-x_weighted * (area / s2),
-                       grad_y=-y_weighted * (area / s2),
-                       laplacian=(square / (s2 * s2) - 2.0 * plain / s2) * area)
+                       gradient=gradient * (-area / s2),
+                       laplacian=((diagonal[..., 0, 2, :] + diagonal[..., 2, 0, :]) / (s2 * s2)
+                                  - 2.0 * plain / s2) * area)
 
 
 def normalisation(sigma: float) -> float:

@@ -72,13 +72,14 @@ def path_energy(position: np.ndarray, waypoints: np.ndarray, charger: ChargerPar
                         f'{path.shape}')
     if not np.isfinite(path).all():
         raise PathError('path has non-finite waypoints')
-    end_x, end_y = float(path[-1, 0]), float(path[-1, 1])
+    end_x, end_y = path[-1].tolist()
     if not charger.contains(end_x, end_y):
         raise PathError(f'path ends at ({end_x}, {end_y}), outside the charger')
-    steps = np.diff(path, axis=0)
-    rest = float(np.hypot(steps[:, 0], steps[:, 1]).sum()) if len(steps) else 0.0
+    steps = path[1:] - path[:-1]
+    rest = float(np.sqrt(np.einsum('ij,ij->i', steps, steps)).sum())
     px, py = float(position[0]), float(position[1])
-    ox, oy = px - float(path[0, 0]), py - float(path[0, 1])
+    first_x, first_y = path[0].tolist()
+    ox, oy = px - first_x, py - first_y
     distance = math.hypot(ox, oy)
     e_m = params.energy_per_metre
     if distance > _REACHED_M:

@@ -37,9 +37,28 @@ class LocalMap:
             raise ValueError(f'certainty_decay_s must be > 0, got {certainty_decay_s!r}')
         self.grid = grid
         self.tau_s = certainty_decay_s
-        self.temperature = np.full(grid.shape, np.nan)
-        self.stamp = np.full(grid.shape, -np.inf)
+        # Owned, C-contiguous and never replaced, so their flat views alias them (``fuse``).
+        self._temperature = np.full(grid.shape, np.nan)
+        self._stamp = np.full(grid.shape, -np.inf)
         self.own_scan: ThermalScan | None = None
+
+    @property
+    def temperature(self) -> np.ndarray:
+        """Last known T per cell [K], NaN where never measured; shape (ny, nx)."""
+        return self._temperature
+
+    @property
+    def stamp(self) -> np.ndarray:
+        """When each cell was measured [s], −∞ where never; shape (ny, nx)."""
+        return self._stamp
+
+    def load(self, temperature: np.ndarray, stamp: np.ndarray) -> None:
+        """Replace the whole map (a checkpoint's), copied into this map's own arrays."""
+        if np.shape(temperature) != self.grid.shape or np.shape(stamp) != self.grid.shape:
+            raise ValueError(f'a map of shape {np.shape(temperature)} / {np.shape(stamp)} '
+                             f'cannot replace one of shape {self.grid.shape}')
+        self._temperature[...] = temperature
+        self._stamp[...] = stamp
 
     def measure(self, scan: ThermalScan) -> int:
         """Fuse the drone's own scan and keep it as what this drone shares. Returns cells used."""
@@ -59,23 +78,34 @@ class LocalMap:
         if not (rows.shape == cols.shape == values.shape and rows.ndim == 1
                 and math.isfinite(scan.stamp_s)):
             return 0
-        if rows.size and not (np.issubdtype(rows.dtype, np.integer)
-                              and np.issubdtype(cols.dtype, np.integer)):
+        if rows.size == 0 or not (np.issubdtype(rows.dtype, np.integer)
+                                  and np.issubdtype(cols.dtype, np.integer)):
             return 0
-        ok = (np.isfinite(values) & (rows >= 0) & (rows < self.grid.ny)
-              & (cols >= 0) & (cols < self.grid.nx))
-        rows, cols, values = rows[ok], cols[ok], values[ok]
-        newer = self.stamp[rows, cols] < scan.stamp_s
-        rows, cols = rows[newer], cols[newer]
-        self.temperature[rows, cols] = values[newer]
-        self.stamp[rows, cols] = scan.stamp_s
-        return int(rows.size)
+        # A scan with nothing to drop (every scan the sensor makes) costs no per-cell mask:
+        # ravel_multi_index checks the indices as it flattens them (cheaper than (r, c)).
+        try:
+            cells = np.ravel_multi_index((rows, cols), self.grid.shape)
+            clean = bool(np.isfinite(values).all())
+        except ValueError:
+            clean = False
+        if not clean:
+            ny, nx = self.grid.shape
+            ok = (np.isfinite(values) & (rows >= 0) & (rows < ny) & (cols >= 0) & (cols < nx))
+            values = values[ok]
+            cells = np.ravel_multi_index((rows[ok], cols[ok]), self.grid.shape)
+        stamp, temperature = self._stamp.reshape(-1), self._temperature.reshape(-1)
+        newer = stamp[cells] < scan.stamp_s
+        cells = cells[newer]
+        temperature[cells] = values[newer]
+        stamp[cells] = scan.stamp_s
+        return int(cells.size)
 
     def certainty(self, time_s: float, rows: slice = slice(None),
                   cols: slice = slice(None)) -> np.ndarray:
         """C = max(0, 1 − (t − stamp)/τ) on the given part of the grid."""
-        age = time_s - self.stamp[rows, cols]
-        return np.clip(1.0 - age / self.tau_s, 0.0, 1.0)
+        # 1 − (t − stamp)/τ, clipped to [0, 1]; a cell never measured (stamp −∞) gets 0.
+        fresh = (self._stamp[rows, cols] - time_s) * (1.0 / self.tau_s) + 1.0
+        return np.minimum(np.maximum(fresh, 0.0), 1.0)
 
 
 def merge_own_scans(scans: list[ThermalScan], now_s: float, certainty_decay_s: float

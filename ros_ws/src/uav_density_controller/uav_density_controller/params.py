@@ -68,7 +68,8 @@ class ControllerParams:
     polygon_sides: int = param(16, '', 'sides of the polygons inscribed in the speed and '
                                        'energy discs')
     window_sigmas: float = param(4.0, '1', 'integrals over cells within this many σ of a drone')
-    max_neighbours: int = param(8, '', 'collision rows reserved per drone (decentralized)')
+    max_neighbours: int = param(8, '', 'most collision rows per drone, its nearest neighbours '
+                                '(decentralized)')
     qp_solver: str = param('clarabel', '', 'QP solver: clarabel (interior point) or osqp '
                                            '(ADMM); docs/controller.md compares them')
     energy_slack_weight: float = param(1.0e3, '1', 'cost of relaxing the energy CBF '

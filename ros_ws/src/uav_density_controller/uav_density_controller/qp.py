@@ -37,6 +37,13 @@ Solvers, both set up once on the fixed sparsity and only updated each step:
 
 Only if Clarabel fails too is the step 'failed'.
 
+Nominal pass-through: the cost is ≥ 0 on the feasible set (s, σ ≥ 0) and 0 only at the
+nominal point z° = (u_i°, f_i = 0, s = 0, σ = 0). When z° meets every constraint it is the
+unique optimum, and it is returned without a solver call (status ``nominal: feasible``): the
+safety filter's "a safe nominal input passes unchanged". These are the steps with nothing to
+do: no fire in view and no barrier near, or a CLF that already decreases fast enough
+(``firefleet bench controller`` prints their share).
+
 OSQP is set up once with the sparsity of every row (coefficients that may be 0 are kept as
 explicit entries) and each step only updates the changing coefficients and bounds.
 
@@ -53,6 +60,7 @@ and the safety rows are nearly parallel; with it, about a hundred.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Sequence
 
@@ -248,8 +256,8 @@ class TeamQP:
     def _fill(self, data: QPData) -> None:
         v, up = self._values, self._upper
         n = self.n
-        clf_scale = _row_scale(np.concatenate([np.ravel(data.clf_a), np.ravel(data.clf_b)]))
-        safety_scale = _row_scale(2.0 * np.ravel(data.safety_g))
+        clf_scale = _row_scale(data.clf_a, data.clf_b)
+        safety_scale = _row_scale(2.0 * data.safety_g)
         self._clf_scale = clf_scale or 1.0
         v[self._e_clf_u] = data.clf_a / self._clf_scale
         v[self._e_clf_f] = data.clf_b / self._clf_scale
@@ -260,7 +268,7 @@ class TeamQP:
         # Huge values would otherwise loosen OSQP's relative tolerances.
         reach = data.speed_limit * self.cos_half
         margin = self._margin
-        clf_floor = -2.0 * max(data.speed_limit, float(np.max(data.max_flow))) - 1.0
+        clf_floor = -2.0 * max(data.speed_limit, float(data.max_flow.max())) - 1.0
         up[self.r_clf] = max(data.clf_rhs / clf_scale, clf_floor) if clf_scale else INF
         self._clf_upper = up[self.r_clf]
         safety_rhs = data.safety_rhs / safety_scale if safety_scale else INF
@@ -275,9 +283,10 @@ class TeamQP:
             scale = np.where(used, scale, 1.0)
             coef = np.where(used[:, None], -data.collision_d / scale[:, None], 0.0)
             v[self._e_coll_p] = coef
-            v[self._e_coll_q] = -coef[self._coll_q_rows]
+            if len(self._coll_q_rows):
+                v[self._e_coll_q] = -coef[self._coll_q_rows]
             rhs = np.where(used, data.collision_rhs / scale, INF)
-            if np.any(rhs < barrier_floor):
+            if (rhs < barrier_floor).any():
                 self.clamped.append('collision')
             up[self.r_coll:self.r_bound] = np.maximum(rhs, barrier_floor) - margin
         if self.settings.solver == 'osqp':     # the polygons (Clarabel has exact discs)
@@ -321,7 +330,11 @@ class TeamQP:
                                  STAGES.index(self._hopeless_up_to(data)))]
         self._fill(data)
         iterations, status, z, stage = 0, 'not solved', None, first_stage
-        if self.settings.solver == 'osqp':
+        if first_stage == 'none':
+            self._release('none')
+            z = self._nominal_if_feasible(data)
+            status = 'nominal: feasible'
+        if z is None and self.settings.solver == 'osqp':
             self._solver.update(Ax=self._values[self._perm])
             for stage in STAGES[STAGES.index(first_stage):]:
                 self._release(stage)
@@ -329,8 +342,8 @@ class TeamQP:
                 result = self._solver.solve(raise_error=False)
                 iterations += result.info.iter
                 status = f'osqp: {result.info.status}'
-                if result.info.status == 'solved' and np.all(np.isfinite(result.x)):
-                    z = result.x
+                if result.info.status == 'solved' and np.isfinite(result.x).all():
+                    z = np.array(result.x)     # our own copy: the answer outlives the workspace
                     break
             first_stage = 'safety'    # what is left for the safety net below
         if z is None:
@@ -346,11 +359,11 @@ class TeamQP:
             return QPSolution(np.zeros((self.n, 2)), zero, 0.0, zero, 0.0, 0.0, stage,
                               tuple(self.clamped), f'failed: {status}', iterations, elapsed, ())
         n = self.n
-        velocity = np.column_stack([z[0:3 * n:3], z[1:3 * n:3]])
-        flow = z[2:3 * n:3]
+        per_drone = z[:3 * n].reshape(n, 3)
+        velocity, flow = per_drone[:, :2], per_drone[:, 2]
         return QPSolution(
             velocity=velocity, flow=flow,
-            clf_slack=max(0.0, float(np.sum(data.clf_a * velocity) + data.clf_b @ flow
+            clf_slack=max(0.0, float(np.vdot(data.clf_a, velocity) + data.clf_b @ flow
                                      - data.clf_rhs)),
             energy_relaxation=np.maximum(z[self.jE:self.jE + n], 0.0),
             safety_relaxation=max(0.0, float(z[self.jS])),
@@ -358,13 +371,37 @@ class TeamQP:
             stage=stage, clamped=tuple(self.clamped), status=status, iterations=iterations,
             solve_time_s=elapsed, active=self._active(z, data))
 
+    def _activity(self, z: np.ndarray) -> np.ndarray:
+        """A z for every row (the polygons included)."""
+        return np.bincount(self._rows, weights=self._values * z[self._cols], minlength=self.nr)
+
+    def _nominal_if_feasible(self, data: QPData) -> np.ndarray | None:
+        """z° = (u_i°, f_i = 0, s = 0, σ = 0) if it meets every row of the current stage and
+        the exact discs, else None (see the module's docstring: then it is the optimum)."""
+        preferred = np.zeros((self.n, 2)) if data.preferred is None else data.preferred
+        z = np.zeros(self.nv)
+        z[:3 * self.n].reshape(self.n, 3)[:, :2] = preferred
+        # Most steps fail on the CLF row alone: look at it before the whole matrix.
+        if not float(np.vdot(data.clf_a, preferred)) / self._clf_scale <= self._upper[self.r_clf]:
+            return None
+        activity = self._activity(z)
+        if not ((activity <= self._upper).all() and (activity >= self._lower).all()):
+            return None
+        # The exact discs (Clarabel's; OSQP's polygons lie inside them and are rows above).
+        speed_sq = np.einsum('ij,ij->i', preferred, preferred)
+        if not (speed_sq <= data.speed_limit ** 2).all():
+            return None
+        off = preferred - data.energy_centre
+        inside = np.einsum('ij,ij->i', off, off) <= data.energy_radius_sq   # inf: no row
+        return z if inside.all() else None
+
     def _hopeless_up_to(self, data: QPData) -> str:
         """'energy' when some energy disc misses the speed disc (or is empty), else 'none'."""
         reach = data.speed_limit * self.cos_half
         radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
         far = np.hypot(data.energy_centre[:, 0], data.energy_centre[:, 1]) - radius > reach
         finite = np.isfinite(data.energy_radius_sq)
-        return 'energy' if np.any(finite & ((data.energy_radius_sq < 0) | far)) else 'none'
+        return 'energy' if (finite & ((data.energy_radius_sq < 0) | far)).any() else 'none'
 
     def _active(self, z: np.ndarray, data: QPData) -> tuple[str, ...]:
         """Constraint families holding with equality at z (within solver accuracy).
@@ -373,28 +410,28 @@ class TeamQP:
         (OSQP) and the exact-disc (Clarabel) answers are judged alike: on a disc when within
         the polygon's ring, |u − c| ≥ R cos(π/M).
         """
-        activity = np.bincount(self._rows, weights=self._values * z[self._cols],
-                               minlength=self.nr)[:self.r_bound]
+        activity = self._activity(z)[:self.r_bound]
         upper = self._upper[:self.r_bound]
-        bounded = np.isfinite(upper) & self._linear_row
-        slack = np.where(bounded, upper - activity, INF)
-        tight = slack <= self._active_tol * (1.0 + np.abs(np.where(bounded, upper, 0.0)))
-        hit = np.bincount(self._family[tight], minlength=len(FAMILIES)).astype(bool)
-        u = np.column_stack([z[0:3 * self.n:3], z[1:3 * self.n:3]])
+        # Open rows (upper = inf) would compare inf ≤ inf: the mask leaves them out.
+        tight = (np.isfinite(upper) & self._linear_row
+                 & (upper - activity <= self._active_tol * (1.0 + np.abs(upper))))
+        hit = np.zeros(len(FAMILIES), dtype=bool)
+        hit[self._family[tight]] = True
+        u = z[:3 * self.n].reshape(self.n, 3)[:, :2]
         ring = self.cos_half - 10 * self._active_tol
-        hit[FAMILIES.index('speed')] = bool(np.any(
-            np.hypot(u[:, 0], u[:, 1]) >= data.speed_limit * ring))
+        hit[FAMILIES.index('speed')] = bool(
+            (np.hypot(u[:, 0], u[:, 1]) >= data.speed_limit * ring).any())
         finite = np.isfinite(data.energy_radius_sq)
         off = u - data.energy_centre
         radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
-        hit[FAMILIES.index('energy')] = bool(np.any(
-            finite & (np.hypot(off[:, 0], off[:, 1]) >= radius * ring)))
+        hit[FAMILIES.index('energy')] = bool(
+            (finite & (np.hypot(off[:, 0], off[:, 1]) >= radius * ring)).any())
         return tuple(name for name, on in zip(FAMILIES, hit) if on)
 
 
-def _row_scale(coefficients: np.ndarray) -> float:
+def _row_scale(*coefficients: np.ndarray) -> float:
     """Norm of a row's coefficients on (u, f), or 0 for a row no input can act on."""
-    norm = float(np.linalg.norm(coefficients))
+    norm = math.sqrt(sum(float(np.vdot(c, c)) for c in coefficients))
     return norm if norm > NEGLIGIBLE_ROW else 0.0
 
 
@@ -442,7 +479,16 @@ class _InteriorPoint:
         shape = (n_nonneg + 6 * qp.n, qp.nv)
         order = sp.coo_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)),
                               shape=shape).tocsc()
-        self._perm = order.data.astype(np.int64) - 1
+        # Each matrix entry in CSC order, as an entry of [TeamQP's values, cone values] times a
+        # sign, so that a step's update is one gather.
+        source = order.data.astype(np.int64) - 1
+        linear_entry = source < len(self._select)
+        self._gather = np.where(linear_entry, self._select[np.minimum(source, len(self._select)
+                                                                      - 1)],
+                                len(qp._values) + source - len(self._select))
+        self._gather_sign = np.where(linear_entry,
+                                     self._sign[np.minimum(source, len(self._sign) - 1)], 1.0)
+        self._values = np.concatenate([qp._values, self._cone_values])
         matrix = sp.csc_matrix((self._data(qp._values), order.indices, order.indptr),
                                shape=shape)
         settings = clarabel.DefaultSettings()
@@ -460,10 +506,12 @@ class _InteriorPoint:
         self._solver = clarabel.DefaultSolver(qp._p, np.zeros(qp.nv), matrix,
                                               np.full(shape[0], self._OPEN), cones, settings)
         self._bound = np.zeros(shape[0])
+        self._bound[n_nonneg:].reshape(-1, 6)[:, 1:3] = 0.0    # the speed discs' centres
 
     def _data(self, values: np.ndarray) -> np.ndarray:
-        linear = values[self._select] * self._sign
-        return np.concatenate([linear, self._cone_values])[self._perm]
+        """The matrix's entries in CSC order from TeamQP's ``values``."""
+        self._values[:len(values)] = values
+        return self._values[self._gather] * self._gather_sign
 
     def solve(self, data: QPData) -> tuple[np.ndarray | None, str, int]:
         """(z or None, status, iterations) for the current rows and this step's discs."""
@@ -472,7 +520,6 @@ class _InteriorPoint:
         b[len(self._linear_rows):m] = -qp._lower[self._lower_rows]
         cones = b[m:].reshape(-1, 6)
         cones[:, 0] = data.speed_limit
-        cones[:, 1:3] = 0.0
         inside = np.isinf(data.energy_radius_sq)
         cones[:, 3] = np.where(inside, self._OPEN,
                                np.sqrt(np.maximum(data.energy_radius_sq, 0.0)))
@@ -480,7 +527,7 @@ class _InteriorPoint:
         self._solver.update(q=qp._q.copy(), b=b, A=self._data(qp._values))
         solution = self._solver.solve()
         x = np.array(solution.x)
-        status = f'clarabel: {solution.status}'
-        if str(solution.status) in ('Solved', 'AlmostSolved') and np.all(np.isfinite(x)):
-            return x, status, solution.iterations
-        return None, status, solution.iterations
+        outcome = str(solution.status)
+        if outcome in ('Solved', 'AlmostSolved') and np.isfinite(x).all():
+            return x, f'clarabel: {outcome}', solution.iterations
+        return None, f'clarabel: {outcome}', solution.iterations
