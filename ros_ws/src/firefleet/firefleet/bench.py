@@ -153,10 +153,13 @@ def _summarise(times_s: list[float], results: list) -> dict[str, Any]:
     count = max(len(results), 1)
     relaxed = sum(r.status == 'relaxed' for r in results)
     failed = sum(r.status == 'hover' for r in results)
-    solved = [r for r in results if r.solver]
+    answered = [r for r in results if r.solver]
+    # Steps the nominal pass-through answered (no solver call) are counted apart.
+    solved = [r for r in answered if r.solver != 'nominal']
     return {'steps_timed': len(ms), 'ms_median': statistics.median(ms),
             'ms_p95': percentile(ms, 95), 'infeasible_share': relaxed / count,
             'hover_share': failed / count,
+            'nominal_share': (len(answered) - len(solved)) / count,
             'osqp_share': sum(r.solver == 'osqp' for r in solved) / max(len(solved), 1),
             'iterations_median': statistics.median([r.iterations for r in solved] or [0]),
             'gave_way_share': {name: sum(name in r.relaxed for r in results) / count
@@ -174,20 +177,51 @@ def bench_decentralized(base: Scenario, cells: int, steps: int, seed: int = 0) -
     sc = same_cells_bigger_domain(base, cells)
     run = TeamRun(sc, len(PLUS_OFFSETS), 'decentralized', seed=seed,
                   start=np.array(PLUS_CENTRE) + PLUS_OFFSETS)
-    times, results, with_four, battery = [], [], [], []
+    times, results, battery = [], [], []
+    for _ in range(steps):
+        times.extend(run.step())
+        results.extend(run.last)
+        battery.append(min(v.energy for v in run.vehicles))
+    return {'program': 'decentralized', 'solver': sc.controller.qp_solver,
+            'grid': f'{cells}x{cells}', 'drones': len(PLUS_OFFSETS),
+            **_summarise(times, results), 'min_battery': min(battery),
+            'mean_neighbours': float(np.mean([r.neighbours for r in results]))}
+
+
+def bench_four_neighbours(base: Scenario, cells: int, steps: int, seed: int = 0,
+                          centre_first: bool = False) -> dict[str, Any]:
+    """The centre drone's full step with exactly 4 neighbours at every step.
+
+    The same closed loop of five, but after each step the four others are put back on the
+    plus around the centre drone's true position, flying its velocity: a formation, so that
+    every step of the centre drone is one with 4 neighbours (in the free closed loop the
+    team spreads out within a second or two). The centre drone is stepped last of the five,
+    as four of every five calls of the free loop follow another controller's call; stepped
+    first (``centre_first``), it runs straight after the simulator's fire step, whose sweep
+    over a 1000×1000 grid leaves every cache cold (``docs/benchmarks.md`` has both).
+    """
+    from firefleet.team import TeamRun
+    sc = same_cells_bigger_domain(base, cells)
+    offsets = PLUS_OFFSETS if centre_first else np.roll(PLUS_OFFSETS, -1, axis=0)
+    centre = 0 if centre_first else len(offsets) - 1
+    others = [k for k in range(len(offsets)) if k != centre]
+    run = TeamRun(sc, len(offsets), 'decentralized', seed=seed,
+                  start=np.array(PLUS_CENTRE) + offsets)
+    times, results, battery = [], [], []
     for _ in range(steps):
         step_times = run.step()
-        times.extend(step_times)
-        results.extend(run.last)
-        with_four.extend(t for t, r in zip(step_times, run.last) if r.neighbours == 4)
-        battery.append(min(v.energy for v in run.vehicles))
-    row = {'program': 'decentralized', 'solver': sc.controller.qp_solver,
-           'grid': f'{cells}x{cells}', 'drones': len(PLUS_OFFSETS),
-           **_summarise(times, results), 'min_battery': min(battery),
-           'mean_neighbours': float(np.mean([r.neighbours for r in results]))}
-    row['ms_median_with_4_neighbours'] = (statistics.median(with_four) * 1e3 if with_four
-                                          else None)
-    return row
+        result = run.last[centre]
+        if result.neighbours == 4:
+            times.append(step_times[centre])
+        results.append(result)
+        battery.append(run.vehicles[centre].energy)
+        run.position[others] = run.position[centre] + offsets[others]
+        run.velocity[others] = run.velocity[centre]
+    return {'program': 'decentralized', 'solver': sc.controller.qp_solver,
+            'grid': f'{cells}x{cells}', 'drones': len(offsets),
+            **_summarise(times, results), 'min_battery': min(battery),
+            'mean_neighbours': 4.0 if times else 0.0,
+            'formation': 'centre first' if centre_first else 'centre last'}
 
 
 def bench_centralized(base: Scenario, cells: int, n: int, steps: int,
@@ -217,6 +251,7 @@ def bench_controller(base: Scenario, steps: int = 200,
     for solver in solvers:
         sc = with_solver(base, solver)
         rows.extend(bench_decentralized(sc, cells, steps) for cells in grids)
+        rows.extend(bench_four_neighbours(sc, cells, steps) for cells in grids)
         for cells in grids:
             if cells <= 101:
                 rows.extend(bench_centralized(sc, cells, n, steps) for n in sizes)
@@ -228,21 +263,26 @@ def bench_controller(base: Scenario, steps: int = 200,
 def format_controller_table(result: dict[str, Any]) -> str:
     lines = [f'controller step wall time, closed loop of {result["steps_per_row"]} steps of '
              f'{result["dt_s"]} s from ignition (one core)',
-             f'{"program":>13} {"solver":>8} {"grid":>9} {"drones":>6} {"median ms":>9} '
-             f'{"p95 ms":>8} '
-             f'{"iters":>5} {"infeasible":>10} {"E/S/C %":>9} {"hover":>6} {"by OSQP":>7} '
-             f'{"min E":>6} '
-             f'{"4-nbr median ms":>15}',
-             '(iters: median solver iterations per step; infeasible: steps where a constraint '
-             'gave way; E/S/C: energy, safety, collision; min E: lowest true battery)']
+             f'{"program":>13} {"solver":>8} {"grid":>9} {"drones":>6} {"nbrs":>5} '
+             f'{"median ms":>9} {"p95 ms":>8} '
+             f'{"iters":>5} {"nominal":>7} {"infeasible":>10} {"E/S/C %":>9} {"hover":>6} '
+             f'{"by OSQP":>7} {"min E":>6}',
+             '(nbrs: neighbours per timed step, mean; "4 fm": the centre drone of a formation, '
+             '4 at every step; iters: median solver iterations per solver call; nominal: steps '
+             'whose nominal input met every constraint, answered without a solver call; '
+             'infeasible: steps where a constraint gave way; E/S/C: energy, safety, collision; '
+             'min E: lowest true battery)']
     for r in result['rows']:
-        four = r.get('ms_median_with_4_neighbours')
-        four_text = '' if four is None else f'{four:.3f}'
+        neighbours = ('4 fm' if r.get('formation') else
+                      f'{r["mean_neighbours"]:.1f}' if 'mean_neighbours' in r else
+                      f'{r["drones"] - 1}')
         lines.append(f'{r["program"]:>13} {r["solver"]:>8} {r["grid"]:>9} {r["drones"]:>6d} '
+                     f'{neighbours:>5} '
                      f'{r["ms_median"]:>9.3f} {r["ms_p95"]:>8.3f} {r["iterations_median"]:>5.0f} '
+                     f'{100 * r["nominal_share"]:>6.1f}% '
                      f'{100 * r["infeasible_share"]:>9.1f}% {_gave_way(r):>9} '
                      f'{100 * r["hover_share"]:>5.1f}% '
-                     f'{100 * r["osqp_share"]:>6.1f}% {r["min_battery"]:>6.3f} {four_text:>15}')
+                     f'{100 * r["osqp_share"]:>6.1f}% {r["min_battery"]:>6.3f}')
     return '\n'.join(lines)
 
 
