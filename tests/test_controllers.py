@@ -452,3 +452,67 @@ def test_with_altitudes_a_drone_climbing_to_the_transit_layer_avoids_both_layers
     # Without altitudes (the batch simulator) the commitment is the layer, as before.
     assert not ctl.shares_airspace(drone(), True, working)
     assert ctl.shares_airspace(drone(), True, transit)
+
+
+def test_a_climbing_drone_takes_the_whole_barrier_with_a_teammate_that_does_not_count_it(paper):
+    """Climbing to the transit layer, a drone avoids the drones already there, which still
+    see it in the working layer: no half from them, so it takes all of the barrier, with the
+    teammate's last command as its motion. Inside d_c it waits below (a layer apart) and
+    keeps the reciprocal row."""
+    ctl = decentralized(paper)
+    alpha, d_c = paper.controller.alpha_collision, paper.controller.collision_radius_m
+    climbing = DroneState(np.array([0.0, 0.0]), 0.0, 0.5, returning=True, in_transit=False)
+    u_j = np.array([-0.4, 0.1])
+    above = state(0.9, 0.0, velocity=u_j, returning=True)      # over DDS: read from altitude
+    at_work = state(0.9, 0.0, velocity=u_j, returning=False)
+    assert not ctl.counted_back(climbing, True, above) and ctl.counted_back(climbing, True,
+                                                                            at_work)
+    h = 0.9 ** 2 - d_c ** 2
+    d, rhs = ctl.collision_rows(climbing, [above], returning=True)
+    np.testing.assert_allclose(d[0], [-1.8, 0.0])
+    assert rhs[0] == pytest.approx(alpha * h - float(d[0] @ u_j))
+    _, rhs = ctl.collision_rows(climbing, [at_work], returning=True)
+    assert rhs[0] == pytest.approx(0.5 * alpha * h)
+    close = state(0.3, 0.0, velocity=u_j, returning=True)
+    _, rhs = ctl.collision_rows(climbing, [close], returning=True)
+    assert rhs[0] == pytest.approx(0.5 * alpha * (0.3 ** 2 - d_c ** 2))
+    # Without altitudes the commitment is the layer and every pair is reciprocal.
+    flat = state(0.0, 0.0, returning=True)
+    assert ctl.counted_back(flat, True, above)
+
+
+def test_the_centralized_program_puts_a_climbing_drone_in_both_layers(paper):
+    team = centralized(paper, 3)
+    here = np.array([1.0, 1.0])
+
+    def drone(in_transit=None):
+        return DroneState(here, 1.0, 0.5, in_transit=in_transit)
+    assert team.same_layer(drone(False), True, drone(False), False)      # climbing, at work
+    assert team.same_layer(drone(False), True, drone(True), True)        # climbing, in transit
+    assert not team.same_layer(drone(True), True, drone(False), False)   # a layer apart
+    assert not team.same_layer(drone(), True, drone(), False)            # no altitudes
+
+
+def test_a_drone_taking_off_from_the_charger_avoids_the_drones_outside_it(paper):
+    """Over C a drone flying home descends to its pad and avoids no one; one that is not
+    flying home is taking off into the traffic outside C, which takes it to be on the pads,
+    so it takes the whole barrier; the centralized program pairs it as well."""
+    ctl = decentralized(paper)
+    alpha, d_c = paper.controller.alpha_collision, paper.controller.collision_radius_m
+    cx, cy = paper.charger.center_m
+    over_c = state(cx + 0.3, cy)
+    assert paper.charger.contains(*over_c.position_m)
+    u_j = np.array([-0.2, 0.0])
+    outside = state(cx + 1.1, cy, velocity=u_j)
+    assert not paper.charger.contains(*outside.position_m)
+    d, rhs = ctl.collision_rows(over_c, [outside], returning=False)
+    assert rhs[0] == pytest.approx(alpha * (0.8 ** 2 - d_c ** 2) - float(d[0] @ u_j))
+    d, rhs = ctl.collision_rows(over_c, [outside], returning=True)      # down to its pad
+    assert len(rhs) == 0
+    docked = state(cx + 0.3, cy, docked=True)
+    assert len(ctl.collision_rows(docked, [outside], returning=False)[1]) == 0
+    # The drone outside still takes the one over C to be on the pads.
+    assert len(ctl.collision_rows(outside, [over_c], returning=False)[1]) == 0
+    team = centralized(paper, 2)
+    assert team.same_layer(over_c, False, outside, False)
+    assert not team.same_layer(over_c, True, outside, False)

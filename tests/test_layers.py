@@ -3,8 +3,8 @@
 import pytest
 
 from uav_density_controller.layers import (MAX_CLIMB_MPS, TRANSIT_ALTITUDE_M,
-                                           WORKING_ALTITUDE_M, climb_rate, in_transit,
-                                           transit_clear)
+                                           WORKING_ALTITUDE_M, air_layers, climb_rate,
+                                           in_transit, share_layer, transit_clear)
 
 
 def test_a_drone_climbs_to_its_layer_and_holds_it():
@@ -23,3 +23,22 @@ def test_a_drone_flying_home_waits_below_a_teammate_of_the_transit_layer():
     assert climb_rate(WORKING_ALTITUDE_M, True, transit_clear=False) == 0.0
     # Once in the transit layer it stays there, clear or not.
     assert climb_rate(TRANSIT_ALTITUDE_M, True, transit_clear=False) == 0.0
+
+
+@pytest.mark.parametrize('returning, up, layers', [
+    (False, None, (True, False)),    # no altitude: the commitment is the layer
+    (True, None, (False, True)),
+    (False, False, (True, False)),   # at work
+    (True, False, (True, True)),     # committed, still below the transit layer: both
+    (True, True, (False, True)),     # in transit
+    (False, True, (False, True)),    # up there, whatever it has decided: where it is
+])
+def test_the_layers_a_drone_occupies(returning, up, layers):
+    assert air_layers(returning, up) == layers
+
+
+def test_drones_avoid_each_other_where_their_layers_meet():
+    working, transit, climbing = (True, False), (False, True), (True, True)
+    assert share_layer(working, working) and share_layer(transit, transit)
+    assert not share_layer(working, transit) and not share_layer(transit, working)
+    assert share_layer(climbing, working) and share_layer(climbing, transit)

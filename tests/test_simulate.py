@@ -9,7 +9,7 @@ from fire_env.params import ParameterError
 from fire_env.regions import fire_area_m2
 from firefleet import study
 from firefleet.cli import main
-from firefleet.simulate import simulate
+from firefleet.simulate import airborne_collisions_3d, simulate
 
 SHORT_S = 2.0
 
@@ -49,6 +49,45 @@ def test_a_short_two_drone_run_holds_the_fire_back_safely(paper):
     assert min(team['series']['h_measured']) > -2.0 * paper.controller.safety_epsilon
     assert team['infeasible_steps']['share'] < 0.05
     assert len(team['series']['battery']) == len(team['series']['time_s'])
+
+
+def test_collisions_are_counted_in_3d_among_drones_in_the_air(paper):
+    import numpy as np
+    xy = np.array([[1.0, 1.0], [1.0, 1.0], [1.3, 1.0], [-1.2, -1.2], [-1.1, -1.2]])
+    z = np.array([2.0, 3.0, 2.1, 0.0, 0.0])
+    pairs = airborne_collisions_3d(xy, z, [False] * 5, paper)
+    # 0 and 1 are a layer apart; 0 and 2 are 0.32 m apart; 3 and 4 are over C.
+    assert [(i, j) for i, j, _ in pairs] == [(0, 2)]
+    assert pairs[0][2] == pytest.approx(np.hypot(0.3, 0.1))
+    assert airborne_collisions_3d(xy, z, [False, False, True, False, False], paper) == []
+
+
+def test_a_drone_flying_home_waits_below_a_teammate_in_transit_then_climbs(paper):
+    """The batch team flies the layers as the vehicles over DDS do: a drone committing to fly
+    home right under a teammate in the transit layer stays at the working altitude until it
+    has moved clear, then climbs; the two never meet in 3-D."""
+    import numpy as np
+    from firefleet.team import TeamRun
+    from uav_density_controller.energy import VehicleEnergy
+    from uav_density_controller.layers import (TRANSIT_ABOVE_M, TRANSIT_ALTITUDE_M,
+                                               WORKING_ALTITUDE_M)
+    run = TeamRun(paper, 2, 'decentralized', seed=1,
+                  start=np.array([[0.5, -1.5], [0.3, -1.3]]))
+    run.vehicles = [VehicleEnergy(0.8, 0.0, False), VehicleEnergy(0.8, 0.0, False)]
+    run.altitude[1] = TRANSIT_ALTITUDE_M       # already up there, flying home to refill
+    radius = paper.controller.collision_radius_m
+    climbed = None
+    for k in range(30):
+        run.step()
+        gap = np.hypot(*(run.measured[0] - run.measured[1]))   # as this step measured them
+        assert run.returning[0]
+        if climbed is None and run.altitude[0] > WORKING_ALTITUDE_M:
+            climbed = k
+            assert gap >= radius              # it started up only where it was clear
+        assert not airborne_collisions_3d(run.position, run.altitude,
+                                          [v.docked for v in run.vehicles], paper)
+    assert climbed is not None and climbed > 0
+    assert run.altitude[0] > TRANSIT_ABOVE_M
 
 
 def test_the_centralized_team_runs_and_reports_per_team_steps(paper):

@@ -45,8 +45,8 @@ from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_param, read_sections, read_team_size,
                              run_node)
 from firefleet.scenario import SECTIONS, Scenario
-from firefleet.simulate import (PHYSICAL_SIZE_M, FireTimeline, TeamTimeline, _team_safety,
-                                _team_summary)
+from firefleet.simulate import (FireTimeline, TeamTimeline, _team_safety, _team_summary,
+                                airborne_collisions_3d)
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import VehicleEnergy
 
@@ -443,26 +443,6 @@ class MissionMonitor(FleetNode):
 
 def _ids(text: str) -> list[int]:
     return [int(s) for s in text.split(',') if s.isdigit()]
-
-
-def airborne_collisions_3d(positions: np.ndarray, altitudes: np.ndarray, docked: list[bool],
-                           scenario: Scenario) -> list[tuple[int, int, float]]:
-    """Pairs (i, j, gap) of airborne drones (neither docked nor over C) closer than the
-    physical size in 3-D.
-
-    Over DDS the vehicles report their true altitudes, so the flight layers are what they
-    physically are; the batch simulator, without altitudes, compares layers instead.
-    """
-    up = [i for i in range(len(positions)) if not docked[i]
-          and not scenario.charger.contains(*positions[i])]
-    pairs = []
-    for a, i in enumerate(up):
-        for j in up[a + 1:]:
-            gap = math.hypot(float(np.hypot(*(positions[i] - positions[j]))),
-                             float(altitudes[i] - altitudes[j]))
-            if gap < PHYSICAL_SIZE_M:
-                pairs.append((i, j, gap))
-    return pairs
 
 
 def finite(value):

@@ -18,8 +18,8 @@ safety_min_h_measured     the same at the positions the controllers were given
 safety_violations         steps with h < 0 on the true positions (``..._measured``: on the
                           positions the controllers were given)
 a_entries                 steps with some drone's TRUE position inside A (physical intrusion)
-collisions                steps with two drones in one flight layer closer than
-                          ``PHYSICAL_SIZE_M`` (working and flying home are two layers)
+collisions                steps with two airborne drones closer than ``PHYSICAL_SIZE_M``
+                          in 3-D (true positions and altitudes: ``airborne_collisions_3d``)
 water_used                tank fractions sprayed, summed over the team
 infeasible_steps          controller steps where a constraint gave way: total, share, and by
                           constraint (energy, safety, collision); ``solved_steps`` counts the
@@ -104,21 +104,21 @@ def _team_safety(region: Region, unsafe: np.ndarray, positions: np.ndarray,
     return safety_value(region, unsafe, positions, c.sigma_localization_m, c.safety_epsilon)
 
 
-def _airborne_collision(run, scenario: Scenario) -> bool:
-    """Two drones in the same flight layer (both working, or both flying home; neither docked
-    nor over C) closer than the physical size, at their true positions."""
-    returning = run.returning
-    for layer in (False, True):
-        up = [i for i, v in enumerate(run.vehicles)
-              if returning[i] == layer and not v.docked
-              and not scenario.charger.contains(*run.position[i])]
-        if len(up) < 2:
-            continue
-        p = run.position[up]
-        gaps = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
-        if np.any(gaps[np.triu_indices(len(up), 1)] < PHYSICAL_SIZE_M):
-            return True
-    return False
+def airborne_collisions_3d(positions: np.ndarray, altitudes: np.ndarray, docked: list[bool],
+                           scenario: Scenario) -> list[tuple[int, int, float]]:
+    """Pairs (i, j, gap) of airborne drones (neither docked nor over C) closer than the
+    physical size in 3-D, at their true positions and altitudes (the flight layers are what
+    the altitudes make them: a drone climbing to the transit layer meets both)."""
+    up = [i for i in range(len(positions)) if not docked[i]
+          and not scenario.charger.contains(*positions[i])]
+    pairs = []
+    for a, i in enumerate(up):
+        for j in up[a + 1:]:
+            gap = math.hypot(float(np.hypot(*(positions[i] - positions[j]))),
+                             float(altitudes[i] - altitudes[j]))
+            if gap < PHYSICAL_SIZE_M:
+                pairs.append((i, j, gap))
+    return pairs
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -233,7 +233,8 @@ def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float
     team.h_measured.append(_team_safety(region, unsafe, run.measured, scenario))
     team.call_ms.extend(t * 1e3 for t in call_s)
     team.controller_ms.append(float(np.median(call_s)) * 1e3 if call_s else 0.0)
-    team.collisions += _airborne_collision(run, scenario)
+    team.collisions += bool(airborne_collisions_3d(run.position, run.altitude,
+                                                   [v.docked for v in run.vehicles], scenario))
     cells = [scenario.grid.index_of(*p) for p in run.position if scenario.grid.contains(*p)]
     team.a_entries += any(bool(unsafe[r, c]) for r, c in cells)
     calls = run.last if run.mode == 'decentralized' else run.last_team

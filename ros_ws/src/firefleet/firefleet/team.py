@@ -8,7 +8,10 @@ Per step t_k (SPEC §2.10):
 3. each drone senses the cells within d of its TRUE position and fuses its neighbours' own
    scans (one hop, neighbours by measured distance ≤ d);
 4. the controllers compute (u_i, f_i) from what each is allowed to know;
-5. x_i ← x_i + u_i dt + √(2 D_m dt) ξ; battery, tank and docking advance;
+5. x_i ← x_i + u_i dt + √(2 D_m dt) ξ; battery, tank and docking advance; each drone
+   climbs or descends towards its flight layer (``uav_density_controller.layers``) as the
+   vehicles over DDS do, so a drone that commits to flying home is between the layers for
+   a while, and waits below a teammate in transit;
 6. the fire advances with the water landing at the true positions.
 
 The decentralized controllers see only their own map, their neighbours' broadcasts and the
@@ -17,6 +20,7 @@ broadcast unsafe region; the centralized one sees the true field.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Sequence
@@ -33,6 +37,8 @@ from firefleet.team_start import scenario_start_positions, start_energies
 from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
                                                 DroneState, StepResult)
 from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
+from uav_density_controller.layers import (WORKING_ALTITUDE_M, climb_rate, in_transit,
+                                           transit_clear)
 from uav_density_controller.local_map import LocalMap
 from uav_density_controller.localiser import PositionFilter
 
@@ -83,6 +89,8 @@ class TeamRun:
               else list(energy))
         self.vehicles = [VehicleEnergy(float(e), 1.0, False) for e in e0]
         self.velocity = np.zeros((n, 2))
+        # True altitudes [m]: the vehicles take off into the working layer, as over DDS.
+        self.altitude = np.full(n, WORKING_ALTITUDE_M)
         self.paths = [straight_path(sc.charger) for _ in range(n)]
         # Each planner checks the drone's share of the barrier, as its controller keeps it.
         share = sc.controller.safety_epsilon / (n if mode == 'decentralized' else 1)
@@ -101,7 +109,8 @@ class TeamRun:
 
     @property
     def returning(self) -> list[bool]:
-        """Which drones are flying home (in the transit layer), as of the last step."""
+        """Which drones are committed to flying home, as of the last step (in the transit
+        layer, or climbing to it: ``altitude``)."""
         if self.mode == 'decentralized':
             return [c.returning for c in self.controllers]
         return list(self.team.returning)
@@ -144,13 +153,17 @@ class TeamRun:
         unsafe = unsafe_weight(temperature, sc.regions)
         measured = self.measured = self.measure()
         returning = self.returning
+        up = [in_transit(z) for z in self.altitude]
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
-                             returning[i])
+                             returning[i], in_transit=up[i])
                   for i, v in enumerate(self.vehicles)]
         self.plan(t, measured, unsafe > 0.0)
         times = []
         if self.mode == 'decentralized':
             d = sc.sensing.detection_radius_m
+            # A teammate as its broadcasts show it: its layer read from its altitude.
+            seen = [dataclasses.replace(s, returning=up[j], in_transit=None)
+                    for j, s in enumerate(states)]
             for i, m in enumerate(self.maps):
                 m.measure(scan_disc(self.grid, temperature, *self.position[i], d, t))
             results = []
@@ -160,7 +173,7 @@ class TeamRun:
                         and math.hypot(*(measured[j] - measured[i])) <= d]
                 for j in near:
                     self.maps[i].fuse(self.maps[j].own_scan)
-                results.append(ctl.step(t, states[i], [states[j] for j in near],
+                results.append(ctl.step(t, states[i], [seen[j] for j in near],
                                         self.maps[i], unsafe, self.paths[i]))
                 times.append(time.perf_counter() - started)
         else:
@@ -180,6 +193,24 @@ class TeamRun:
         noise = self.rng.normal(size=self.position.shape) * math.sqrt(2 * self.diffusion * dt)
         self.position = self.position + velocity * dt + noise
         self.velocity = velocity
+        self.altitude = self.climb(measured, up, dt)
         self.fire.advance(dt, sprays)
         self.time_s = self.fire.time_s
         return times
+
+    def climb(self, measured: np.ndarray, up: list[bool], dt: float) -> np.ndarray:
+        """Altitudes after one step: each drone towards its layer (``layers.climb_rate``),
+        climbing to the transit layer only where no teammate there is within d_c; 0 on a
+        pad. As the vehicles over DDS (``px4_bridge.sim_vehicle``)."""
+        radius = self.scenario.controller.collision_radius_m
+        returning = self.returning
+        altitude = self.altitude.copy()
+        for i, vehicle in enumerate(self.vehicles):
+            if vehicle.docked:
+                altitude[i] = 0.0
+                continue
+            clear = transit_clear(measured[i], [(measured[j], up[j]) for j in range(self.n)
+                                                if j != i], radius)
+            rate = climb_rate(float(altitude[i]), returning[i], clear)
+            altitude[i] = max(0.0, altitude[i] + rate * dt)
+        return altitude

@@ -33,6 +33,7 @@ from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collisi
                                                  worst_case_neighbour_term)
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import PathError, energy_disc, path_energy, ready
+from uav_density_controller.layers import air_layers, share_layer
 from uav_density_controller.local_map import LocalMap
 from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
                                            SensingParams)
@@ -72,8 +73,9 @@ class DroneState:
         Committed to flying home (``_Program.return_velocity``): it travels in the transit
         layer (``_Program.same_layer``).
     in_transit : bool or None
-        Where a vehicle reports its altitude (over DDS): whether it is in the transit layer
-        now. None in the batch simulator, where a drone changes layer the moment it commits.
+        Where its altitude is known (over DDS, and in the batch simulator's own state):
+        whether it is in the transit layer now; None where a drone is taken to change layer
+        the moment it commits (``layers.air_layers``).
     """
 
     position_m: np.ndarray
@@ -168,6 +170,17 @@ class _Program:
         return bool(state.docked) or self.charger.contains(*np.asarray(state.position_m,
                                                                         dtype=float))
 
+    def landing(self, state: DroneState, returning: bool) -> bool:
+        """Docked, or over C while flying home: on or descending to its pad, it avoids no one.
+
+        A drone over C that is not flying home is taking off (or crossing C at work): it
+        climbs into the traffic outside C, which takes it to be on the pads
+        (``below_traffic``), so it is the one that avoids. Exempted as well, drones leaving
+        the pads together met the teammates waiting at C's rim the moment they crossed it.
+        """
+        return bool(state.docked) or (bool(returning) and self.charger.contains(
+            *np.asarray(state.position_m, dtype=float)))
+
     def same_layer(self, a: DroneState, a_returning: bool, b: DroneState,
                    b_returning: bool) -> bool:
         """Whether two drones fly at the same altitude, so that they must avoid each other.
@@ -178,11 +191,14 @@ class _Program:
         avoidance at the charger cost energy margin. In one layer, traces showed teammates
         holding still near C forming walls that returning drones could not pass until their
         batteries ran out, and, with a right of way instead, returning drones running down
-        teammates that could not flee fast enough.
+        teammates that could not flee fast enough. With altitudes known (``in_transit``), a
+        drone climbing to the transit layer is in both layers (``layers.air_layers``). A
+        drone taking off from C (over C, not flying home: ``landing``) is in the traffic.
         """
-        if self.below_traffic(a) or self.below_traffic(b):
+        if self.landing(a, a_returning) or self.landing(b, b_returning):
             return False
-        return bool(a_returning) == bool(b_returning)
+        return share_layer(air_layers(a_returning, a.in_transit),
+                           air_layers(b_returning, b.in_transit))
 
     def position_problem(self, state: DroneState) -> str:
         """Why a drone's own state cannot be used ('' when it can)."""
@@ -469,10 +485,17 @@ class DecentralizedController(_Program):
 
         Reciprocal: each drone of a pair takes half of the decrease allowed,
         d·u_i ≥ −(α_c/2) h_ij, for the pairs that share a flight layer
-        (``shares_airspace``). ``positions``: the neighbours' as an array, if at hand.
+        (``shares_airspace``). A teammate that does not count this drone back (this one is
+        climbing to the transit layer, in both layers, and the teammate is already there:
+        ``counted_back``) takes no half, so this drone takes the whole barrier with the
+        teammate's last command u_j as its motion, d·u_i ≥ −α_c h_ij + d·u_j, from where
+        h_ij ≥ 0: that is where it may climb (``layers.transit_clear``). Inside d_c it waits
+        below the teammate, a layer apart, and keeps the reciprocal row that moves it clear.
+        The same for a drone taking off from C (``landing``): the teammates outside C do not
+        count it. ``positions``: the neighbours' as an array, if at hand.
         """
         p = self.p
-        if not neighbours or self.below_traffic(own):   # on or over the pads: no one to avoid
+        if not neighbours or self.landing(own, returning):   # on or down to its pad
             return np.zeros((0, 2)), np.zeros(0)
         x_j = (np.array([other.position_m for other in neighbours], dtype=float)
                if positions is None else positions)
@@ -481,14 +504,29 @@ class DecentralizedController(_Program):
                    if not (other.docked or over_pads[k])
                    and self.same_air_layer(own, returning, other)][:p.max_neighbours]
         x = np.asarray(own.position_m, dtype=float)
-        x_j = x_j[avoided]
-        return (collision_gradient(x, x_j),
-                0.5 * p.alpha_collision * collision_value(x, x_j, p.collision_radius_m))
+        d = collision_gradient(x, x_j[avoided])
+        rhs = 0.5 * p.alpha_collision * collision_value(x, x_j[avoided], p.collision_radius_m)
+        for row, k in enumerate(avoided):
+            if rhs[row] >= 0.0 and not self.counted_back(own, returning, neighbours[k]):
+                u_j = np.asarray(neighbours[k].velocity_mps, dtype=float)
+                rhs[row] = 2.0 * rhs[row] - float(d[row] @ u_j)
+        return d, rhs
+
+    def counted_back(self, own: DroneState, returning: bool, other: DroneState) -> bool:
+        """Whether ``other`` avoids this drone too: this drone is not over C (there the
+        others take it to be on the pads: ``below_traffic``), and ``other``'s layers
+        (``layers.air_layers``) meet the layer it sees this drone in, which over DDS it reads
+        from this drone's altitude (``own.in_transit``; without altitudes, from the
+        commitment)."""
+        if self.below_traffic(own):
+            return False
+        seen = air_layers(returning if own.in_transit is None else own.in_transit)
+        return share_layer(air_layers(other.returning, other.in_transit), seen)
 
     def shares_airspace(self, own: DroneState, returning: bool, other: DroneState) -> bool:
-        """Whether this drone must avoid ``other``: both in the air (``below_traffic``), in
-        the same layer (``same_air_layer``)."""
-        if self.below_traffic(own) or self.below_traffic(other):
+        """Whether this drone must avoid ``other``: neither on or down to a pad (``landing``,
+        ``below_traffic``), in the same layer (``same_air_layer``)."""
+        if self.landing(own, returning) or self.below_traffic(other):
             return False
         return self.same_air_layer(own, returning, other)
 
@@ -497,16 +535,14 @@ class DecentralizedController(_Program):
         """For two drones in the air: whether they fly in one layer (``same_layer``).
 
         With altitudes (``own.in_transit`` known), a drone that has committed to flying home
-        but is still climbing to the transit layer is in both layers: it avoids the drones
-        at work, which still count it as one of theirs, and the drones in transit, which do
-        not count it yet. Without the overlap, two drones could close in while one of them
-        climbs, each holding the other to a different layer.
+        but is still climbing to the transit layer is in both layers (``layers.air_layers``):
+        it avoids the drones at work, which still count it as one of theirs, and the drones
+        in transit, which do not count it yet. Without the overlap, two drones could close in
+        while one of them climbs, each holding the other to a different layer. Over DDS a
+        neighbour's ``returning`` is read from its altitude (``in_transit`` None).
         """
-        if own.in_transit is None:
-            return bool(returning) == bool(other.returning)
-        if returning and not own.in_transit:
-            return True
-        return bool(own.in_transit) == bool(other.returning)
+        return share_layer(air_layers(returning, own.in_transit),
+                           air_layers(other.returning, other.in_transit))
 
     def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> _Neighbours:
         """N_i: teammates with finite data within the detection radius, nearest first."""

@@ -2,7 +2,7 @@
 
 The programs are 2-D; the separation by altitude the paper suggests after its experiment is
 what keeps a drone flying home from the collision rows of the drones at work
-(``controllers._Program.same_layer``). Over DDS a teammate's layer is read from the altitude
+(``air_layers``, used by both programs). Over DDS a teammate's layer is read from the altitude
 of its pose, so no extra message is needed: drones flying home climb to the transit layer,
 the others hold the working layer, and a drone on a pad sits at 0.
 """
@@ -19,6 +19,27 @@ TRANSIT_ABOVE_M = 0.5 * (WORKING_ALTITUDE_M + TRANSIT_ALTITUDE_M)
 MAX_CLIMB_MPS = 1.0
 # Proportional gain of the altitude hold [1/s].
 ALTITUDE_GAIN_PS = 2.0
+
+
+def air_layers(returning: bool, in_transit: bool | None = None) -> tuple[bool, bool]:
+    """The layers (working, transit) a drone in the air occupies.
+
+    ``returning``: committed to flying home; ``in_transit``: above ``TRANSIT_ABOVE_M`` now,
+    or None where no altitude is known (then a drone is where its commitment puts it). A
+    drone that has committed but is still below the transit layer, climbing or waiting for
+    it to clear (``climb_rate``), is in both: it avoids the drones at work, which still see it
+    at their altitude, and those in transit, which it is about to join.
+    """
+    if in_transit is None:
+        return (not returning, bool(returning))
+    if returning and not in_transit:
+        return (True, True)
+    return (not in_transit, bool(in_transit))
+
+
+def share_layer(a: tuple[bool, bool], b: tuple[bool, bool]) -> bool:
+    """Whether two drones' ``air_layers`` overlap: they must avoid each other."""
+    return (a[0] and b[0]) or (a[1] and b[1])
 
 
 def in_transit(altitude_m: float) -> bool:
