@@ -16,6 +16,7 @@ around the centre, each spraying at 0.1 /s.
 from __future__ import annotations
 
 import dataclasses
+import math
 import platform
 import statistics
 import time
@@ -52,10 +53,55 @@ def fire_bench_scenario(cells_per_side: int, base: Scenario) -> Scenario:
     return dataclasses.replace(base, grid_params=grid, fire=fire, source='')
 
 
-def machine() -> dict[str, str]:
-    """What the figures were measured on."""
+def machine() -> dict[str, Any]:
+    """What the figures were measured on, with two speed references: the controller step is
+    mostly Python around small numpy calls, so its time moves with these between machines
+    (docs/benchmarks.md)."""
     return {'python': platform.python_version(), 'numpy': np.__version__,
-            'processor': platform.machine()}
+            'processor': platform.machine(), 'cpu': cpu_model(),
+            'python_loop_ns': _best_ns(_python_loop, 1_000_000),
+            'numpy_call_ns': _best_ns(_numpy_calls, 100_000)}
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo), or the platform's processor string."""
+    try:
+        with open('/proc/cpuinfo', encoding='utf-8') as info:
+            for line in info:
+                if line.startswith('model name'):
+                    return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _python_loop(count: int) -> None:
+    total = 0
+    for k in range(count):
+        total += k
+
+
+def _numpy_calls(count: int) -> None:
+    small = np.ones(4)
+    for _ in range(count):
+        small.sum()
+
+
+def _best_ns(work, count: int, repeats: int = 3) -> float:
+    """Nanoseconds per iteration of ``work(count)``, the best of ``repeats``."""
+    best = math.inf
+    for _ in range(repeats):
+        started = time.perf_counter()
+        work(count)
+        best = min(best, time.perf_counter() - started)
+    return round(best / count * 1e9, 1)
+
+
+def machine_line(result: dict[str, Any]) -> str:
+    m = result.get('machine', {})
+    return (f'machine: {m.get("cpu", "?")}, Python {m.get("python", "?")}, numpy '
+            f'{m.get("numpy", "?")}; a Python loop step {m.get("python_loop_ns", "?")} ns, '
+            f'a small numpy call {m.get("numpy_call_ns", "?")} ns')
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -271,7 +317,7 @@ def format_controller_table(result: dict[str, Any]) -> str:
              '4 at every step; iters: median solver iterations per solver call; nominal: steps '
              'whose nominal input met every constraint, answered without a solver call; '
              'infeasible: steps where a constraint gave way; E/S/C: energy, safety, collision; '
-             'min E: lowest true battery)']
+             'min E: lowest true battery)', machine_line(result)]
     for r in result['rows']:
         neighbours = ('4 fm' if r.get('formation') else
                       f'{r["mean_neighbours"]:.1f}' if 'mean_neighbours' in r else
@@ -381,7 +427,7 @@ def format_study_table(result: dict[str, Any]) -> str:
     lines = [f'one simulation of {result["rows"][0]["simulated_s"]:g} s (seed {result["seed"]}, '
              f'one core), wall time',
              f'{"controller":>13} {"drones":>6} {"wall s":>7} {"x real time":>11} '
-             f'{"ctl ms":>7}']
+             f'{"ctl ms":>7}', machine_line(result)]
     for r in result['rows']:
         lines.append(f'{r["controller"]:>13} {r["drones"]:>6} {r["wall_s"]:>7.2f} '
                      f'{r["simulated_s"] / r["wall_s"]:>11.1f} {r["controller_ms_median"]:>7.3f}')
