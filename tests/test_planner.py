@@ -1,5 +1,6 @@
 """The charger planner: safe, complete paths to C, and the controller flying them home."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -187,3 +188,50 @@ def test_with_the_controllers_guard_band_the_planner_keeps_the_same_margin_from_
     assert result.status == 'ok', result.reason
     for x, y in samples(np.array(start), result.path):
         assert guarded.is_safe(x, y), (x, y)
+
+
+def edge_start(paper, unsafe, y=-0.5):
+    """A point on the line y = const just past the valid set's edge, right of the wall."""
+    field = BarrierField(paper.grid, unsafe, np.empty((0, 2)), SIGMA, EPS, 0.025)
+    xs = np.arange(0.15, 1.5, 0.005)
+    first_valid = next(x for x in xs if field.is_valid(x, y))
+    return field, (first_valid - 0.03, y)
+
+
+def test_a_start_at_the_edge_is_planned_from_the_nearest_valid_point(paper):
+    unsafe = wall(paper, gap=(0.6, 1.6))
+    field, start = edge_start(paper, unsafe)
+    assert not field.is_valid(*start)
+    assert plan(paper, start, unsafe).status == 'start_unsafe'      # escape_m = 0: off
+    result = plan(paper, start, unsafe, escape_m=0.3)
+    assert result.status == 'ok', result.reason
+    assert 'nearest valid point' in result.reason
+    first = result.path[0]
+    assert field.is_valid(*first)
+    assert result.escape_m == pytest.approx(math.hypot(*(first - start)))
+    assert 0.0 < result.escape_m <= 0.05
+    assert paper.charger.contains(*result.path[-1])
+    for x, y in samples(first, result.path[1:]):
+        assert field.is_safe(x, y), (x, y)
+
+
+def test_a_start_deep_in_a_is_refused_with_the_escape_distance(paper):
+    result = plan(paper, (0.0, 0.0), wall(paper), escape_m=0.1)
+    assert result.status == 'start_unsafe' and '0.1 m' in result.reason
+
+
+def test_a_kept_path_is_judged_beyond_the_way_out_of_the_edge(paper):
+    from charger_planner.planner import path_is_safe
+    unsafe = wall(paper, gap=(0.6, 1.6))
+    field, start = edge_start(paper, unsafe)
+    result = plan(paper, start, unsafe, escape_m=0.3)
+    # From the edge the first stretch is not valid: a kept path is judged past the way out.
+    assert not path_is_safe(field, np.array(start), result.path)
+    assert path_is_safe(field, np.array(start), result.path,
+                        leeway_m=result.escape_m + field.fine_cell)
+
+
+def test_a_negative_escape_distance_is_refused_by_name():
+    from fire_env.params import ParameterError
+    with pytest.raises(ParameterError, match='planner.escape_m'):
+        PlannerParams(escape_m=-0.1)

@@ -16,7 +16,9 @@ The barrier inflates A by exactly the margin the drone's density spread needs. E
 checked at a resolution finer than the grid (``check_resolution_m``), on h resampled to
 that resolution. The goal is the disc C itself (a goal region, ``goal_margin_m`` inside
 its rim), the path is shortened by OMPL's simplifier, and handed on as waypoints after the
-start.
+start. A start that breaks the barrier (a drone riding its own barrier at A's edge) is
+refused, or with ``escape_m`` > 0 joined to the nearest valid point within that distance,
+which becomes the first waypoint.
 
 OMPL objects are created per plan and released before returning: a long-lived nanobind object
 would be reported as leaked at interpreter exit. OMPL seeds its random numbers once per process
@@ -34,7 +36,7 @@ import numpy as np
 from scipy import ndimage
 
 from fire_env.grid import Grid
-from fire_env.params import ParameterError, param, require_positive
+from fire_env.params import ParameterError, param, require_non_negative, require_positive
 from uav_density_controller.coefficients import guard_band
 from uav_density_controller.params import ChargerParams
 
@@ -52,10 +54,14 @@ class PlannerParams:
     deviation_tolerance_m: float = param(0.3, 'm', 'replan when the drone strays this far')
     corridor_m: float = param(0.4, 'm', 'A changing within this distance of the path replans')
     reached_m: float = param(0.15, 'm', 'a waypoint this close is reached and dropped')
+    escape_m: float = param(0.0, 'm', 'a start that breaks the barrier is joined to the '
+                                      'nearest valid point this close, planned from there '
+                                      '(0: no plan from such a start)')
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            require_positive(f'planner.{f.name}', getattr(self, f.name))
+            check = require_non_negative if f.name == 'escape_m' else require_positive
+            check(f'planner.{f.name}', getattr(self, f.name))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +74,8 @@ class PlanResult:
     reason: str
     plan_time_s: float
     field: BarrierField | None = dataclasses.field(default=None, repr=False)
+    # How far the start was from the valid point the plan started from (0: it was valid).
+    escape_m: float = 0.0
 
 
 class BarrierField:
@@ -122,6 +130,22 @@ class BarrierField:
         cell = self._cell(x, y)
         return cell is not None and bool(self.valid[cell])
 
+    def nearest_valid(self, x: float, y: float, radius_m: float) -> tuple[float, float] | None:
+        """The centre of the valid fine cell nearest to (x, y) within ``radius_m``, or None."""
+        cell = self._cell(x, y)
+        if cell is None:
+            return None
+        reach = int(math.ceil(radius_m / self.fine_cell))
+        r0, c0 = max(cell[0] - reach, 0), max(cell[1] - reach, 0)
+        rows, cols = np.nonzero(self.valid[r0:cell[0] + reach + 1, c0:cell[1] + reach + 1])
+        if not len(rows):
+            return None
+        xs = self._bounds[0] + (cols + c0 + 0.5) * self.fine_cell
+        ys = self._bounds[2] + (rows + r0 + 0.5) * self.fine_cell
+        gap = np.hypot(xs - x, ys - y)
+        k = int(np.argmin(gap))
+        return (float(xs[k]), float(ys[k])) if gap[k] <= radius_m else None
+
     def is_safe(self, x: float, y: float) -> bool:
         """In Ω and the barrier holds there (h ≥ 0, resampled)."""
         cell = self._cell(x, y)
@@ -139,8 +163,10 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
 
     field = None
 
+    escape = 0.0
+
     def result(status: str, reason: str, path: np.ndarray | None = None) -> PlanResult:
-        return PlanResult(status, path, reason, time.perf_counter() - started, field)
+        return PlanResult(status, path, reason, time.perf_counter() - started, field, escape)
 
     unsafe = np.asarray(unsafe)
     if unsafe.shape != grid.shape:
@@ -157,7 +183,18 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     field = BarrierField(grid, unsafe.astype(bool), neighbours, sigma_m, epsilon,
                          params.check_resolution_m, margin_m)
     if not field.is_valid(sx, sy):
-        return result('start_unsafe', 'the start breaks the spatial-safety barrier')
+        # A drone at work at A's edge rides its own barrier, which is not the planner's (the
+        # planner guards the support of χ, with a fine cell of margin): without a plan from
+        # there it keeps the path of its last valid start, which the fire may have cut.
+        # With escape_m, plan from the nearest valid point (off by default: docs/planner.md).
+        nearest = (field.nearest_valid(sx, sy, params.escape_m) if params.escape_m > 0.0
+                   else None)
+        if nearest is None:
+            return result('start_unsafe', 'the start breaks the spatial-safety barrier' + (
+                f', and no valid point is within {params.escape_m} m' if params.escape_m
+                else ''))
+        escape = math.hypot(nearest[0] - sx, nearest[1] - sy)
+        sx, sy = nearest
     cx, cy = charger.center_m
     goal_radius = max(charger.radius_m - params.goal_margin_m, 1e-3)
     if charger.contains(sx, sy) and math.hypot(sx - cx, sy - cy) <= goal_radius:
@@ -199,6 +236,9 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
         return result('no_path', 'no safe path to the charger found in '
                                  f'{params.max_plan_time_s} s')
     path = path_into_disc(path, (cx, cy), goal_radius)
+    if escape > 0.0:
+        # The valid point the plan started from is the first waypoint.
+        return result('ok', f'planned from the nearest valid point, {escape:.2f} m away', path)
     return result('ok', '', path[1:] if len(path) > 1 else path)
 
 
@@ -291,8 +331,11 @@ class ChargerPlanner:
             if result.status == 'ok':
                 # RRT paths differ from plan to plan: a longer one would make the energy
                 # needed jump. Keep the current path while it is still safe and shorter.
-                if not (self.path is not None and result.field is not None
-                        and path_is_safe(result.field, x, self.path)
+                # Near the start, within the way out to the valid point, nothing is valid.
+                field = result.field
+                leeway = result.escape_m + field.fine_cell if field and result.escape_m else 0.0
+                if not (self.path is not None and field is not None
+                        and path_is_safe(field, x, self.path, leeway)
                         and path_length(x, self.path) <= path_length(x, result.path)):
                     self.path = result.path
                 self._unsafe_then = np.asarray(unsafe, dtype=bool).copy()
@@ -333,12 +376,15 @@ def path_length(start: np.ndarray, path: np.ndarray) -> float:
     return float(np.hypot(*np.diff(line, axis=0).T).sum())
 
 
-def path_is_safe(field: BarrierField, start: np.ndarray, path: np.ndarray) -> bool:
-    """Every point of the polyline, sampled every fine cell, is valid for planning."""
+def path_is_safe(field: BarrierField, start: np.ndarray, path: np.ndarray,
+                 leeway_m: float = 0.0) -> bool:
+    """Every point of the polyline, sampled every fine cell, is valid for planning; points
+    within ``leeway_m`` of the start are not checked."""
     line = np.vstack([start, path])
     for a, b in zip(line[:-1], line[1:]):
         n = max(2, int(math.ceil(np.hypot(*(b - a)) / field.fine_cell)) + 1)
-        if not all(field.is_valid(x, y) for x, y in np.linspace(a, b, n)):
+        if not all(field.is_valid(x, y) for x, y in np.linspace(a, b, n)
+                   if leeway_m <= 0.0 or math.hypot(x - start[0], y - start[1]) > leeway_m):
             return False
     return True
 

@@ -90,6 +90,8 @@
       deviation_tolerance_m: 0.3
       corridor_m: 0.4
       reached_m: 0.15
+      # Off: planning from the nearest valid point cost fire and energy (docs/planner.md).
+      escape_m: 0.0
     team:
       size: 4
       # R1 low on battery by C; R2 and R4 on either side of the fire; R3 in the far corner,

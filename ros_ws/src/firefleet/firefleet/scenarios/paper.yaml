@@ -86,6 +86,8 @@
       deviation_tolerance_m: 0.3
       corridor_m: 0.4
       reached_m: 0.15
+      # Off: planning from the nearest valid point cost fire and energy (docs/planner.md).
+      escape_m: 0.0
     team:
       size: 4
       # Launched from the base: a lattice next to C (the paper's initial response phase).
