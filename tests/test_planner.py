@@ -235,3 +235,16 @@ def test_a_negative_escape_distance_is_refused_by_name():
     from fire_env.params import ParameterError
     with pytest.raises(ParameterError, match='planner.escape_m'):
         PlannerParams(escape_m=-0.1)
+
+
+@pytest.mark.parametrize('shape,factor', [((40, 40), 4), ((13, 29), 3), ((6, 5), 1)])
+def test_the_fine_mask_is_ndimage_zoom_and_erosion(shape, factor):
+    from scipy import ndimage
+    from charger_planner.planner import erode_3x3, upsample_linear
+    h = np.random.default_rng(3).normal(scale=0.01, size=shape)
+    zoomed = ndimage.zoom(h, factor, order=1, mode='nearest', grid_mode=True)
+    fine = upsample_linear(h, factor)
+    np.testing.assert_allclose(fine, zoomed, rtol=0, atol=1e-15)
+    safe = zoomed >= 0.0
+    np.testing.assert_array_equal(erode_3x3(safe), ndimage.binary_erosion(
+        safe, np.ones((3, 3), dtype=bool), border_value=1))

@@ -28,6 +28,7 @@ would be reported as leaked at interpreter exit. OMPL seeds its random numbers o
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Sequence
@@ -109,13 +110,12 @@ class BarrierField:
         self._bounds = grid.bounds
         # Fine mask: bilinear resampling of h, at most 1024 cells a side.
         self.factor = int(max(1, min(math.ceil(d / resolution_m), 1024 // max(grid.shape))))
-        fine = ndimage.zoom(h, self.factor, order=1, mode='nearest', grid_mode=True)
+        fine = upsample_linear(h, self.factor)
         self.fine_cell = d / self.factor
         self.safe = fine >= 0.0
         # Planning uses the safe cells whose 8 neighbours are safe too: an edge checked every
         # fine cell then never passes through an unsafe one between two checks.
-        self.valid = ndimage.binary_erosion(self.safe, np.ones((3, 3), dtype=bool),
-                                            border_value=1)
+        self.valid = erode_3x3(self.safe)
 
     def _cell(self, x: float, y: float) -> tuple[int, int] | None:
         x_min, x_max, y_min, y_max = self._bounds
@@ -150,6 +150,37 @@ class BarrierField:
         """In Ω and the barrier holds there (h ≥ 0, resampled)."""
         cell = self._cell(x, y)
         return cell is not None and bool(self.safe[cell])
+
+
+@functools.lru_cache(maxsize=8)
+def _linear_taps(cells: int, factor: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per fine cell o of one axis: the two coarse cells it lies between and the weight of
+    the second; o samples the coarse field at (o + ½)/factor − ½, held at the edge cells."""
+    at = np.clip((np.arange(cells * factor) + 0.5) / factor - 0.5, 0.0, cells - 1.0)
+    low = np.floor(at).astype(np.int64)
+    return low, np.minimum(low + 1, cells - 1), at - low
+
+
+def upsample_linear(field: np.ndarray, factor: int) -> np.ndarray:
+    """``field`` resampled ``factor`` times finer per axis, linearly, as
+    ``ndimage.zoom(field, factor, order=1, mode='nearest', grid_mode=True)`` does it
+    (tested): two separable passes of two taps each, where the general spline code cost
+    most of a plan."""
+    if factor == 1:
+        return field
+    low, high, t = _linear_taps(field.shape[0], factor)
+    rows = field[low] * (1.0 - t)[:, None] + field[high] * t[:, None]
+    low, high, t = _linear_taps(field.shape[1], factor)
+    return rows[:, low] * (1.0 - t) + rows[:, high] * t
+
+
+def erode_3x3(mask: np.ndarray) -> np.ndarray:
+    """The cells of ``mask`` whose 8 neighbours are in it too (outside the array counts as
+    in): ``ndimage.binary_erosion(mask, ones((3, 3)), border_value=1)``, as two separable
+    passes (tested)."""
+    padded = np.pad(mask, 1, constant_values=True)
+    rows = padded[:-2] & padded[1:-1] & padded[2:]
+    return rows[:, :-2] & rows[:, 1:-1] & rows[:, 2:]
 
 
 def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,

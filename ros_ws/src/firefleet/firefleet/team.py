@@ -135,15 +135,21 @@ class TeamRun:
 
         Until a drone's first plan succeeds it uses the straight segment to C's centre.
         """
-        d = self.scenario.sensing.detection_radius_m
+        near_of = self.within_detection(measured)
         for i, planner in enumerate(self.planners):
-            near = [j for j in range(self.n) if j != i
-                    and math.hypot(*(measured[j] - measured[i])) <= d]
-            result = planner.update(time_s, measured[i], unsafe, measured[near])
+            result = planner.update(time_s, measured[i], unsafe, measured[near_of[i]])
             if result is not None:
                 self.plan_times.append(result.plan_time_s)
             if planner.path is not None:
                 self.paths[i] = planner.path
+
+    def within_detection(self, measured: np.ndarray) -> list[list[int]]:
+        """For each drone, the teammates within the detection radius d of it (measured
+        positions), in index order."""
+        gap = measured[:, None, :] - measured[None, :, :]
+        near = np.hypot(gap[..., 0], gap[..., 1]) <= self.scenario.sensing.detection_radius_m
+        np.fill_diagonal(near, False)
+        return [np.flatnonzero(row).tolist() for row in near]
 
     def step(self) -> list[float]:
         """Advance one control step; returns each controller call's wall time [s]."""
@@ -166,11 +172,12 @@ class TeamRun:
                     for j, s in enumerate(states)]
             for i, m in enumerate(self.maps):
                 m.measure(scan_disc(self.grid, temperature, *self.position[i], d, t))
+            # Whose broadcasts reach whom: the radio's part, not the controllers'.
+            near_of = self.within_detection(measured)
             results = []
             for i, ctl in enumerate(self.controllers):
                 started = time.perf_counter()
-                near = [j for j in range(self.n) if j != i
-                        and math.hypot(*(measured[j] - measured[i])) <= d]
+                near = near_of[i]
                 for j in near:
                     self.maps[i].fuse(self.maps[j].own_scan)
                 results.append(ctl.step(t, states[i], [seen[j] for j in near],
