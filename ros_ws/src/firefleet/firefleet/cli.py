@@ -578,7 +578,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--seed-base', type=_non_negative_int, default=study.SEED_BASE,
                    metavar='S', help='first seed (the defaults were tuned below it)')
     p.add_argument('--controllers', nargs='+', choices=study.CONTROLLERS,
-                   default=list(study.CONTROLLERS), help='controllers to compare')
+                   default=list(study.DEFAULT_CONTROLLERS),
+                   help='controllers to compare (clustered: ours, not in the paper\'s study)')
     p.add_argument('--workers', type=_positive_int, default=study.default_workers(),
                    metavar='W', help='worker processes (default: every core)')
     p.add_argument('--out', default='out/study', metavar='DIR',

@@ -1,7 +1,7 @@
 """In-process batch simulation of a scenario: the paper's Algorithm 1, no DDS in the loop.
 
 ``simulate`` runs the fire alone (``controller='none'``, the paper's no-drone baseline) or a
-team under the decentralized or centralized controller (``firefleet.team.TeamRun``), and
+team under the decentralized, centralized or clustered controller (``firefleet.team.TeamRun``), and
 returns the run's summary with its time series (SPEC §2.11):
 
 ========================  ====================================================================
@@ -45,7 +45,7 @@ from firefleet.scenario import Scenario
 from uav_density_controller.coefficients import safety_value
 from uav_density_controller.densities import Region
 
-CONTROLLERS = ('none', 'decentralized', 'centralized')
+CONTROLLERS = ('none', 'decentralized', 'centralized', 'clustered')
 # Tip-to-tip size of a quadcopter (the paper's experiment): closer than this is a collision.
 PHYSICAL_SIZE_M = 0.5
 
@@ -237,7 +237,7 @@ def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float
                                                    [v.docked for v in run.vehicles], scenario))
     cells = [scenario.grid.index_of(*p) for p in run.position if scenario.grid.contains(*p)]
     team.a_entries += any(bool(unsafe[r, c]) for r, c in cells)
-    calls = run.last if run.mode == 'decentralized' else run.last_team
+    calls = run.last_team if run.mode == 'centralized' else run.last
     for result in calls:
         if result is None or getattr(result, 'status', 'ok') in ('docked', 'hover'):
             continue

@@ -32,7 +32,9 @@ from fire_env.params import ParameterError
 
 SEED_BASE = 1000
 SERIES_EVERY = 10
-CONTROLLERS = ('decentralized', 'centralized')
+CONTROLLERS = ('decentralized', 'centralized', 'clustered')
+# The paper's study compares these two; the clustered controller is ours (its suggestion).
+DEFAULT_CONTROLLERS = ('decentralized', 'centralized')
 CSV_FIELDS = ('controller', 'drones', 'seed', 'extinction_time_s', 'peak_fire_area_m2',
               'peak_time_s', 'burned_fraction', 'min_battery', 'energy_violations',
               'min_charge_visits', 'safety_min_h_true', 'safety_violations',
@@ -46,7 +48,8 @@ def run_name(controller: str, drones: int, seed: int) -> str:
     return f'{controller}-n{drones}-s{seed}'
 
 
-def plan_runs(sizes: Sequence[int], seeds: int, controllers: Sequence[str] = CONTROLLERS,
+def plan_runs(sizes: Sequence[int], seeds: int,
+              controllers: Sequence[str] = DEFAULT_CONTROLLERS,
               seed_base: int = SEED_BASE) -> list[tuple[str, int, int]]:
     """Every run of the study: the baseline first, then (controller, size, seed)."""
     if not sizes or any(n < 1 for n in sizes):
@@ -95,7 +98,7 @@ def _one_run(scenario_name: str, overrides: Sequence[str], controller: str, dron
 
 
 def run_study(scenario_name: str, overrides: Sequence[str], sizes: Sequence[int], seeds: int,
-              workers: int, out: str, controllers: Sequence[str] = CONTROLLERS,
+              workers: int, out: str, controllers: Sequence[str] = DEFAULT_CONTROLLERS,
               seed_base: int = SEED_BASE, progress: bool = True) -> dict[str, int]:
     """Run what is not finished yet; returns how many runs were done and skipped."""
     from firefleet.scenario import load_scenario
@@ -316,7 +319,7 @@ def plot_fig4(runs: list[dict[str, Any]], folder: Path) -> None:
     sizes = sorted({r['drones'] for r in teams})
     controllers = [c for c in CONTROLLERS if any(r['controller'] == c for r in teams)]
     colours = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(sizes), 1)))
-    styles = {'decentralized': '-', 'centralized': '--'}
+    styles = {'decentralized': '-', 'centralized': '--', 'clustered': ':'}
 
     def panel(key, name, ylabel, reduce, title):
         fig, axes = plt.subplots(1, len(controllers), figsize=(5.5 * len(controllers), 3.8),

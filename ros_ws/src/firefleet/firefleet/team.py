@@ -15,7 +15,9 @@ Per step t_k (SPEC §2.10):
 6. the fire advances with the water landing at the true positions.
 
 The decentralized controllers see only their own map, their neighbours' broadcasts and the
-broadcast unsafe region; the centralized one sees the true field.
+broadcast unsafe region; the centralized one sees the true field; the clustered one
+(``uav_density_controller.clustered``) runs one joint program per group of drones in reach of
+one another at the fire, on their pooled maps, and the decentralized one elsewhere.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from fire_env.sensing import scan_disc
 from charger_planner.planner import ChargerPlanner
 from firefleet.scenario import Scenario
 from firefleet.team_start import scenario_start_positions, start_energies
+from uav_density_controller.clustered import ClusteredController
 from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
                                                 DroneState, StepResult)
 from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
@@ -42,7 +45,7 @@ from uav_density_controller.layers import (WORKING_ALTITUDE_M, climb_rate, in_tr
 from uav_density_controller.local_map import LocalMap
 from uav_density_controller.localiser import PositionFilter
 
-MODES = ('decentralized', 'centralized')
+MODES = ('decentralized', 'centralized', 'clustered')
 
 class TeamRun:
     """One run of a team of ``n`` drones under ``mode`` on ``scenario``.
@@ -53,7 +56,7 @@ class TeamRun:
     n : int
         Team size.
     mode : str
-        'decentralized' or 'centralized'.
+        'decentralized', 'centralized' or 'clustered' (``uav_density_controller.clustered``).
     seed : int
         Seeds the localisation and motion noise.
     start : ndarray (n, 2), optional
@@ -79,9 +82,12 @@ class TeamRun:
                 sc.controller, sc.energy, sc.charger, sc.sensing)
         if mode == 'decentralized':
             self.controllers = [DecentralizedController(*args, team_size=n) for _ in range(n)]
-            self.maps = [LocalMap(self.grid, sc.sensing.certainty_decay_s) for _ in range(n)]
+        elif mode == 'clustered':
+            self.clustered = ClusteredController(n, *args)
         else:
             self.team = CentralizedController(n, *args)
+        if mode != 'centralized':
+            self.maps = [LocalMap(self.grid, sc.sensing.certainty_decay_s) for _ in range(n)]
         unsafe0 = unsafe_region(self.fire.temperature, sc.regions)
         self.position = (np.array(start, dtype=float).reshape(n, 2) if start is not None else
                          scenario_start_positions(sc, n, unsafe0))
@@ -93,7 +99,7 @@ class TeamRun:
         self.altitude = np.full(n, WORKING_ALTITUDE_M)
         self.paths = [straight_path(sc.charger) for _ in range(n)]
         # Each planner checks the drone's share of the barrier, as its controller keeps it.
-        share = sc.controller.safety_epsilon / (n if mode == 'decentralized' else 1)
+        share = sc.controller.safety_epsilon / (1 if mode == 'centralized' else n)
         self.planners = [ChargerPlanner(self.grid, sc.charger, sc.planner,
                                         sc.controller.sigma_localization_m, share, seed,
                                         sc.controller.safety_margin_m)
@@ -113,6 +119,8 @@ class TeamRun:
         layer, or climbing to it: ``altitude``)."""
         if self.mode == 'decentralized':
             return [c.returning for c in self.controllers]
+        if self.mode == 'clustered':
+            return self.clustered.returning
         return list(self.team.returning)
 
     def measure(self) -> np.ndarray:
@@ -164,8 +172,13 @@ class TeamRun:
                              returning[i], in_transit=up[i])
                   for i, v in enumerate(self.vehicles)]
         self.plan(t, measured, unsafe > 0.0)
-        times = []
-        if self.mode == 'decentralized':
+        if self.mode == 'centralized':
+            started = time.perf_counter()
+            team = self.team.step(t, states, temperature, unsafe, self.paths)
+            times = [time.perf_counter() - started]
+            results = list(team.drones)
+            self.last_team = [team]
+        else:
             d = sc.sensing.detection_radius_m
             # A teammate as its broadcasts show it: its layer read from its altitude.
             seen = [dataclasses.replace(s, returning=up[j], in_transit=None)
@@ -174,21 +187,23 @@ class TeamRun:
                 m.measure(scan_disc(self.grid, temperature, *self.position[i], d, t))
             # Whose broadcasts reach whom: the radio's part, not the controllers'.
             near_of = self.within_detection(measured)
-            results = []
-            for i, ctl in enumerate(self.controllers):
-                started = time.perf_counter()
-                near = near_of[i]
-                for j in near:
-                    self.maps[i].fuse(self.maps[j].own_scan)
-                results.append(ctl.step(t, states[i], [seen[j] for j in near],
-                                        self.maps[i], unsafe, self.paths[i]))
-                times.append(time.perf_counter() - started)
-        else:
-            started = time.perf_counter()
-            team = self.team.step(t, states, temperature, unsafe, self.paths)
-            times.append(time.perf_counter() - started)
-            results = list(team.drones)
-            self.last_team = [team]
+            if self.mode == 'decentralized':
+                results, times = [], []
+                for i, ctl in enumerate(self.controllers):
+                    started = time.perf_counter()
+                    for j in near_of[i]:
+                        self.maps[i].fuse(self.maps[j].own_scan)
+                    results.append(ctl.step(t, states[i], [seen[j] for j in near_of[i]],
+                                            self.maps[i], unsafe, self.paths[i]))
+                    times.append(time.perf_counter() - started)
+            else:
+                # Each drone fuses what it hears first (one hop); a group pools its maps.
+                for i, near in enumerate(near_of):
+                    for j in near:
+                        self.maps[i].fuse(self.maps[j].own_scan)
+                results, calls = self.clustered.step(t, states, seen, self.maps, unsafe,
+                                                     self.paths)
+                times = [seconds for _, seconds in calls]
         self.last = results
         velocity = np.array([r.velocity_mps for r in results])
         # The tank gives at most what it holds.

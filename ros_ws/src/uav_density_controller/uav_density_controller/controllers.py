@@ -234,6 +234,11 @@ class _Program:
         ``safety_margin_m`` (``coefficients.guard_band``)."""
         return guard_band(unsafe_part, self.grid.cell_m, self.p.safety_margin_m)
 
+    def set_previous_weight(self, unsafe: np.ndarray | None, time_s: float) -> None:
+        """The no-fly weight broadcast at the last step, for a program that did not run then
+        (the clustered controller's groups change from step to step: ``clustered``)."""
+        self._previous_unsafe, self._previous_time = unsafe, time_s
+
     def previous_weight(self, time_s: float, region: Region, unsafe: np.ndarray
                         ) -> tuple[np.ndarray | None, float]:
         """The last step's guarded no-fly weight on ``region`` and the time since then
@@ -602,8 +607,11 @@ class CentralizedController(_Program):
         self.returning = [False] * n   # per drone (see ``return_velocity``)
 
     def step(self, time_s: float, drones: Sequence[DroneState], temperature: np.ndarray,
-             unsafe: np.ndarray, paths: Sequence[np.ndarray | None]) -> TeamResult:
-        """Commands of the whole team from the true field ``temperature`` (ny, nx)."""
+             unsafe: np.ndarray, paths: Sequence[np.ndarray | None],
+             certainty: np.ndarray | float = 1.0) -> TeamResult:
+        """Commands of the whole team from the true field ``temperature`` (ny, nx), or from
+        a map of it with its ``certainty`` (ny, nx) in [0, 1] (a group of the clustered
+        controller, ``clustered``)."""
         if len(drones) != self.n or len(paths) != self.n:
             raise ValueError(f'expected {self.n} drones and paths, got {len(drones)} and '
                              f'{len(paths)}')
@@ -634,13 +642,13 @@ class CentralizedController(_Program):
             except PathError as exc:
                 reasons[i] = f'bad path to the charger: {exc}'
                 held[i] = True
-        target = target_density(temperature, 1.0, self.ambient_K, self.thresholds, p)
+        target = target_density(temperature, certainty, self.ambient_K, self.thresholds, p)
         clf = clf_terms(self.region, target, positions, waters, p.sigma_localization_m,
                         self.spray_sigma_m, p.motion_diffusion_m2ps)
         unsafe = np.asarray(unsafe, dtype=float)
         before, elapsed = self.previous_weight(time_s, self.region, unsafe)
         safety = safety_terms(self.region, self.guarded(unsafe), positions,
-                              p.sigma_localization_m, p.safety_epsilon, before)
+                              p.sigma_localization_m, self.safety_epsilon, before)
         drift = self.safety_drift(safety, elapsed)
         fences = np.array([self.geofence_row(x) if not h else np.zeros(4)
                            for x, h in zip(positions, held)])

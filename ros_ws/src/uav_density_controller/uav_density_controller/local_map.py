@@ -103,8 +103,12 @@ class LocalMap:
     def certainty(self, time_s: float, rows: slice = slice(None),
                   cols: slice = slice(None)) -> np.ndarray:
         """C = max(0, 1 − (t − stamp)/τ) on the given part of the grid."""
+        return self.certainty_of(self._stamp[rows, cols], time_s)
+
+    def certainty_of(self, stamp: np.ndarray, time_s: float) -> np.ndarray:
+        """C of cells measured at ``stamp`` [s] (−∞: never), at ``time_s``."""
         # 1 − (t − stamp)/τ, clipped to [0, 1]; a cell never measured (stamp −∞) gets 0.
-        fresh = (self._stamp[rows, cols] - time_s) * (1.0 / self.tau_s) + 1.0
+        fresh = (stamp - time_s) * (1.0 / self.tau_s) + 1.0
         return np.minimum(np.maximum(fresh, 0.0), 1.0)
 
 
