@@ -89,3 +89,28 @@ def test_a_short_clustered_run_holds_the_fire_back_safely(paper):
     assert team['energy_violations'] == 0 and team['min_battery'] > paper.energy.min_energy
     assert team['a_entries'] == 0 and team['collisions'] == 0
     assert team['infeasible_steps']['share'] < 0.05
+
+
+def group(controller, n, peak, extinction, energy_runs=0):
+    stat = lambda v: {'mean': v, 'median': v, 'std': 0.0, 'min': v, 'max': v}   # noqa: E731
+    return {'controller': controller, 'drones': n, 'runs': 3, 'peak_fire_area_m2': stat(peak),
+            'extinction_time_s': stat(extinction), 'min_battery': 0.2,
+            'energy_violation_runs': energy_runs, 'min_charge_visits': 2,
+            'safety_violation_runs': 0, 'safety_violation_runs_measured': 0,
+            'a_entry_runs': 0, 'collision_runs': 0, 'infeasible_share': 0.0,
+            'controller_ms_median': 1.0}
+
+
+def test_the_claims_table_compares_the_clustered_controller_apart_from_the_papers():
+    from firefleet.study import claims_table
+    summary = {'baseline': {'peak_fire_area_m2': 14.0, 'extinction_time_s': 45.0},
+               'groups': [group('decentralized', 2, 8.0, 50.0),
+                          group('decentralized', 10, 3.0, 20.0), group('clustered', 2, 7.0, 50.0),
+                          group('clustered', 10, 4.0, 10.0, energy_runs=2)]}
+    rows = {line.split(' | ')[0].lstrip('| '): line for line in claims_table(summary).splitlines()}
+    # The paper's energy claim counts its controllers only; the clustered runs have their own.
+    assert 'does not hold' not in rows['min E_i stays above E_min in all runs']
+    assert '2 runs E < E_min' in rows['(ours) the clustered controller keeps the barriers']
+    assert rows['(ours) the clustered controller keeps the barriers'].endswith('does not hold |')
+    comparison = next(v for k, v in rows.items() if k.startswith('(issue) coordination'))
+    assert 'peak lower at N = [2]' in comparison and comparison.endswith('does not hold |')

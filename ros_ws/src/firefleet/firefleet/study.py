@@ -235,8 +235,9 @@ def _group(summary, controller, n):
 def claims_table(summary: dict[str, Any]) -> str:
     """The paper's claims and the issue's requirements beside the measurements."""
     base = summary['baseline']
-    groups = summary['groups']
-    sizes = sorted({g['drones'] for g in groups})
+    # The paper's claims are about its two controllers; the clustered one has its own rows.
+    groups = [g for g in summary['groups'] if g['controller'] in DEFAULT_CONTROLLERS]
+    sizes = sorted({g['drones'] for g in summary['groups']})
     lines = ['| claim | criterion | measured | verdict |', '|---|---|---|---|']
 
     def add(claim, criterion, measured, ok):
@@ -306,7 +307,37 @@ def claims_table(summary: dict[str, Any]) -> str:
     coll = sum(g['collision_runs'] for g in groups)
     add('(ours) no collisions', 'no step with two drones in the air closer than 0.5 m',
         f'{coll} runs with a collision', coll == 0)
+    _clustered_claims(summary, sizes, add)
     return '\n'.join(lines) + '\n'
+
+
+def _clustered_claims(summary: dict[str, Any], sizes: list[int], add) -> None:
+    """The issue's optional item: the paper's suggested improvement against the
+    decentralized controller, and its own safety record."""
+    pairs = [(n, _group(summary, 'clustered', n), _group(summary, 'decentralized', n))
+             for n in sizes]
+    pairs = [(n, k, d) for n, k, d in pairs if k and d]
+    if not pairs:
+        return
+    lower = [n for n, k, d in pairs
+             if k['peak_fire_area_m2']['mean'] < d['peak_fire_area_m2']['mean']]
+    faster = [n for n, k, d in pairs
+              if k['extinction_time_s']['median'] <= d['extinction_time_s']['median']]
+    add('(issue) coordination in the suppression phase (clustered, the paper\'s suggestion) '
+        'improves on the decentralized controller',
+        'mean peak lower and median extinction no later at every size',
+        f'peak lower at N = {lower}, extinction no later at N = {faster}, of '
+        f'{[n for n, _, _ in pairs]}', len(lower) == len(faster) == len(pairs))
+    mine = [g for g in summary['groups'] if g['controller'] == 'clustered']
+    energy = sum(g['energy_violation_runs'] for g in mine)
+    safety = sum(g['safety_violation_runs'] for g in mine)
+    coll = sum(g['collision_runs'] for g in mine)
+    share = max(g['infeasible_share'] for g in mine)
+    add('(ours) the clustered controller keeps the barriers',
+        'no run with E < E_min, h < 0 (true) or a collision; < 1 % of steps infeasible',
+        f'{energy} runs E < E_min, {safety} runs h < 0, {coll} runs with a collision; '
+        f'worst {100 * share:.2f} % infeasible',
+        energy == safety == coll == 0 and share < 0.01)
 
 
 def plot_fig4(runs: list[dict[str, Any]], folder: Path) -> None:
