@@ -33,9 +33,11 @@ demo: $(STAMP)
 		--json $(OUT)/baseline.json --plot $(OUT)/baseline.png
 	@echo "results in $(OUT)/"
 
-# The paper's simulation study (Fig. 4): 100 seeds x 5 team sizes x 2 controllers + baseline.
+# The paper's simulation study (Fig. 4): 100 seeds x 5 team sizes x 2 controllers + baseline,
+# and the clustered controller (ours: the paper's suggested improvement) on the same seeds.
 study: $(STAMP)
-	$(BIN)/firefleet study --seeds 100 --out out/study --json out/study/study.json
+	$(BIN)/firefleet study --seeds 100 --controllers decentralized centralized clustered \
+		--out out/study --json out/study/study.json
 
 test: $(STAMP)
 	$(BIN)/python -m pytest tests

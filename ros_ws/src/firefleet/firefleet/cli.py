@@ -247,9 +247,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         from firefleet.record_run import RunRecording
         drones = 0 if args.controller == 'none' else (args.drones or scenario.team.size)
         _check_pictures(args, drones)
-        # Only the decentralized drones build local maps (the centralized one sees the field).
+        # Only decentralized and clustered drones build local maps (the centralized program
+        # sees the field).
         selected = (args.local_map_of - 1 if args.local_map_of and drones
-                    and args.controller == 'decentralized' else None)
+                    and args.controller in ('decentralized', 'clustered') else None)
         try:
             recording = RunRecording(
                 scenario, drones, args.duration or scenario.run.duration_s, args.record,

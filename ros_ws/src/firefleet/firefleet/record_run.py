@@ -58,9 +58,10 @@ def run_frame(fire: FireField, run, fire_area_m2: float, h_true: float,
             h_s=(float(result.safety_value) if decentralized and result is not None
                  else math.nan),
             controller_ms=ms, true_position=np.array(run.position[i], dtype=float)))
-    team_ms = (call_s[0] * 1e3 if not decentralized and call_s else math.nan)
+    # The clustered controller's calls are per group: neither per drone nor per team.
+    team_ms = (call_s[0] * 1e3 if run.mode == 'centralized' and call_s else math.nan)
     local = None
-    if decentralized and selected is not None:
+    if run.mode != 'centralized' and selected is not None:
         m = run.maps[selected]
         local = LocalMapView(f'uav{selected + 1}', m.temperature.copy(),
                              m.certainty(fire.time_s))
