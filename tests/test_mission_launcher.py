@@ -77,8 +77,9 @@ def test_a_four_drone_mission_runs_every_node_as_a_process_and_leaves_nothing_be
              if chunk.entity_path == '/map/temperature' and not chunk.is_static
              for t in chunk.to_record_batch().column('mission_time').cast('int64').to_pylist()]
     assert min(times) == 0 and max(times) >= (20.0 - 1e-6) * 1e9
-    # It takes the newest fire step and may skip one when it lags (it is niced).
-    assert len(times) >= 0.9 * 20.0 / 0.05
+    # It takes the newest fire step and skips those it lags behind (it is niced): how many
+    # it keeps is the machine's speed (firefleet bench viewer), so only a loose floor here.
+    assert len(times) >= 0.5 * 20.0 / 0.05
 
 
 def test_ctrl_c_stops_every_node_and_keeps_the_partial_record(tmp_path):

@@ -139,8 +139,21 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
         sent = record(nodes['uav1_controller'], 'pub_cmd', 'pub_flow')
         nodes['fire_env'].started = True           # the world runs (no monitor here)
         nodes['uav2_vehicle'].started = True
-        spin(executor, 4.0)
         controller, planner = nodes['uav1_controller'], nodes['uav1_charger_planner']
+
+        def every_kind_refused() -> bool:
+            # On a slow machine the one executor takes few messages of each stream in a few
+            # seconds (the latched ones keep only the newest): wait for a bad one of each.
+            wanted = [(controller, ('pose', 'battery', 'water', 'thermal', 'unsafe', 'path',
+                                    'pose2', 'cmd2', 'water2', 'map2')),
+                      (planner, ('pose', 'unsafe')),
+                      (nodes['fire_env'], ('true_pose0', 'spray0')),
+                      (nodes['uav2_vehicle'], ('cmd_vel', 'flow_cmd'))]
+            return controller.steps > 20 and all(node.inputs.rejected.get(key, 0) > 0
+                                                 for node, keys in wanted for key in keys)
+
+        spin(executor, 4.0)
+        spin(executor, 20.0, until=every_kind_refused)
         rejected = dict(controller.inputs.rejected)
         planner_rejected = dict(planner.inputs.rejected)
         fire_rejected = dict(nodes['fire_env'].inputs.rejected)
