@@ -106,6 +106,10 @@ def test_the_geofence_keeps_setpoints_from_leaving_the_domain(pair):
     sim, client = pair
     client.fence = Geofence(-1.0, 0.05, -1.0, 1.0, margin_m=0.1)      # the east edge is here
     start(sim, client)
+    # The fence needs the vehicle's position: on a slow machine its telemetry can come later
+    # than the switch to OFFBOARD, so wait for it (up to 5 s) before judging the setpoints.
+    run(sim, client, 5.0, command=([0.5, 0.2], 0.0),
+        until=lambda: np.isfinite(client.telemetry.position_enu[:2]).all())
     run(sim, client, 1.0, command=([0.5, 0.2], 0.0))
     assert client.last_setpoint[0] == 0.0 and client.last_setpoint[1] == pytest.approx(0.2)
 
