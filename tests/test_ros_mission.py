@@ -139,3 +139,35 @@ def test_the_controller_rate_counts_control_steps_not_the_watchdog_hovers(experi
             monitor._on_diag(0, message)
         assert monitor.step_count == [1]
         assert monitor.latency_ms == [[3.0]]
+
+
+def test_a_teammate_whose_pose_stops_stays_an_obstacle_where_last_seen_until_lost_timeout(
+        experiment):
+    # A cut radio link: the autopilot holds the drone in place, and its pose stops coming.
+    spec = next(s for s in mission_nodes(experiment, 2) if s.label == 'uav1_controller')
+    with ros_domain(175) as executor:
+        controller = build(spec, experiment)
+        executor.add_node(controller)
+        feeder = Node('feeder')
+        executor.add_node(feeder)
+        pose_pub = feeder.create_publisher(PoseStamped, '/uav2/pose', m.STREAM_QOS)
+        cmd_pub = feeder.create_publisher(TwistStamped, '/uav2/cmd_vel', m.STREAM_QOS)
+        here = np.array([0.0, -0.5])
+
+        def heard_of_uav2():
+            pose_pub.publish(m.pose_message(1.0, 0.3, -0.5, WORKING_ALTITUDE_M))
+            cmd_pub.publish(m.twist_message(1.0, np.array([0.2, 0.0])))
+            spin(executor, 0.1)
+            return 2 in controller.neighbours(100.0, here)
+        assert any(heard_of_uav2() for _ in range(50)), 'uav2 never became a neighbour'
+        assert controller.lost == [] and controller.silent == []
+        assert controller.neighbours(100.0, here)[2].velocity_mps.tolist() == [0.2, 0.0]
+        # Nothing more from uav2: past the neighbour timeout it is lost, not gone, and kept
+        # at rest where it was last seen, with nothing to spray, until the lost timeout.
+        later = 100.0 + controller.neighbour_timeout + 0.5
+        kept = controller.neighbours(later, here)
+        assert controller.lost == [2] and controller.silent == [2]
+        assert kept[2].position_m.tolist() == [0.3, -0.5]
+        assert kept[2].velocity_mps.tolist() == [0.0, 0.0] and kept[2].water == 0.0
+        assert controller.neighbours(100.0 + controller.lost_timeout + 0.1, here) == {}
+        assert controller.lost == []

@@ -121,10 +121,16 @@ def corrupt_refused(summary: dict, case: Case) -> list[str]:
 
 # Every case flies the paper's experiment with 2 drones for 24 s (long enough for the first
 # return to the charger), and with a detection radius that makes the two neighbours
-# throughout, so that every stream under test is in use. (With 3 drones the DDS mission
-# breaks E_min and enters A without any fault: the controllers' open problem, docs/results.md;
-# a fault case must start from a mission that holds.)
-SUITE_OVERRIDES = ('sensing.detection_radius_m=3.0',)
+# throughout, so that every stream under test is in use. A case must start from a mission
+# that holds, and the experiment's own second drone (R2, north-west of the fire) does not
+# always come home: working the fire's west side, it had its corridor along the cage wall
+# closed by the fire, or kept a stale path through A, and broke E_min in 3 of 20 batch runs
+# (tuning seeds 1-20; a stranded drone in one) and in 1 of 14 lossy-network cases over DDS.
+# The suite's second drone starts where R4 does (south-east of the fire), and no batch run
+# of seeds 1-40 broke E_min (lowest battery 0.14). The failure itself is the controllers'
+# open problem (docs/results.md, Energy), not a fault's.
+SUITE_OVERRIDES = ('sensing.detection_radius_m=3.0', 'team.start_x_m=[-0.8,1.2]',
+                   'team.start_y_m=[-1.4,-1.3]', 'team.start_energy=[0.3,0.65]')
 
 CASES = (
     Case('baseline', 'no fault (the reference)', (), checks=(completed, safe)),

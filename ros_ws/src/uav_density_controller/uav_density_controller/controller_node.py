@@ -13,7 +13,12 @@ the loop up. Teammates are neighbours when their pose is fresh and within the de
 radius and its controller speaks (a fresh ``cmd_vel``): a teammate whose controller has gone
 silent still flies there, so it stays an obstacle (collision and spatial safety, at rest,
 with no water to spray) but no longer counts in the coverage; the diagnostics list both
-(``neighbour_ids``, ``silent_ids``). A teammate's map is fused only while it is a
+(``neighbour_ids``, ``silent_ids``). A teammate whose pose has stopped (a cut radio link) is
+taken to be where it was last seen, for ``lost_timeout_s``: every failsafe of this stack holds
+a drone in place (the vehicle's command timeout, PX4's Hold on offboard loss), so it stays an
+obstacle there, at rest with no water (``lost_ids``), instead of vanishing from its
+teammates' barriers while it still hangs in the air (the ``link-cut`` fault case: 19 steps
+of a collision with a drone held by its autopilot, docs/reliability.md). A teammate's map is fused only while it is a
 neighbour. With ``state_dir`` the node keeps a checkpoint of its local map and its
 commitment to fly home (``checkpoint``) every ``CHECKPOINT_PERIOD_S``, and a restarted node
 resumes from it. A stale or missing own input
@@ -22,7 +27,8 @@ diagnostic saying which; a watchdog sends the same when the pose stream stops.
 
 Parameters: scenario sections ``grid``, ``fire``, ``regions``, ``controller``, ``energy``,
 ``charger``, ``sensing``, ``run``; ``drone`` (1-based), ``team_size``, ``input_timeout_s``
-(own inputs), ``neighbour_timeout_s``, ``map_share_period_s``, ``state_dir``, ``executor``.
+(own inputs), ``neighbour_timeout_s``, ``lost_timeout_s``, ``map_share_period_s``,
+``state_dir``, ``executor``.
 """
 
 from __future__ import annotations
@@ -58,6 +64,10 @@ from fire_env.ros_inputs import Inputs
 
 DEFAULT_INPUT_TIMEOUT_S = 0.5
 DEFAULT_NEIGHBOUR_TIMEOUT_S = 1.0
+# How long a teammate whose pose stopped stays an obstacle where it was last seen [s]: longer
+# than a link cut that PX4 rides out in Hold and the bridge's reconnection (a few seconds),
+# short enough that a drone that landed or crashed does not block its airspace for long.
+DEFAULT_LOST_TIMEOUT_S = 10.0
 # Own scans are shared merged, this often: 5 Hz instead of every 20 Hz step cuts each
 # teammate's incoming messages by a quarter and the map bytes by ~4, for a delay (0.2 s)
 # that is small beside the certainty's decay (τ = 5 s).
@@ -105,6 +115,10 @@ class ControllerNode(FleetNode):
         self.neighbour_timeout = read_param(self, 'neighbour_timeout_s',
                                             DEFAULT_NEIGHBOUR_TIMEOUT_S, float,
                                             lambda v: v > 0, 'a number > 0')
+        self.lost_timeout = read_param(self, 'lost_timeout_s', DEFAULT_LOST_TIMEOUT_S, float,
+                                       lambda v: v >= self.neighbour_timeout,
+                                       f'a number >= neighbour_timeout_s '
+                                       f'({self.neighbour_timeout:g})')
         fire = s['fire']
         self.controller = DecentralizedController(
             self.grid, s['regions'], fire.ambient_temperature_K, fire.spray_sigma_m, self.p,
@@ -119,6 +133,7 @@ class ControllerNode(FleetNode):
         self.to_share = []               # own scans not yet sent on local_map
         self.shared_at = -np.inf
         self.silent: list[int] = []      # teammates in range whose controller is silent
+        self.lost: list[int] = []        # teammates whose pose stopped, where last seen
         self.neighbour_set: list[int] = []
         state_dir = read_param(self, 'state_dir', '', str)
         self.checkpoint_path = (Path(state_dir) / f'uav{self.drone}_controller.npz'
@@ -196,14 +211,14 @@ class ControllerNode(FleetNode):
         place while the fallback pilot flies it home (``charger_planner.fallback``)."""
         now = self.now_s()
         if now - self.last_step_s > self.input_timeout:
-            self.neighbour_set, self.silent = [], []
+            self.neighbour_set, self.silent, self.lost = [], [], []
             self.send(now, hover('stale input: pose'), None, self.controller.returning,
                       command=math.isfinite(self.last_step_s))
 
     def step(self, now: float, xy: np.ndarray, z: float) -> tuple[StepResult, bool]:
         """One control step at own measured position ``xy``; (result, returning)."""
         self.last_step_s = now
-        self.neighbour_set, self.silent = [], []      # until this step finds them
+        self.neighbour_set, self.silent, self.lost = [], [], []   # until this step finds them
         inp, t_in = self.inputs, self.input_timeout
         battery, water = inp.get('battery', now, t_in), inp.get('water', now, t_in)
         unsafe = inp.get('unsafe', now, t_in)
@@ -241,17 +256,28 @@ class ControllerNode(FleetNode):
 
         One whose commands have stopped (its controller is down) is kept as what it
         physically is, a drone holding its place: at rest and spraying nothing; its number
-        goes to ``self.silent``.
+        goes to ``self.silent``. One whose pose stopped less than ``lost_timeout_s`` ago is
+        kept the same way where it was last seen (``self.lost``, and ``self.silent`` too:
+        it cooperates no more).
         """
         out = {}
-        self.silent = []
+        self.silent, self.lost = [], []
         d = self.sensing.detection_radius_m
         for j in self.teammates:
             pose = self.inputs.get(f'pose{j}', now, self.neighbour_timeout)
-            if pose is None:
-                continue
+            lost = pose is None
+            if lost:
+                pose = self.inputs.get(f'pose{j}', now, self.lost_timeout)
+                if pose is None:
+                    continue
             xj, zj = pose.value
             if float(np.hypot(*(xj - xy))) > d:
+                continue
+            if lost:
+                self.lost.append(j)
+                self.silent.append(j)
+                out[j] = DroneState(xj, 0.0, velocity_mps=np.zeros(2),
+                                    returning=in_transit(zj))
                 continue
             cmd = self.inputs.get(f'cmd{j}', now, self.neighbour_timeout)
             water = self.inputs.get(f'water{j}', now, self.neighbour_timeout)
@@ -294,7 +320,8 @@ class ControllerNode(FleetNode):
             now, f'uav{self.drone}/controller', level_of(result), result.reason or result.status,
             step_figures(result, returning=returning, step=self.steps,
                          neighbour_ids=[j for j in self.neighbour_set if j not in self.silent],
-                         silent_ids=self.silent, **extra)))
+                         silent_ids=[j for j in self.silent if j not in self.lost],
+                         lost_ids=self.lost, **extra)))
 
 
 def main(args: list[str] | None = None) -> int:
