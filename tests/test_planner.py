@@ -248,3 +248,52 @@ def test_the_fine_mask_is_ndimage_zoom_and_erosion(shape, factor):
     safe = zoomed >= 0.0
     np.testing.assert_array_equal(erode_3x3(safe), ndimage.binary_erosion(
         safe, np.ones((3, 3), dtype=bool), border_value=1))
+
+
+def test_a_gap_the_growing_fire_will_have_closed_is_no_way_home(paper):
+    # A wall of fire from the south wall to y = 1.4 with a 1 m gap straight ahead, between
+    # the drone and C, whose edges are growing; the long way round is north of the wall.
+    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
+    unsafe = wall(paper, gap=(-1.7, -0.7)) & (y < 1.4)
+    growth = unsafe & (np.abs(y + 1.2) < 0.9)
+    start = (1.5, -1.2)
+
+    def crossings(result):
+        line = np.vstack([start, result.path])
+        return [a[1] + (b[1] - a[1]) * (a[0] / (a[0] - b[0]))
+                for a, b in zip(line[:-1], line[1:]) if a[0] > 0 >= b[0]]
+    today = plan(paper, start, unsafe)
+    assert today.status == 'ok' and crossings(today)
+    assert all(-1.7 < c < -0.7 for c in crossings(today))
+    # Its edges advance 0.4 m per metre flown, up to 0.5 m from each side: the gap is closed
+    # by the time the drone gets there, 1.5 m on, and the way home is round the wall's end.
+    ahead = plan_to_charger(paper.grid, start, unsafe, paper.charger,
+                            PlannerParams(front_reach=0.4, front_horizon_m=0.5), SIGMA, EPS,
+                            growth=growth)
+    assert ahead.status == 'ok', ahead.reason
+    assert crossings(ahead) and all(c > 1.4 for c in crossings(ahead))
+    # A fire that has stopped growing is planned around as it is.
+    still = plan_to_charger(paper.grid, start, unsafe, paper.charger,
+                            PlannerParams(front_reach=0.4), SIGMA, EPS,
+                            growth=np.zeros_like(unsafe))
+    assert all(-1.7 < c < -0.7 for c in crossings(still))
+
+
+def test_the_growing_edge_is_what_turned_unsafe_within_the_window(paper):
+    planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(front_reach=0.4), SIGMA,
+                             EPS)
+    before = np.zeros(paper.grid.shape, dtype=bool)
+    before[5:10, 5:10] = True
+    after = before.copy()
+    after[10, 5:10] = True
+    assert planner._growth(0.0, before) is None           # nothing a window old yet
+    assert planner._growth(0.5, before) is None
+    growth = planner._growth(1.2, after)
+    assert growth.sum() == 5 and growth[10, 5:10].all()
+    assert not planner._growth(2.6, after).any()          # it stopped growing
+    assert planner._growth(2.7, np.zeros((3, 3), dtype=bool)) is None
+
+
+def test_a_negative_front_reach_is_refused_by_name():
+    with pytest.raises(ValueError, match='planner.front_reach'):
+        PlannerParams(front_reach=-0.1)

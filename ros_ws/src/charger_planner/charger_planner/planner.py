@@ -20,6 +20,13 @@ start. A start that breaks the barrier (a drone riding its own barrier at A's ed
 refused, or with ``escape_m`` > 0 joined to the nearest valid point within that distance,
 which becomes the first waypoint.
 
+With ``front_reach`` > 0 a plan is made against the fire's spread: the cells of A that became
+unsafe in the last ``FRONT_WINDOW_S`` are its growing edge, and a point x is unsafe if it
+lies within ``min(front_reach · |x − start|, front_horizon_m)`` of that edge — the edge
+advances ``front_reach`` metres per metre the drone flies (the front's speed over the speed
+home), so a corridor the fire will have closed by the time the drone gets there is no way
+home, and the energy barrier budgets the way that will still be open.
+
 OMPL objects are created per plan and released before returning: a long-lived nanobind object
 would be reported as leaked at interpreter exit. OMPL seeds its random numbers once per process
 (``ompl.util.RNG.setSeed`` before the first plan); the planner does so from its seed.
@@ -27,6 +34,7 @@ would be reported as leaked at interpreter exit. OMPL seeds its random numbers o
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import math
@@ -42,6 +50,9 @@ from uav_density_controller.coefficients import guard_band
 from uav_density_controller.params import ChargerParams
 
 _SEEDED: list[int] = []
+# The growing edge of A is what turned unsafe in this long [s]: a front at the model's median
+# speed (~0.12 m/s) crosses about one 0.1 m cell in it.
+FRONT_WINDOW_S = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,10 +69,16 @@ class PlannerParams:
     escape_m: float = param(0.0, 'm', 'a start that breaks the barrier is joined to the '
                                       'nearest valid point this close, planned from there '
                                       '(0: no plan from such a start)')
+    front_reach: float = param(0.0, '1', "metres A's growing edge is assumed to advance per "
+                                         'metre flown along a path (0: plan against A as it '
+                                         'is)')
+    front_horizon_m: float = param(0.5, 'm', "the farthest A's growing edge is assumed to "
+                                             'advance (with front_reach)')
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            check = require_non_negative if f.name == 'escape_m' else require_positive
+            check = require_non_negative if f.name in ('escape_m', 'front_reach') \
+                else require_positive
             check(f'planner.{f.name}', getattr(self, f.name))
 
 
@@ -186,8 +203,11 @@ def erode_3x3(mask: np.ndarray) -> np.ndarray:
 def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
                     charger: ChargerParams, params: PlannerParams, sigma_m: float,
                     epsilon: float, neighbours: np.ndarray | None = None,
-                    margin_m: float = 0.0) -> PlanResult:
-    """One RRT-Connect plan from ``start`` to C; never raises for bad input."""
+                    margin_m: float = 0.0, growth: np.ndarray | None = None) -> PlanResult:
+    """One RRT-Connect plan from ``start`` to C; never raises for bad input.
+
+    ``growth``: the cells of A that became unsafe lately, A's growing edge (with
+    ``params.front_reach`` > 0 the plan keeps clear of where it will have advanced to)."""
     from ompl import base as ob, geometric as og
 
     started = time.perf_counter()
@@ -211,7 +231,11 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
         return result('outside_domain', f'start ({sx}, {sy}) is outside the domain')
     neighbours = np.empty((0, 2)) if neighbours is None else np.asarray(neighbours, float)
     neighbours = neighbours.reshape(-1, 2)[np.isfinite(neighbours).reshape(-1, 2).all(axis=1)]
-    field = BarrierField(grid, unsafe.astype(bool), neighbours, sigma_m, epsilon,
+    unsafe = unsafe.astype(bool)
+    if params.front_reach > 0.0 and growth is not None and np.shape(growth) == grid.shape:
+        unsafe = advanced_front(grid, unsafe, np.asarray(growth, dtype=bool), (sx, sy),
+                                params.front_reach, params.front_horizon_m)
+    field = BarrierField(grid, unsafe, neighbours, sigma_m, epsilon,
                          params.check_resolution_m, margin_m)
     if not field.is_valid(sx, sy):
         # A drone at work at A's edge rides its own barrier, which is not the planner's (the
@@ -271,6 +295,18 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
         # The valid point the plan started from is the first waypoint.
         return result('ok', f'planned from the nearest valid point, {escape:.2f} m away', path)
     return result('ok', '', path[1:] if len(path) > 1 else path)
+
+
+def advanced_front(grid: Grid, unsafe: np.ndarray, growth: np.ndarray,
+                   start: Sequence[float], reach: float, horizon_m: float) -> np.ndarray:
+    """A with its growing edge advanced as far as it will have got when the drone, flying
+    from ``start``, reaches each cell: within ``min(reach · |x − start|, horizon_m)`` of a
+    ``growth`` cell (|x − start| is the shortest flight there)."""
+    if not growth.any():
+        return unsafe
+    to_edge = ndimage.distance_transform_edt(~growth) * grid.cell_m
+    flown = np.hypot(grid.x_centres[None, :] - start[0], grid.y_centres[:, None] - start[1])
+    return unsafe | (to_edge <= np.minimum(reach * flown, horizon_m))
 
 
 def path_into_disc(path: np.ndarray, centre: Sequence[float], radius_m: float) -> np.ndarray:
@@ -348,15 +384,19 @@ class ChargerPlanner:
         self.last: PlanResult | None = None
         self._planned_at = -math.inf
         self._unsafe_then: np.ndarray | None = None
+        # (time, A) of the recent updates, for A's growing edge (front_reach).
+        self._history: collections.deque[tuple[float, np.ndarray]] = collections.deque()
 
     def update(self, time_s: float, position: Sequence[float], unsafe: np.ndarray,
                neighbours: np.ndarray | None = None) -> PlanResult | None:
         """Replan if needed (returns that plan's result), then drop reached waypoints."""
         x = np.asarray(position, dtype=float)
         result = None
+        growth = self._growth(time_s, unsafe) if self.params.front_reach > 0.0 else None
         if self._needs_plan(time_s, x, unsafe):
             result = plan_to_charger(self.grid, x, unsafe, self.charger, self.params,
-                                     self.sigma_m, self.epsilon, neighbours, self.margin_m)
+                                     self.sigma_m, self.epsilon, neighbours, self.margin_m,
+                                     growth)
             self.last = result
             self._planned_at = time_s
             if result.status == 'ok':
@@ -372,6 +412,21 @@ class ChargerPlanner:
                 self._unsafe_then = np.asarray(unsafe, dtype=bool).copy()
         self._drop_reached(x)
         return result
+
+    def _growth(self, time_s: float, unsafe: np.ndarray) -> np.ndarray | None:
+        """The cells of A that turned unsafe within the last ``FRONT_WINDOW_S`` (None until
+        an A that old was seen, or for an A of the wrong shape)."""
+        now = np.asarray(unsafe).astype(bool)
+        if now.shape != self.grid.shape:
+            return None
+        history = self._history
+        history.append((time_s, now))
+        then = None
+        while history and time_s - history[0][0] >= FRONT_WINDOW_S:
+            then = history.popleft()
+        if then is not None:
+            history.appendleft(then)      # the newest A at least the window old stays
+        return now & ~then[1] if then is not None else None
 
     def _needs_plan(self, time_s: float, x: np.ndarray, unsafe: np.ndarray) -> bool:
         since = time_s - self._planned_at

@@ -92,6 +92,10 @@
       reached_m: 0.15
       # Off: planning from the nearest valid point cost fire and energy (docs/planner.md).
       escape_m: 0.0
+      # Off: planning against the fire's spread saved a pair of drones on one side of the
+      # fire, not the 10-drone teams, and cost fire with 4 drones (docs/planner.md).
+      front_reach: 0.0
+      front_horizon_m: 0.5
     team:
       size: 4
       # R1 low on battery by C; R2 and R4 on either side of the fire; R3 in the far corner,

@@ -88,6 +88,10 @@
       reached_m: 0.15
       # Off: planning from the nearest valid point cost fire and energy (docs/planner.md).
       escape_m: 0.0
+      # Off: planning against the fire's spread saved a pair of drones on one side of the
+      # fire, not the 10-drone teams, and cost fire with 4 drones (docs/planner.md).
+      front_reach: 0.0
+      front_horizon_m: 0.5
     team:
       size: 4
       # Launched from the base: a lattice next to C (the paper's initial response phase).
