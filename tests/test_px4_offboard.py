@@ -110,8 +110,26 @@ def test_the_geofence_keeps_setpoints_from_leaving_the_domain(pair):
     # than the switch to OFFBOARD, so wait for it (up to 5 s) before judging the setpoints.
     run(sim, client, 5.0, command=([0.5, 0.2], 0.0),
         until=lambda: np.isfinite(client.telemetry.position_enu[:2]).all())
-    run(sim, client, 1.0, command=([0.5, 0.2], 0.0))
-    assert client.last_setpoint[0] == 0.0 and client.last_setpoint[1] == pytest.approx(0.2)
+    # Every setpoint beside what the vehicle reported when it was made. The motion noise can
+    # carry the vehicle back inside the fence's margin after it stopped there, and then east
+    # is allowed again: judge each setpoint by the position it was made at, not the last one.
+    # Only the ticks that streamed a setpoint (the stream's rate is not the loop's).
+    ticks, sent = [], [client.streamed]
+
+    def record():
+        if client.streamed > sent[-1]:
+            ticks.append((client.telemetry.position_enu[0], *client.last_setpoint[:2]))
+        sent.append(client.streamed)
+    run(sim, client, 1.5, command=([0.5, 0.2], 0.0), until=record)
+    x, east, north = np.array(ticks).T
+    # A position can arrive in the tick after the setpoint it would have changed: 2 cm (a
+    # tick's flight at full speed, and the noise) either side of the edge is not judged.
+    high = client.fence.x_max - client.fence.margin_m
+    past = x >= high + 0.02
+    assert past.any(), 'the vehicle never reached the fence'
+    assert (east[past] == 0.0).all() and (east[x < high - 0.02] == 0.5).all()
+    assert x.max() < client.fence.x_max                    # it stopped before the edge
+    assert north == pytest.approx(0.2)                      # along the fence: untouched
 
 
 def test_the_pump_follows_flow_cmd_through_an_actuator_command(pair):
