@@ -18,8 +18,9 @@ taken to be where it was last seen, for ``lost_timeout_s``: every failsafe of th
 a drone in place (the vehicle's command timeout, PX4's Hold on offboard loss), so it stays an
 obstacle there, at rest with no water (``lost_ids``), instead of vanishing from its
 teammates' barriers while it still hangs in the air (the ``link-cut`` fault case: 19 steps
-of a collision with a drone held by its autopilot, docs/reliability.md). A teammate's map is fused only while it is a
-neighbour. With ``state_dir`` the node keeps a checkpoint of its local map and its
+of a collision with a drone held by its autopilot, docs/reliability.md). A teammate's map
+is fused only while it is a neighbour. With ``state_dir`` the node keeps a checkpoint of its
+local map and its
 commitment to fly home (``checkpoint``) every ``CHECKPOINT_PERIOD_S``, and a restarted node
 resumes from it. A stale or missing own input
 (battery, water, unsafe region) gives the safe hover (zero velocity, no spray) and a
