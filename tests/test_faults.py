@@ -317,10 +317,16 @@ def test_what_a_fault_did_is_read_from_the_monitors_timelines():
                 'link_up': not 8.5 <= t < 12.0,
                 'phase': 'offboard' if t < 8.5 or t >= 13.0 else 'streaming'}]
               for t in times]
-    cut = link_outcome({'series': {'time_s': times, 'vehicle': states}},
-                       parse_fault('cut:uav1@6-11'))
+    # uav2 had uav1 as a neighbour; from 7 s on it keeps it where it was last seen.
+    mates = [[[2], [1] if t < 7.0 or t >= 12.0 else []] for t in times]
+    lost = [[[], [1] if 7.0 <= t < 12.0 else []] for t in times]
+    cut = link_outcome({'series': {'time_s': times, 'vehicle': states, 'neighbours': mates,
+                                   'lost': lost}}, parse_fault('cut:uav1@6-11'))
     assert cut == {'hold_after_s': 1.5, 'link_lost_reported_after_s': 2.5,
-                   'offboard_again_after_s': 2.0}
+                   'offboard_again_after_s': 2.0,
+                   'kept_where_last_seen_after_s': {'uav2': 1.0}}
+    assert "kept where last seen by uav2 1.00 s" in fault_report.fault_outcome_text(
+        {'kind': 'cut', **cut})
 
 
 def test_the_mavlink_backend_budgets_the_descent_onto_the_pad(experiment):

@@ -221,9 +221,12 @@ def fault_outcome_text(fault: dict[str, Any]) -> str:
                     f'restart, taken back by {back or "nobody"}'
         return text
     if kind == 'cut':
+        kept = ', '.join(f'{d} {_s(t)}' for d, t in
+                         fault.get('kept_where_last_seen_after_s', {}).items())
         return (f'Hold after {_s(fault.get("hold_after_s"))}, link loss reported after '
                 f'{_s(fault.get("link_lost_reported_after_s"))}, OFFBOARD again '
-                f'{_s(fault.get("offboard_again_after_s"))} after the link returned')
+                f'{_s(fault.get("offboard_again_after_s"))} after the link returned; kept '
+                f'where last seen by {kept or "nobody"}')
     if kind in TOPIC_KINDS:
         counts = fault.get('messages', {})
         return ', '.join(f'{k} {v}' for k, v in sorted(counts.items())) or 'no messages'

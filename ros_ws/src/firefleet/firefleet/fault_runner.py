@@ -229,11 +229,22 @@ def neighbour_outcome(summary: dict[str, Any], fault: Fault) -> dict[str, Any]:
 
 def link_outcome(summary: dict[str, Any], fault: Fault) -> dict[str, Any]:
     """When the cut drone's autopilot fell back to Hold and its bridge said the link was lost,
-    and when it was flying OFFBOARD again after the link returned."""
+    when it was flying OFFBOARD again after the link returned, and when each teammate that
+    had it as a neighbour began to keep it where it was last seen (its pose stopped)."""
     series = summary.get('series', {})
     times, states = series.get('time_s', []), series.get('vehicle', [])
     k = int(fault.target[3:]) - 1
     t0, t1 = fault.start_s, fault.end_s
+    kept: dict[str, float | None] = {}
+    sets, lost = series.get('neighbours', []), series.get('lost', [])
+    for i in range(len(sets[0]) if sets else 0):
+        if i == k:
+            continue
+        before = [k + 1 in s[i] for t, s in zip(times, sets) if t < t0]
+        if not any(before[-20:]):
+            continue                       # not a neighbour when the link was cut
+        first = next((t for t, s in zip(times, lost) if t >= t0 and k + 1 in s[i]), None)
+        kept[f'uav{i + 1}'] = None if first is None else round(first - t0, 3)
     rows = [(t, s[k]) for t, s in zip(times, states) if s and s[k]]
     hold = next((t for t, s in rows if t >= t0 and s.get('mode') == 'AUTO.LOITER'), None)
     lost = next((t for t, s in rows if t >= t0 and s.get('link_up') is False), None)
@@ -241,4 +252,5 @@ def link_outcome(summary: dict[str, Any], fault: Fault) -> dict[str, Any]:
                  and s.get('phase') == 'offboard' and s.get('mode') == 'OFFBOARD'), None)
     return {'hold_after_s': None if hold is None else round(hold - t0, 3),
             'link_lost_reported_after_s': None if lost is None else round(lost - t0, 3),
-            'offboard_again_after_s': None if back is None else round(back - t1, 3)}
+            'offboard_again_after_s': None if back is None else round(back - t1, 3),
+            'kept_where_last_seen_after_s': kept}

@@ -111,8 +111,11 @@ class MissionMonitor(FleetNode):
         self.in_a_series: list[list[int]] = []      # per step, the drones inside A
         self.fire_refused = 0
         self.neighbour_ids: list[list[int]] = [[] for _ in range(n)]
+        # Teammates each drone keeps where it last saw them (their pose stopped).
+        self.lost_ids: list[list[int]] = [[] for _ in range(n)]
         self.vehicle_state: list[dict] = [{} for _ in range(n)]
         self.neighbour_series: list[list[list[int]]] = []
+        self.lost_series: list[list[list[int]]] = []
         self.steps_series: list[list[int]] = []
         self.vehicle_series: list[list[dict]] = []
         self.last_fire_t = -math.inf                # the fire's last step [s]
@@ -190,6 +193,7 @@ class MissionMonitor(FleetNode):
                 continue
             self.heard['controller'][i] = True
             self.neighbour_ids[i] = _ids(values.get('neighbour_ids', ''))
+            self.lost_ids[i] = _ids(values.get('lost_ids', ''))
             self.returning[i] = values.get('returning') == 'True'
             if self.started_at is None:
                 continue
@@ -301,6 +305,7 @@ class MissionMonitor(FleetNode):
         self.fire.burned_fraction.append(burned_fraction)
         self.record_team()
         self.neighbour_series.append([list(ids) for ids in self.neighbour_ids])
+        self.lost_series.append([list(ids) for ids in self.lost_ids])
         self.steps_series.append(list(self.step_count))
         if any(self.vehicle_state):
             self.vehicle_series.append([dict(v) for v in self.vehicle_state])
@@ -401,7 +406,7 @@ class MissionMonitor(FleetNode):
                          'battery': self.team.battery, 'water': self.team.water,
                          'h_true': self.team.h_true, 'h_measured': self.team.h_measured,
                          'controller_ms': self.team.controller_ms,
-                         'neighbours': self.neighbour_series,
+                         'neighbours': self.neighbour_series, 'lost': self.lost_series,
                          'controller_steps': self.steps_series,
                          'in_a': self.in_a_series}
         if self.vehicle_series:
