@@ -1,6 +1,8 @@
 """How a node stops: a hung teardown after its records are closed is cut short and says
 where it hung; a node still closing its records is never killed by its own watch."""
 
+import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -76,3 +78,38 @@ def test_a_callback_failure_during_a_shutdown_in_progress_is_the_end_not_an_erro
     started = time.monotonic()
     assert not shutting_down(Context(None), 0.2)        # still running: a real error
     assert 0.2 <= time.monotonic() - started < 2.0
+
+
+# A node whose only callback never returns: it ignores SIGINT the way the hung bridge did.
+STUCK_NODE = textwrap.dedent('''
+    import os, sys, time
+    from rclpy.node import Node
+    from fire_env.ros_node import run_node
+
+    def stuck_in_a_callback():
+        print('stuck', flush=True)
+        time.sleep(60)
+
+    def make():
+        node = Node('stuck')
+        node.create_timer(0.05, stuck_in_a_callback)
+        return node
+
+    sys.exit(run_node(make, 'a node stuck in a callback', [sys.argv[0]]))
+''')
+
+
+def test_sigterm_to_a_node_stuck_at_its_stop_writes_every_threads_stack_to_its_log():
+    env = {**os.environ, 'ROS_DOMAIN_ID': '179',
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    proc = subprocess.Popen([sys.executable, '-c', STUCK_NODE], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert proc.stdout.readline().strip() == 'stuck'
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(1.0)
+    finally:
+        proc.kill()
+        _, err = proc.communicate(timeout=10)
+    # Where it hung, from C, although the interpreter's main thread never came back.
+    assert 'most recent call first' in err and 'stuck_in_a_callback' in err, err

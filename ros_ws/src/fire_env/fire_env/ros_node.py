@@ -305,6 +305,11 @@ def run_node(make_node: Callable[[], Node], description: str,
                '--params-file scenario.yaml -p drone:=1')
     parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
+    # The launcher sends SIGTERM only to a node still alive 5 s after its SIGINT (or when it
+    # died itself). A bridge node was once killed after both with nothing in its log: the
+    # stop-watch thread never ran. faulthandler writes every thread's stack from C, without
+    # the interpreter, then hands the signal on to rclpy's handler.
+    faulthandler.register(signal.SIGTERM, file=sys.stderr, all_threads=True, chain=True)
     node = None
     try:
         node = make_node()
