@@ -68,6 +68,9 @@ def test_bench_fire_prints_and_writes_the_same_figures(tmp_path):
     (('simulate', '--duration', 'nan'), 'expected a finite number > 0'),
     (('bench', 'fire', '--sizes', '40,x'), 'expected positive integers'),
     (('simulate', '--set', 'fire.diffusivity_m2ps=-1'), 'fire.diffusivity_m2ps must be >= 0'),
+    (('mission', '--domain-id', '233'), 'must be <= 232'),
+    (('faults', '--domain-id', '230'), '--domain-id 230: its 11 cases would use domains up to '
+                                       '240'),
 ])
 def test_bad_arguments_fail_cleanly(args, message):
     result = firefleet(*args, check=False)

@@ -140,6 +140,17 @@ def _whole_number_at_least(low: int):
 
 _positive_int = _whole_number_at_least(1)
 _non_negative_int = _whole_number_at_least(0)
+# Fast DDS maps ROS_DOMAIN_ID to UDP ports only up to 232; above it every node fails at start
+# with an RTPS error about port numbers, far from the argument that caused it.
+MAX_DOMAIN_ID = 232
+
+
+def _domain_id(text: str) -> int:
+    value = _non_negative_int(text)
+    if value > MAX_DOMAIN_ID:
+        raise argparse.ArgumentTypeError(f'must be <= {MAX_DOMAIN_ID} (the largest ROS domain '
+                                         f'id DDS maps to ports), got {value}')
+    return value
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
@@ -367,6 +378,10 @@ def _cmd_faults(args: argparse.Namespace) -> int:
 
     names = args.cases or fault_report.CASE_NAMES
     cases = [fault_report.case_named(n) for n in names]
+    if args.domain_id + len(cases) - 1 > MAX_DOMAIN_ID:
+        raise ParameterError(f'--domain-id {args.domain_id}: its {len(cases)} cases would use '
+                             f'domains up to {args.domain_id + len(cases) - 1}, above '
+                             f'{MAX_DOMAIN_ID} (the largest ROS domain id DDS maps to ports)')
     quiet = args.json == '-'
     rows = fault_report.run_suite(cases, Path(args.out), args.domain_id,
                                   progress=(lambda _: None) if quiet else print)
@@ -507,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(p)
     p.add_argument('--rate', type=_positive_float, metavar='HZ',
                    help='control and simulation rate (default: 1 / run.dt_s, 20 Hz)')
-    p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
+    p.add_argument('--domain-id', type=_domain_id, metavar='ID',
                    help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one for this mission)')
     p.add_argument('--backend', choices=BACKENDS, default='sim',
                    help='each drone\'s vehicle: sim (sim_vehicle), mavlink (bridge node and '
@@ -532,7 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='the cases to run (default: all): ' + ', '.join(_fault_cases()))
     p.add_argument('--out', default='out/faults', metavar='DIR',
                    help='folder for each case\'s mission (logs, summary)')
-    p.add_argument('--domain-id', type=_whole_number_at_least(0), default=200, metavar='ID',
+    p.add_argument('--domain-id', type=_domain_id, default=200, metavar='ID',
                    help='ROS_DOMAIN_ID of the first case; the others follow (default 200)')
     p.add_argument('--report', nargs='?', const='docs/reliability.md', metavar='MD',
                    help='write the table into MD (default docs/reliability.md), between its '
@@ -558,7 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario(p)
     p.add_argument('--drones', type=_positive_int, metavar='N',
                    help='live: team size of the mission (default: the scenario\'s team.size)')
-    p.add_argument('--domain-id', type=_whole_number_at_least(0), metavar='ID',
+    p.add_argument('--domain-id', type=_domain_id, metavar='ID',
                    help='live: the mission\'s ROS_DOMAIN_ID')
     p.add_argument('--record', metavar='RRD', help='live: also save the stream to RRD')
     p.add_argument('--local-map-of', type=_non_negative_int, default=1, metavar='I',
