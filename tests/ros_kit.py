@@ -85,6 +85,17 @@ def mission(executor: SingleThreadedExecutor, scenario: Scenario, n: int,
     return nodes
 
 
+def controller_and_feeder(executor: SingleThreadedExecutor, scenario: Scenario,
+                          team: int = 2) -> tuple[Node, Node]:
+    """uav1's controller node of a ``team``-drone mission, and a bare node to feed it
+    messages, both added to ``executor``."""
+    spec = next(s for s in mission_nodes(scenario, team) if s.label == 'uav1_controller')
+    controller, feeder = build(spec, scenario), Node('feeder')
+    executor.add_node(controller)
+    executor.add_node(feeder)
+    return controller, feeder
+
+
 def spin(executor: SingleThreadedExecutor, seconds: float,
          until: Callable[[], bool] = lambda: False) -> float:
     """Spin for up to ``seconds`` of wall time or until ``until()``; returns the time spun."""

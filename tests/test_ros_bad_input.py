@@ -20,7 +20,7 @@ from rerun.chunk import RrdReader
 
 from firefleet.mission_config import GroundStationSpec, mission_nodes
 from firefleet.scenario import load_scenario
-from tests.ros_kit import build, ros_domain, spin
+from tests.ros_kit import build, controller_and_feeder, ros_domain, spin
 
 
 def garbage(now, grid):
@@ -209,12 +209,8 @@ def test_the_ground_station_survives_garbage_on_every_topic_and_draws_only_good_
 
 
 def test_a_controller_without_battery_or_water_hovers_and_says_which_input_is_stale(experiment):
-    spec = next(s for s in mission_nodes(experiment, 2) if s.label == 'uav1_controller')
     with ros_domain(174) as executor:
-        controller = build(spec, experiment)
-        executor.add_node(controller)
-        feeder = Node('feeder')
-        executor.add_node(feeder)
+        controller, feeder = controller_and_feeder(executor, experiment)
         pose_pub = feeder.create_publisher(PoseStamped, '/uav1/pose', m.STREAM_QOS)
         sent = record(controller, 'pub_cmd', 'pub_flow')
         diags = []

@@ -14,7 +14,7 @@ from fire_env import messages as m
 from fire_env.regions import deployment_band
 from firefleet.scenario import load_scenario
 from firefleet.mission_config import mission_nodes
-from tests.ros_kit import build, mission, ros_domain, spin
+from tests.ros_kit import build, controller_and_feeder, mission, ros_domain, spin
 from uav_density_controller.layers import WORKING_ALTITUDE_M
 
 
@@ -144,12 +144,8 @@ def test_the_controller_rate_counts_control_steps_not_the_watchdog_hovers(experi
 def test_a_teammate_whose_pose_stops_stays_an_obstacle_where_last_seen_until_lost_timeout(
         experiment):
     # A cut radio link: the autopilot holds the drone in place, and its pose stops coming.
-    spec = next(s for s in mission_nodes(experiment, 2) if s.label == 'uav1_controller')
     with ros_domain(175) as executor:
-        controller = build(spec, experiment)
-        executor.add_node(controller)
-        feeder = Node('feeder')
-        executor.add_node(feeder)
+        controller, feeder = controller_and_feeder(executor, experiment)
         pose_pub = feeder.create_publisher(PoseStamped, '/uav2/pose', m.STREAM_QOS)
         cmd_pub = feeder.create_publisher(TwistStamped, '/uav2/cmd_vel', m.STREAM_QOS)
         here = np.array([0.0, -0.5])

@@ -421,12 +421,11 @@ class ChargerPlanner:
             return None
         history = self._history
         history.append((time_s, now))
-        then = None
-        while history and time_s - history[0][0] >= FRONT_WINDOW_S:
-            then = history.popleft()
-        if then is not None:
-            history.appendleft(then)      # the newest A at least the window old stays
-        return now & ~then[1] if then is not None else None
+        # Keep the newest A at least the window old, and what came after it.
+        while len(history) > 1 and time_s - history[1][0] >= FRONT_WINDOW_S:
+            history.popleft()
+        then_s, then = history[0]
+        return now & ~then if time_s - then_s >= FRONT_WINDOW_S else None
 
     def _needs_plan(self, time_s: float, x: np.ndarray, unsafe: np.ndarray) -> bool:
         since = time_s - self._planned_at

@@ -194,6 +194,13 @@ def _read_json(path: Path) -> dict:
         return {}
 
 
+def _was_neighbour(times: list, sets: list, i: int, k: int, t0: float) -> bool:
+    """Whether drone index ``i`` counted drone number ``k`` as a neighbour in any of the
+    last 20 samples before ``t0``."""
+    before = [k in s[i] for t, s in zip(times, sets) if t < t0]
+    return any(before[-20:])
+
+
 def neighbour_outcome(summary: dict[str, Any], fault: Fault) -> dict[str, Any]:
     """When each teammate stopped counting the silent drone as a cooperating neighbour,
     and when it took it back, from the monitor's per-step neighbour sets."""
@@ -207,8 +214,7 @@ def neighbour_outcome(summary: dict[str, Any], fault: Fault) -> dict[str, Any]:
         if i + 1 == k:
             continue
         name = f'uav{i + 1}'
-        before = [k in s[i] for t, s in zip(times, sets) if t < t0]
-        if not any(before[-20:]):
+        if not _was_neighbour(times, sets, i, k, t0):
             continue                       # not a neighbour when it went silent
         after = [(t, k in s[i]) for t, s in zip(times, sets) if t >= t0]
         gone = next((t for t, has in after if not has), None)
@@ -240,8 +246,7 @@ def link_outcome(summary: dict[str, Any], fault: Fault) -> dict[str, Any]:
     for i in range(len(sets[0]) if sets else 0):
         if i == k:
             continue
-        before = [k + 1 in s[i] for t, s in zip(times, sets) if t < t0]
-        if not any(before[-20:]):
+        if not _was_neighbour(times, sets, i, k + 1, t0):
             continue                       # not a neighbour when the link was cut
         first = next((t for t, s in zip(times, lost) if t >= t0 and k + 1 in s[i]), None)
         kept[f'uav{i + 1}'] = None if first is None else round(first - t0, 3)

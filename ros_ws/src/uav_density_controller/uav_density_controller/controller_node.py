@@ -276,12 +276,10 @@ class ControllerNode(FleetNode):
                 continue
             if lost:
                 self.lost.append(j)
-                self.silent.append(j)
-                out[j] = DroneState(xj, 0.0, velocity_mps=np.zeros(2),
-                                    returning=in_transit(zj))
-                continue
-            cmd = self.inputs.get(f'cmd{j}', now, self.neighbour_timeout)
-            water = self.inputs.get(f'water{j}', now, self.neighbour_timeout)
+            # A lost teammate's last commands say nothing of what it does now.
+            cmd = None if lost else self.inputs.get(f'cmd{j}', now, self.neighbour_timeout)
+            water = None if lost else self.inputs.get(f'water{j}', now,
+                                                      self.neighbour_timeout)
             if cmd is None:
                 self.silent.append(j)
             out[j] = DroneState(xj, water.value if water is not None and cmd is not None
