@@ -133,6 +133,8 @@ class Grid:
         are far outside).
         """
         points = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(points) == 1:
+            return self.window(*points[0].tolist(), radius_m)
         (x_low, y_low), (x_high, y_high) = points.min(axis=0).tolist(), \
             points.max(axis=0).tolist()
         low = self.window(x_low, y_low, radius_m)

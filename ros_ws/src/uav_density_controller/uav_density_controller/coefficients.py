@@ -81,7 +81,7 @@ def clf_terms(region: Region, target: np.ndarray, positions: np.ndarray, water: 
     d = positions[:, None, :] - positions[None, :, :]            # x_j − x_k, (n, n, 2)
     dist_sq = np.einsum('jkc,jkc->jk', d, d)
     overlap = amplitude ** 2 * math.pi * s * s * np.exp(-dist_sq / (4.0 * s * s))
-    pair = np.outer(water, water) * overlap                      # w_j w_k ∫ Φ_j Φ_k
+    pair = water[:, None] * water * overlap                      # w_j w_k ∫ Φ_j Φ_k
     pull = pair.sum(axis=1)[:, None] * positions - pair @ positions   # Σ_k pair_jk (x_j − x_k)
     return ClfTerms(
         value=(0.5 * float(np.vdot(target, target)) * region.cell_area_m2
@@ -122,7 +122,7 @@ def safety_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,
     """
     rho_j = SeparableGaussians(region, positions, sigma_localization_m)
     norm = normalisation(sigma_localization_m)
-    rho = norm * rho_j.field(np.ones(len(rho_j.gx)))
+    rho = norm * rho_j.total()
     in_unsafe = np.asarray(unsafe, dtype=float) * rho
     m = rho_j.moments(in_unsafe)
     area = region.cell_area_m2
@@ -155,12 +155,15 @@ def safety_share_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray
     """
     rho_k = SeparableGaussians(region, positions, sigma_localization_m)
     norm = normalisation(sigma_localization_m)
-    rho_own = norm * np.outer(rho_k.gy[0], rho_k.gx[0])               # ρ_i
-    total = norm * rho_k.field(np.ones(len(rho_k.gx)))                # ρ_N
+    rho_own = (norm * rho_k.gy[0])[:, None] * rho_k.gx[0]             # ρ_i
+    total = norm * rho_k.total()                                      # ρ_N
     weight = np.asarray(unsafe, dtype=float)
-    own = weight * rho_own
     # Both fields in one product: [0] χ (ρ_N + ρ_i) for drone i's row, [1] χ ρ_i for the rest.
-    m = rho_k.moments(np.stack([weight * total + own, own]))
+    fields = np.empty((2,) + total.shape)
+    own = np.multiply(weight, rho_own, out=fields[1])
+    np.multiply(weight, total, out=fields[0])
+    fields[0] += own
+    m = rho_k.moments(fields)
     g = 0.5 * norm * m.gradient[1]
     q = 0.5 * norm * m.laplacian[1]
     g[0] = 0.5 * norm * m.gradient[0, 0]
@@ -176,7 +179,7 @@ def safety_value(region: Region, unsafe: np.ndarray, positions: np.ndarray,
                  sigma_localization_m: float, epsilon: float) -> float:
     """h_s alone (no coefficients): ε − ∫ χ ρ² on ``region``."""
     rho = normalisation(sigma_localization_m) * SeparableGaussians(
-        region, positions, sigma_localization_m).field(np.ones(len(positions)))
+        region, positions, sigma_localization_m).total()
     return epsilon - float(np.vdot(np.asarray(unsafe, dtype=float) * rho, rho)) * \
         region.cell_area_m2
 

@@ -509,8 +509,9 @@ class DecentralizedController(_Program):
                    if not (other.docked or over_pads[k])
                    and self.same_air_layer(own, returning, other)][:p.max_neighbours]
         x = np.asarray(own.position_m, dtype=float)
-        d = collision_gradient(x, x_j[avoided])
-        rhs = 0.5 * p.alpha_collision * collision_value(x, x_j[avoided], p.collision_radius_m)
+        x_k = x_j if len(avoided) == len(x_j) else x_j[avoided]
+        d = collision_gradient(x, x_k)
+        rhs = 0.5 * p.alpha_collision * collision_value(x, x_k, p.collision_radius_m)
         for row, k in enumerate(avoided):
             if rhs[row] >= 0.0 and not self.counted_back(own, returning, neighbours[k]):
                 u_j = np.asarray(neighbours[k].velocity_mps, dtype=float)
@@ -564,12 +565,14 @@ class DecentralizedController(_Program):
             malformed = True
         if malformed:                       # check them one by one
             return self._neighbours_of(x, [o for o in others if _well_formed(o)])
+        # A non-finite position has a NaN or infinite distance, which is never in range.
         distance = np.hypot(position[:, 0] - x[0], position[:, 1] - x[1])
-        keep = (np.isfinite(position).all(axis=1) & np.isfinite(velocity).all(axis=1)
-                & np.isfinite(water) & (distance <= self.sensing.detection_radius_m))
-        order = np.flatnonzero(keep)[np.argsort(distance[keep], kind='stable')]
+        keep = ((distance <= self.sensing.detection_radius_m)
+                & np.isfinite(velocity).all(axis=1) & np.isfinite(water))
+        kept = keep.nonzero()[0]
+        order = kept[distance[kept].argsort(kind='stable')]
         return _Neighbours([others[k] for k in order], position[order], velocity[order],
-                           np.clip(water[order], 0.0, 1.0))
+                           np.minimum(np.maximum(water[order], 0.0), 1.0))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -93,45 +93,63 @@ class SeparableGaussians:
         self.region = region
         self.sigma = sigma
         centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+        self.n = n = len(centres)
+        # The factors d^a g for a = 0, 1, 2 stacked as (3, n, ·), built in place: a step
+        # of the decentralized program is mostly the fixed cost of small numpy calls.
+        inv = -0.5 / (sigma * sigma)
         self.dx = region.x[None, :] - centres[:, :1]      # (n, C)
         self.dy = region.y[None, :] - centres[:, 1:]      # (n, R)
-        inv = -0.5 / (sigma * sigma)
-        self.gx = np.exp(inv * self.dx * self.dx)
-        self.gy = np.exp(inv * self.dy * self.dy)
-        self._factors: tuple[np.ndarray, np.ndarray] | None = None
+        self._x = _powers_times_gaussian(self.dx, inv)
+        self._y = _powers_times_gaussian(self.dy, inv)
+
+    @property
+    def gx(self) -> np.ndarray:
+        """g_x of each centre, (n, C)."""
+        return self._x[0]
+
+    @property
+    def gy(self) -> np.ndarray:
+        """g_y of each centre, (n, R)."""
+        return self._y[0]
 
     def field(self, weights: np.ndarray) -> np.ndarray:
         """Σ_j w_j G_j on the region, shape (R, C)."""
         return (self.gy * np.asarray(weights, dtype=float)[:, None]).T @ self.gx
 
-    def factors(self) -> tuple[np.ndarray, np.ndarray]:
-        """The stacked y factors (g_y, dy g_y, dy² g_y), (3n, R), and x factors, (3n, C);
-        built once per set of centres (a barrier takes several moments of the same drones)."""
-        if self._factors is None:
-            dy_gy, dx_gx = self.dy * self.gy, self.dx * self.gx
-            self._factors = (np.concatenate([self.gy, dy_gy, self.dy * dy_gy]),
-                             np.concatenate([self.gx, dx_gx, self.dx * dx_gx]))
-        return self._factors
+    def total(self) -> np.ndarray:
+        """Σ_j G_j on the region, shape (R, C)."""
+        return self.gy.T @ self.gx
 
     def moments(self, f: np.ndarray) -> Moments:
         """The integrals of ``f`` (shape (R, C), or (k, R, C) for k fields at once) against
         each G_j and its derivatives; the arrays of the result gain the same leading k."""
-        n = len(self.gx)
+        n = self.n
         s2 = self.sigma * self.sigma
         area = self.region.cell_area_m2
         # One product for every drone and every factor: rows of y factors times f times the
         # columns of x factors; the integrals are the diagonals of its (n × n) blocks:
         # diagonal[..., a, b, j] = ∫ f dy^a dx^b G_j.
-        y_factors, x_factors = self.factors()
-        blocks = y_factors @ f @ x_factors.T
-        diagonal = np.diagonal(blocks.reshape(blocks.shape[:-2] + (3, n, 3, n)),
-                               axis1=-3, axis2=-1)
+        blocks = self._y.reshape(3 * n, -1) @ f @ self._x.reshape(3 * n, -1).T
+        diagonal = blocks.reshape(blocks.shape[:-2] + (3, n, 3, n)).diagonal(axis1=-3,
+                                                                             axis2=-1)
         plain = diagonal[..., 0, 0, :]
-        gradient = np.stack([diagonal[..., 0, 1, :], diagonal[..., 1, 0, :]], axis=-1)
+        gradient = np.empty(plain.shape + (2,))
+        gradient[..., 0] = diagonal[..., 0, 1, :]          # ∫ f dx G_j
+        gradient[..., 1] = diagonal[..., 1, 0, :]          # ∫ f dy G_j
+        gradient *= -area / s2
         return Moments(mass=plain * area,
-                       gradient=gradient * (-area / s2),
+                       gradient=gradient,
                        laplacian=((diagonal[..., 0, 2, :] + diagonal[..., 2, 0, :]) / (s2 * s2)
                                   - 2.0 * plain / s2) * area)
+
+
+def _powers_times_gaussian(offset: np.ndarray, inv: float) -> np.ndarray:
+    """(g, d g, d² g) for offsets d of shape (n, m), g = exp(inv d²): shape (3, n, m)."""
+    out = np.empty((3,) + offset.shape)
+    np.exp(inv * offset * offset, out=out[0])
+    np.multiply(offset, out[0], out=out[1])
+    np.multiply(offset, out[1], out=out[2])
+    return out
 
 
 def normalisation(sigma: float) -> float:

@@ -240,7 +240,11 @@ class TeamQP:
         # to 1e-8 and needs none).
         self._margin = 5.0 * settings.eps if settings.solver == 'osqp' else 0.0
         self._p = sp.diags(p_diag).tocsc()
-        self._interior = _InteriorPoint(self)
+        relaxations = np.r_[self.jE:self.jE + n, self.jS, self.jC]
+        every = np.arange(self.nv)
+        # Clarabel workspaces: the first stage's, without the relaxations, and the relaxed one.
+        self._interior = {'none': _InteriorPoint(self, np.setdiff1d(every, relaxations)),
+                          'relaxed': _InteriorPoint(self, every)}
         if settings.solver == 'osqp':
             self._solver = osqp.OSQP()
             self._solver.setup(self._p, self._q, self._matrix(), self._lower,
@@ -278,14 +282,18 @@ class TeamQP:
             self.clamped.append('safety')
         up[self.r_safe] = max(safety_rhs, -reach) - margin
         if len(self.pairs):
-            scale = np.hypot(data.collision_d[:, 0], data.collision_d[:, 1])
-            used = np.isfinite(data.collision_rhs) & (scale > NEGLIGIBLE_ROW)
-            scale = np.where(used, scale, 1.0)
-            coef = np.where(used[:, None], -data.collision_d / scale[:, None], 0.0)
+            d, rhs = data.collision_d, data.collision_rhs
+            scale = np.hypot(d[:, 0], d[:, 1])
+            used = np.isfinite(rhs) & (scale > NEGLIGIBLE_ROW)
+            if not used.all():          # unused rows: no coefficients, no bound
+                scale = np.where(used, scale, 1.0)
+                d = np.where(used[:, None], d, 0.0)
+                rhs = np.where(used, rhs, INF)
+            coef = d / -scale[:, None]
             v[self._e_coll_p] = coef
             if len(self._coll_q_rows):
                 v[self._e_coll_q] = -coef[self._coll_q_rows]
-            rhs = np.where(used, data.collision_rhs / scale, INF)
+            rhs = rhs / scale
             if (rhs < barrier_floor).any():
                 self.clamped.append('collision')
             up[self.r_coll:self.r_bound] = np.maximum(rhs, barrier_floor) - margin
@@ -302,9 +310,11 @@ class TeamQP:
         up[b + n] = INF
         self._q[self.js] = self.settings.clf_slack_weight * self._clf_scale
         # |u − u°|² = |u|² − 2 u°·u + const
-        preferred = np.zeros((n, 2)) if data.preferred is None else data.preferred
-        self._q[0:3 * n:3] = -2.0 * preferred[:, 0]
-        self._q[1:3 * n:3] = -2.0 * preferred[:, 1]
+        if data.preferred is None:
+            self._q[0:3 * n:3] = self._q[1:3 * n:3] = 0.0
+        else:
+            self._q[0:3 * n:3] = -2.0 * data.preferred[:, 0]
+            self._q[1:3 * n:3] = -2.0 * data.preferred[:, 1]
 
     def _release(self, stage: str) -> None:
         """Open the relaxations of ``stage`` (and the stages before it); pin the others at 0."""
@@ -349,7 +359,8 @@ class TeamQP:
         if z is None:
             for stage in STAGES[STAGES.index(first_stage):]:
                 self._release(stage)
-                z, status, count = self._interior.solve(data)
+                workspace = self._interior['none' if stage == 'none' else 'relaxed']
+                z, status, count = workspace.solve(data)
                 iterations += count
                 if z is not None:
                     break
@@ -442,26 +453,36 @@ class _InteriorPoint:
     beyond any normalised row) and, where l is finite, −A z ≤ −l. Each drone's speed disc
     |u_i| ≤ u_max and energy disc |u_i − u_c| ≤ R + σ_E are second-order cones. The sparsity
     never changes, so each solve only updates the data.
+
+    ``columns``: the variables of z this workspace has (the others are 0 in its answers, and
+    the rows left with no entry go). The first stage has no relaxations σ: held at 0 by the
+    bounds 0 ≤ σ ≤ 0, each would be an equality written as two inequalities, which leaves an
+    interior-point method no interior to move in.
     """
 
     _OPEN = 1e3   # normalised rows are in m/s: this bound never binds
 
-    def __init__(self, qp: TeamQP) -> None:
+    def __init__(self, qp: TeamQP, columns: np.ndarray) -> None:
         self.qp = qp
-        linear = (qp._rows < qp.r_speed) | (qp._rows >= qp.r_fence)
-        self._linear_rows = np.array([r for r in range(qp.nr)
-                                      if not qp.r_speed <= r < qp.r_fence])
-        self._lower_rows = np.flatnonzero(np.isfinite(qp._lower))
+        self._columns = np.asarray(columns, dtype=np.int64)
+        column_of = np.full(qp.nv, -1)
+        column_of[self._columns] = np.arange(len(self._columns))
+        kept = column_of[qp._cols] >= 0
+        linear = kept & ((qp._rows < qp.r_speed) | (qp._rows >= qp.r_fence))
+        self._linear_rows = np.unique(qp._rows[linear])
+        self._lower_rows = np.intersect1d(np.flatnonzero(np.isfinite(qp._lower)),
+                                          self._linear_rows)
         # Entries of the linear rows, then their negated copies for the lower bounds.
         row_of = np.full(qp.nr, -1)
         row_of[self._linear_rows] = np.arange(len(self._linear_rows))
         upper_entries = np.flatnonzero(linear)
-        lower_entries = np.flatnonzero(np.isin(qp._rows, self._lower_rows))
+        lower_entries = np.flatnonzero(kept & np.isin(qp._rows, self._lower_rows))
         n_lin = len(self._linear_rows)
         lower_row_of = {r: n_lin + k for k, r in enumerate(self._lower_rows)}
         rows = list(row_of[qp._rows[upper_entries]]) + \
             [lower_row_of[r] for r in qp._rows[lower_entries]]
-        cols = list(qp._cols[upper_entries]) + list(qp._cols[lower_entries])
+        cols = list(column_of[qp._cols[upper_entries]]) + \
+            list(column_of[qp._cols[lower_entries]])
         self._select = np.concatenate([upper_entries, lower_entries])
         self._sign = np.concatenate([np.ones(len(upper_entries)), -np.ones(len(lower_entries))])
         n_nonneg = n_lin + len(self._lower_rows)
@@ -471,12 +492,13 @@ class _InteriorPoint:
             base = n_nonneg + 6 * i
             for r, c in ((base + 1, 3 * i), (base + 2, 3 * i + 1), (base + 3, qp.jE + i),
                          (base + 4, 3 * i), (base + 5, 3 * i + 1)):
-                rows.append(r)
-                cols.append(c)
-                cone_values.append(-1.0)
+                if column_of[c] >= 0:
+                    rows.append(r)
+                    cols.append(column_of[c])
+                    cone_values.append(-1.0)
         self._cone_values = np.array(cone_values)
         self._n_nonneg = n_nonneg
-        shape = (n_nonneg + 6 * qp.n, qp.nv)
+        shape = (n_nonneg + 6 * qp.n, len(self._columns))
         order = sp.coo_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)),
                               shape=shape).tocsc()
         # Each matrix entry in CSC order, as an entry of [TeamQP's values, cone values] times a
@@ -503,7 +525,8 @@ class _InteriorPoint:
         settings.iterative_refinement_enable = False
         cones = [clarabel.NonnegativeConeT(n_nonneg)] + \
             [clarabel.SecondOrderConeT(3) for _ in range(2 * qp.n)]
-        self._solver = clarabel.DefaultSolver(qp._p, np.zeros(qp.nv), matrix,
+        p = qp._p[self._columns][:, self._columns].tocsc()
+        self._solver = clarabel.DefaultSolver(p, np.zeros(len(self._columns)), matrix,
                                               np.full(shape[0], self._OPEN), cones, settings)
         self._bound = np.zeros(shape[0])
         self._bound[n_nonneg:].reshape(-1, 6)[:, 1:3] = 0.0    # the speed discs' centres
@@ -524,10 +547,12 @@ class _InteriorPoint:
         cones[:, 3] = np.where(inside, self._OPEN,
                                np.sqrt(np.maximum(data.energy_radius_sq, 0.0)))
         cones[:, 4:6] = np.where(inside[:, None], 0.0, -data.energy_centre)
-        self._solver.update(q=qp._q.copy(), b=b, A=self._data(qp._values))
+        self._solver.update(q=qp._q[self._columns], b=b, A=self._data(qp._values))
         solution = self._solver.solve()
         x = np.array(solution.x)
         outcome = str(solution.status)
         if outcome in ('Solved', 'AlmostSolved') and np.isfinite(x).all():
-            return x, f'clarabel: {outcome}', solution.iterations
+            z = np.zeros(qp.nv)
+            z[self._columns] = x
+            return z, f'clarabel: {outcome}', solution.iterations
         return None, f'clarabel: {outcome}', solution.iterations
