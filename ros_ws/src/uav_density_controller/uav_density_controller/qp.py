@@ -240,11 +240,10 @@ class TeamQP:
         # to 1e-8 and needs none).
         self._margin = 5.0 * settings.eps if settings.solver == 'osqp' else 0.0
         self._p = sp.diags(p_diag).tocsc()
-        relaxations = np.r_[self.jE:self.jE + n, self.jS, self.jC]
-        every = np.arange(self.nv)
-        # Clarabel workspaces: the first stage's, without the relaxations, and the relaxed one.
-        self._interior = {'none': _InteriorPoint(self, np.setdiff1d(every, relaxations)),
-                          'relaxed': _InteriorPoint(self, every)}
+        # Clarabel workspaces: the first stage's, without the relaxations (the last columns
+        # of z), and the relaxed stages'.
+        self._interior = {'none': _InteriorPoint(self, self.jE),
+                          'relaxed': _InteriorPoint(self, self.nv)}
         if settings.solver == 'osqp':
             self._solver = osqp.OSQP()
             self._solver.setup(self._p, self._q, self._matrix(), self._lower,
@@ -454,19 +453,20 @@ class _InteriorPoint:
     |u_i| ≤ u_max and energy disc |u_i − u_c| ≤ R + σ_E are second-order cones. The sparsity
     never changes, so each solve only updates the data.
 
-    ``columns``: the variables of z this workspace has (the others are 0 in its answers, and
-    the rows left with no entry go). The first stage has no relaxations σ: held at 0 by the
-    bounds 0 ≤ σ ≤ 0, each would be an equality written as two inequalities, which leaves an
-    interior-point method no interior to move in.
+    ``variables``: this workspace has the first ``variables`` entries of z (the others are 0
+    in its answers, and the rows left with no entry go). The first stage has no relaxations
+    σ, the last entries: held at 0 by the bounds 0 ≤ σ ≤ 0, each would be an equality
+    written as two inequalities, which leaves an interior-point method no interior to move
+    in.
     """
 
     _OPEN = 1e3   # normalised rows are in m/s: this bound never binds
 
-    def __init__(self, qp: TeamQP, columns: np.ndarray) -> None:
+    def __init__(self, qp: TeamQP, variables: int) -> None:
         self.qp = qp
-        self._columns = np.asarray(columns, dtype=np.int64)
+        self._width = variables
         column_of = np.full(qp.nv, -1)
-        column_of[self._columns] = np.arange(len(self._columns))
+        column_of[:variables] = np.arange(variables)
         kept = column_of[qp._cols] >= 0
         linear = kept & ((qp._rows < qp.r_speed) | (qp._rows >= qp.r_fence))
         self._linear_rows = np.unique(qp._rows[linear])
@@ -498,7 +498,7 @@ class _InteriorPoint:
                     cone_values.append(-1.0)
         self._cone_values = np.array(cone_values)
         self._n_nonneg = n_nonneg
-        shape = (n_nonneg + 6 * qp.n, len(self._columns))
+        shape = (n_nonneg + 6 * qp.n, variables)
         order = sp.coo_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)),
                               shape=shape).tocsc()
         # Each matrix entry in CSC order, as an entry of [TeamQP's values, cone values] times a
@@ -525,8 +525,8 @@ class _InteriorPoint:
         settings.iterative_refinement_enable = False
         cones = [clarabel.NonnegativeConeT(n_nonneg)] + \
             [clarabel.SecondOrderConeT(3) for _ in range(2 * qp.n)]
-        p = qp._p[self._columns][:, self._columns].tocsc()
-        self._solver = clarabel.DefaultSolver(p, np.zeros(len(self._columns)), matrix,
+        p = qp._p[:variables, :variables].tocsc()
+        self._solver = clarabel.DefaultSolver(p, np.zeros(variables), matrix,
                                               np.full(shape[0], self._OPEN), cones, settings)
         self._bound = np.zeros(shape[0])
         self._bound[n_nonneg:].reshape(-1, 6)[:, 1:3] = 0.0    # the speed discs' centres
@@ -547,12 +547,12 @@ class _InteriorPoint:
         cones[:, 3] = np.where(inside, self._OPEN,
                                np.sqrt(np.maximum(data.energy_radius_sq, 0.0)))
         cones[:, 4:6] = np.where(inside[:, None], 0.0, -data.energy_centre)
-        self._solver.update(q=qp._q[self._columns], b=b, A=self._data(qp._values))
+        self._solver.update(q=qp._q[:self._width], b=b, A=self._data(qp._values))
         solution = self._solver.solve()
         x = np.array(solution.x)
         outcome = str(solution.status)
         if outcome in ('Solved', 'AlmostSolved') and np.isfinite(x).all():
             z = np.zeros(qp.nv)
-            z[self._columns] = x
+            z[:self._width] = x
             return z, f'clarabel: {outcome}', solution.iterations
         return None, f'clarabel: {outcome}', solution.iterations
