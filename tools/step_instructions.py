@@ -4,8 +4,9 @@
 Wall time on a shared 2-core VM moves by ±30 % from run to run (docs/benchmarks.md), more than
 most changes to the step are worth; an instruction count does not move. This takes the
 centre drone of `firefleet bench controller`'s formation (four neighbours, the paper's
-grid), keeps one step's inputs, and counts the instructions of the whole process with 0 and
-with K repeats of that step: the difference over K is one step's (map fusion excluded).
+grid), keeps one step's inputs, and counts the instructions of K repeats of that step, with
+callgrind counting only around the loop; a run with 0 repeats gives the switching's own cost,
+which is taken off. The rest over K is one step's (map fusion excluded).
 
     python tools/step_instructions.py [--steps K] [--json PATH]
 
