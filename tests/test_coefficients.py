@@ -124,7 +124,7 @@ def test_closed_form_derivatives_match_grid_differences():
     grid = Grid.square(2.0, 0.005)
     sigma, h = 0.15, grid.cell_m
     g = SeparableGaussians(Region.whole(grid), np.array([[0.123, -0.07]]), sigma)
-    field = g.field(np.ones(1))
+    field = g.total()
     dx, dy = g.dx[0][None, :], g.dy[0][:, None]
     c = (slice(1, -1), slice(1, -1))
     grad_x = (field[1:-1, 2:] - field[1:-1, :-2]) / (2 * h)
@@ -165,7 +165,7 @@ def test_densities_are_normalised_in_2d_and_phi_is_the_convolution():
     grid = Grid.square(4.0, 0.02)
     region = Region.whole(grid)
     rho = normalisation(SIGMA_L) * SeparableGaussians(region, np.zeros((1, 2)),
-                                                      SIGMA_L).field(np.ones(1))
+                                                      SIGMA_L).total()
     assert rho.sum() * grid.cell_area_m2 == pytest.approx(1.0, rel=1e-6)
     # Φ = K * ρ by direct summation at a few points, against the closed form.
     s = spray_footprint_sigma(SIGMA_L, SIGMA_S)

@@ -112,10 +112,6 @@ class SeparableGaussians:
         """g_y of each centre, (n, R)."""
         return self._y[0]
 
-    def field(self, weights: np.ndarray) -> np.ndarray:
-        """Σ_j w_j G_j on the region, shape (R, C)."""
-        return (self.gy * np.asarray(weights, dtype=float)[:, None]).T @ self.gx
-
     def total(self) -> np.ndarray:
         """Σ_j G_j on the region, shape (R, C)."""
         return self.gy.T @ self.gx

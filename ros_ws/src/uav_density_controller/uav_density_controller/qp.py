@@ -465,9 +465,7 @@ class _InteriorPoint:
     def __init__(self, qp: TeamQP, variables: int) -> None:
         self.qp = qp
         self._width = variables
-        column_of = np.full(qp.nv, -1)
-        column_of[:variables] = np.arange(variables)
-        kept = column_of[qp._cols] >= 0
+        kept = qp._cols < variables
         linear = kept & ((qp._rows < qp.r_speed) | (qp._rows >= qp.r_fence))
         self._linear_rows = np.unique(qp._rows[linear])
         self._lower_rows = np.intersect1d(np.flatnonzero(np.isfinite(qp._lower)),
@@ -481,8 +479,7 @@ class _InteriorPoint:
         lower_row_of = {r: n_lin + k for k, r in enumerate(self._lower_rows)}
         rows = list(row_of[qp._rows[upper_entries]]) + \
             [lower_row_of[r] for r in qp._rows[lower_entries]]
-        cols = list(column_of[qp._cols[upper_entries]]) + \
-            list(column_of[qp._cols[lower_entries]])
+        cols = list(qp._cols[upper_entries]) + list(qp._cols[lower_entries])
         self._select = np.concatenate([upper_entries, lower_entries])
         self._sign = np.concatenate([np.ones(len(upper_entries)), -np.ones(len(lower_entries))])
         n_nonneg = n_lin + len(self._lower_rows)
@@ -492,9 +489,9 @@ class _InteriorPoint:
             base = n_nonneg + 6 * i
             for r, c in ((base + 1, 3 * i), (base + 2, 3 * i + 1), (base + 3, qp.jE + i),
                          (base + 4, 3 * i), (base + 5, 3 * i + 1)):
-                if column_of[c] >= 0:
+                if c < variables:
                     rows.append(r)
-                    cols.append(column_of[c])
+                    cols.append(c)
                     cone_values.append(-1.0)
         self._cone_values = np.array(cone_values)
         self._n_nonneg = n_nonneg
