@@ -78,8 +78,9 @@ class LocalMap:
         if not (rows.shape == cols.shape == values.shape and rows.ndim == 1
                 and math.isfinite(scan.stamp_s)):
             return 0
-        if rows.size == 0 or not (np.issubdtype(rows.dtype, np.integer)
-                                  and np.issubdtype(cols.dtype, np.integer)):
+        # Integer kinds only ('i' signed, 'u' unsigned; not 'b', bool): np.issubdtype says
+        # the same at several times the cost, on every scan of every neighbour.
+        if rows.size == 0 or rows.dtype.kind not in 'iu' or cols.dtype.kind not in 'iu':
             return 0
         # A scan with nothing to drop (every scan the sensor makes) costs no per-cell mask:
         # ravel_multi_index checks the indices as it flattens them (cheaper than (r, c)).
