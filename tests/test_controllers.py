@@ -298,6 +298,9 @@ def test_nan_maps_and_bad_scans_are_ignored(paper):
     assert m.fuse(ThermalScan(0.0, rows, rows, np.full(3, math.nan))) == 0
     assert m.fuse(ThermalScan(math.nan, rows, rows, np.full(3, 500.0))) == 0
     assert m.fuse(ThermalScan(0.0, rows, rows[:2], np.full(3, 500.0))) == 0
+    # Indices must be integers: not floats, not a mask.
+    assert m.fuse(ThermalScan(0.0, rows.astype(float), rows, np.full(3, 500.0))) == 0
+    assert m.fuse(ThermalScan(0.0, rows, rows > 10, np.full(3, 500.0))) == 0
     assert m.fuse(ThermalScan(0.0, np.array([-1, 99, 5]), rows, np.full(3, 500.0))) == 1
     result = decentralized(paper).step(0.0, state(-1.0, 1.0), [], m,
                                        np.zeros(paper.grid.shape, dtype=bool),
