@@ -19,7 +19,6 @@ SIGMA, EPS = 0.15, 0.01
 
 
 def plan(paper, start, unsafe, neighbours=None, **changes):
-    import dataclasses
     params = dataclasses.replace(PlannerParams(), **changes)
     return plan_to_charger(paper.grid, start, unsafe, paper.charger, params, SIGMA, EPS,
                            neighbours)

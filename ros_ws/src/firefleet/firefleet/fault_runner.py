@@ -242,13 +242,14 @@ def link_outcome(summary: dict[str, Any], fault: Fault) -> dict[str, Any]:
     k = int(fault.target[3:]) - 1
     t0, t1 = fault.start_s, fault.end_s
     kept: dict[str, float | None] = {}
-    sets, lost = series.get('neighbours', []), series.get('lost', [])
+    sets, kept_sets = series.get('neighbours', []), series.get('lost', [])
     for i in range(len(sets[0]) if sets else 0):
         if i == k:
             continue
         if not _was_neighbour(times, sets, i, k + 1, t0):
             continue                       # not a neighbour when the link was cut
-        first = next((t for t, s in zip(times, lost) if t >= t0 and k + 1 in s[i]), None)
+        first = next((t for t, s in zip(times, kept_sets) if t >= t0 and k + 1 in s[i]),
+                     None)
         kept[f'uav{i + 1}'] = None if first is None else round(first - t0, 3)
     rows = [(t, s[k]) for t, s in zip(times, states) if s and s[k]]
     hold = next((t for t, s in rows if t >= t0 and s.get('mode') == 'AUTO.LOITER'), None)

@@ -20,11 +20,10 @@ obstacle there, at rest with no water (``lost_ids``), instead of vanishing from 
 teammates' barriers while it still hangs in the air (the ``link-cut`` fault case: 19 steps
 of a collision with a drone held by its autopilot, docs/reliability.md). A teammate's map
 is fused only while it is a neighbour. With ``state_dir`` the node keeps a checkpoint of its
-local map and its
-commitment to fly home (``checkpoint``) every ``CHECKPOINT_PERIOD_S``, and a restarted node
-resumes from it. A stale or missing own input
-(battery, water, unsafe region) gives the safe hover (zero velocity, no spray) and a
-diagnostic saying which; a watchdog sends the same when the pose stream stops.
+local map and its commitment to fly home (``checkpoint``) every ``CHECKPOINT_PERIOD_S``, and
+a restarted node resumes from it. A stale or missing own input (battery, water, unsafe
+region) gives the safe hover (zero velocity, no spray) and a diagnostic saying which; a
+watchdog sends the same when the pose stream stops.
 
 Parameters: scenario sections ``grid``, ``fire``, ``regions``, ``controller``, ``energy``,
 ``charger``, ``sensing``, ``run``; ``drone`` (1-based), ``team_size``, ``input_timeout_s``

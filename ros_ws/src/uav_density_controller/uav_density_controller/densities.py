@@ -93,7 +93,7 @@ class SeparableGaussians:
         self.region = region
         self.sigma = sigma
         centres = np.asarray(centres, dtype=float).reshape(-1, 2)
-        self.n = n = len(centres)
+        self.n = len(centres)
         # The factors d^a g for a = 0, 1, 2 stacked as (3, n, ·), built in place: a step
         # of the decentralized program is mostly the fixed cost of small numpy calls.
         inv = -0.5 / (sigma * sigma)
