@@ -115,7 +115,9 @@ def test_a_silent_controller_means_hover_and_the_hold_service_means_px4_hold(fli
     client = pilot.create_client(Trigger, '/uav1/hold')
     assert client.wait_for_service(timeout_sec=5.0)
     future = client.call_async(Trigger.Request())
-    spin(executor, 3.0, until=lambda: sim.in_mode(MainMode.AUTO, 3))
+    # The bridge sends the mode command inside the service call, so the simulator can be in
+    # Hold before the service's response has reached the client: wait for both.
+    spin(executor, 3.0, until=lambda: future.done() and sim.in_mode(MainMode.AUTO, 3))
     assert future.done() and future.result().success
     assert sim.in_mode(MainMode.AUTO, 3)                   # AUTO.LOITER
 
