@@ -31,13 +31,14 @@ def full_scan(grid: Grid, temperature: np.ndarray, stamp: float) -> ThermalScan:
     return ThermalScan(stamp, rows.ravel(), cols.ravel(), temperature.ravel().copy())
 
 
-def decentralized(scenario: Scenario, **changes) -> DecentralizedController:
+def decentralized(scenario: Scenario, team_size: int = 1,
+                  **changes) -> DecentralizedController:
     import dataclasses
     params = dataclasses.replace(scenario.controller, **changes)
     return DecentralizedController(scenario.grid, scenario.regions,
                                    scenario.fire.ambient_temperature_K,
                                    scenario.fire.spray_sigma_m, params, scenario.energy,
-                                   scenario.charger, scenario.sensing)
+                                   scenario.charger, scenario.sensing, team_size=team_size)
 
 
 def centralized(scenario: Scenario, n: int, **changes) -> CentralizedController:

@@ -1,5 +1,7 @@
 """The clustered controller: joint programs for groups at the fire, decentralized elsewhere."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -12,10 +14,11 @@ from fire_env.sensing import ThermalScan
 from controller_kit import known_map, ring_fire, state, unsafe_of
 
 
-def clustered(paper, n):
+def clustered(paper, n, **controller):
     return ClusteredController(n, paper.grid, paper.regions, paper.fire.ambient_temperature_K,
-                               paper.fire.spray_sigma_m, paper.controller, paper.energy,
-                               paper.charger, paper.sensing)
+                               paper.fire.spray_sigma_m,
+                               dataclasses.replace(paper.controller, **controller),
+                               paper.energy, paper.charger, paper.sensing)
 
 
 def test_groups_are_chains_of_teammates_in_reach():
@@ -49,8 +52,12 @@ def test_drones_in_reach_at_the_fire_share_one_program_and_a_lone_one_runs_its_o
     assert [group for group, _ in calls] == [[0, 1], [2]]
     assert results[0].neighbours == results[1].neighbours == 1
     assert all(np.isfinite(r.velocity_mps).all() for r in results)
-    # The group guards its share of the team barrier: ε k / N.
-    assert ctl.joint(2).safety_epsilon == pytest.approx(paper.controller.safety_epsilon * 2 / 3)
+    # The group is one neighbourhood: it guards all of ε, as a lone drone does.
+    assert ctl.joint(2).safety_epsilon == pytest.approx(paper.controller.safety_epsilon)
+    # With the team's shares, the group guards its members' parts of the team's ε: ε k / N.
+    by_team = clustered(paper, 3, safety_share='team')
+    assert by_team.joint(2).safety_epsilon == pytest.approx(
+        paper.controller.safety_epsilon * 2 / 3)
 
 
 def test_a_group_with_no_fire_in_its_maps_stays_decentralized(paper):

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from fire_env.grid import Grid
-from uav_density_controller.coefficients import (clf_terms, guard_band, safety_share_terms,
-                                                 safety_terms,
+from uav_density_controller.coefficients import (clf_terms, drone_epsilon, guard_band,
+                                                 safety_share_terms, safety_terms,
                                                  safety_value, spray_footprint_sigma)
 from uav_density_controller.densities import Region, SeparableGaussians, normalisation
 
@@ -201,12 +201,22 @@ def test_a_decentralized_window_gives_the_same_coefficients_as_the_whole_grid(wo
     np.testing.assert_allclose(cb.b, ca.b, rtol=1e-4, atol=1e-8)
 
 
+def test_a_drones_part_of_epsilon_by_neighbourhood_or_by_team():
+    assert drone_epsilon(0.01, 'neighbourhood', 10, 3) == pytest.approx(0.01 / 3)
+    assert drone_epsilon(0.01, 'neighbourhood', 10, 1) == pytest.approx(0.01)   # alone: all
+    assert drone_epsilon(0.01, 'team', 10, 3) == pytest.approx(0.01 / 10)
+    with pytest.raises(ValueError, match='neighbourhood or team'):
+        drone_epsilon(0.01, 'everyone', 10, 3)
+
+
 def test_the_shares_add_up_to_the_team_barrier_and_the_value_helpers_agree(world):
-    """Σ_i (ε_i − ∫χ ρ_i ρ) = N ε_i − ∫χ ρ² when every drone neighbours every other."""
+    """Σ_i (ε_i − ∫χ ρ_i ρ) = N ε_i − ∫χ ρ² when every drone neighbours every other: with
+    neighbourhood parts (ε_i = ε/3 for three drones) the paper's h_s,i = ε − ∫χ ρ_N²."""
     grid, _, _, unsafe = world
     region = Region.whole(grid)
     shares = [safety_share_terms(region, unsafe, np.roll(POSITIONS, -k, axis=0), SIGMA_L,
-                                 0.01 / 3).value for k in range(3)]
+                                 drone_epsilon(0.01, 'neighbourhood', 10, 3)).value
+              for k in range(3)]
     team = safety_terms(region, unsafe, POSITIONS, SIGMA_L, 0.01).value
     assert sum(shares) == pytest.approx(team, rel=1e-9)
     assert safety_value(region, unsafe, POSITIONS, SIGMA_L, 0.01) == pytest.approx(team)

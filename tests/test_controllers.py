@@ -85,6 +85,30 @@ def test_the_safety_margin_keeps_the_true_position_safe_under_a_biased_estimate(
     assert fly_with_a_biased_estimate(paper, 0.08, safety_margin_m=0.15) >= 0.0
 
 
+def test_a_drones_part_of_epsilon_follows_its_neighbourhood_not_the_team(paper):
+    """ε_i (``controller.safety_share``): by neighbourhood, a drone alone in a team of 10 keeps
+    all of ε, as a drone with no team does, and one with a neighbour within d keeps half; by
+    team, every drone of 10 keeps ε/10 wherever its teammates are."""
+    temperature = ring_fire(paper.grid)
+    unsafe = unsafe_of(paper, temperature)
+    known = known_map(paper, temperature, 0.0)
+    path = straight_path(paper.charger)
+    eps = paper.controller.safety_epsilon
+    own, neighbour = state(0.72, 0.0), state(0.9, 0.9)           # 0.92 m apart, within d
+
+    def barrier(ctl, neighbours):
+        return ctl.step(0.0, own, neighbours, known, unsafe, path).safety_value
+
+    alone = barrier(decentralized(paper, team_size=1), [])
+    assert barrier(decentralized(paper, team_size=10), []) == pytest.approx(alone)
+    assert barrier(decentralized(paper, team_size=10, safety_share='team'), []) == \
+        pytest.approx(alone - 0.9 * eps)
+    positions = np.array([own.position_m, neighbour.position_m])
+    pair = safety_share_terms(Region.whole(paper.grid), unsafe, positions,
+                              paper.controller.sigma_localization_m, eps / 2).value
+    assert barrier(decentralized(paper, team_size=10), [neighbour]) == pytest.approx(pair)
+
+
 @pytest.mark.parametrize('seed', range(5))
 def test_worst_case_neighbour_term_covers_any_neighbour_motion(paper, seed):
     """δ_i: whatever velocities |u_j| ≤ u_max the neighbours pick, α_h h_i + ḣ_i ≥ 0 for the
@@ -101,7 +125,7 @@ def test_worst_case_neighbour_term_covers_any_neighbour_motion(paper, seed):
     assert result.status == 'ok' and result.neighbours == 3
     positions = np.array([own.position_m] + [n.position_m for n in neighbours])
     terms = safety_share_terms(Region.whole(paper.grid), unsafe, positions,
-                               p.sigma_localization_m, p.safety_epsilon)
+                               p.sigma_localization_m, ctl.epsilon_share(4))
     assert 'safety' in result.active            # the situation is tight
     for _ in range(200):
         angles = rng.uniform(0, 2 * np.pi, 3)
@@ -424,7 +448,7 @@ def test_an_advancing_front_tightens_the_barrier_by_its_rate(paper):
 
     def terms(w, before=None):
         return safety_share_terms(region, w, positions, paper.controller.sigma_localization_m,
-                                  ctl.safety_epsilon, before)
+                                  ctl.epsilon_share(1), before)
 
     assert ctl.previous_weight(0.0, region, w_small) == (None, pytest.approx(math.nan,
                                                                              nan_ok=True))

@@ -296,3 +296,21 @@ def test_the_growing_edge_is_what_turned_unsafe_within_the_window(paper):
 def test_a_negative_front_reach_is_refused_by_name():
     with pytest.raises(ValueError, match='planner.front_reach'):
         PlannerParams(front_reach=-0.1)
+
+
+@pytest.mark.parametrize('share, team_size, part', [('neighbourhood', 10, EPS / 2),
+                                                     ('team', 10, EPS / 10),
+                                                     ('team', 1, EPS)])
+def test_a_plan_checks_the_part_of_epsilon_the_drones_controller_keeps(paper, share,
+                                                                       team_size, part):
+    """By neighbourhood, the drone and the neighbour it is given share ε; by team, ε / N;
+    a centralized team ('team' of 1) the whole ε."""
+    unsafe = fire_at(paper, 6.0)
+    neighbour = np.array([[1.5, 0.8]])
+    planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(), SIGMA, EPS,
+                             share=share, team_size=team_size)
+    result = planner.update(0.0, (1.5, 1.5), unsafe, neighbour)
+    expected = BarrierField(paper.grid, unsafe, neighbour, SIGMA, part, 0.025)
+    np.testing.assert_allclose(result.field.h, expected.h, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match='neighbourhood or team'):
+        ChargerPlanner(paper.grid, paper.charger, PlannerParams(), SIGMA, EPS, share='all')

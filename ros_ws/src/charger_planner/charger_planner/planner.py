@@ -4,7 +4,10 @@ A state x is valid when it lies in the domain and the drone's share of the spati
 barrier (the one its controller keeps, ``coefficients.safety_share_terms``), with its
 neighbours frozen where they are, would hold there (SPEC §2.8)::
 
-    h(x) = ε_i − ∫_A ρ_x (ρ_x + ρ_N) dr ≥ 0,     ρ_x = N(x, σ_l² I),  ε_i = ε / N
+    h(x) = ε_i − ∫_A ρ_x (ρ_x + ρ_N) dr ≥ 0,     ρ_x = N(x, σ_l² I)
+
+with the drone's part ε_i of ε as its controller sets it (``coefficients.drone_epsilon``:
+ε over the drone and its neighbours, or ε / N).
 
 Every term is a Gaussian convolution of a field on the grid, so h is computed for all x at
 once with ``scipy.ndimage.gaussian_filter``:
@@ -46,7 +49,7 @@ from scipy import ndimage
 
 from fire_env.grid import Grid
 from fire_env.params import ParameterError, param, require_non_negative, require_positive
-from uav_density_controller.coefficients import guard_band
+from uav_density_controller.coefficients import drone_epsilon, guard_band
 from uav_density_controller.params import ChargerParams
 
 _SEEDED: list[int] = []
@@ -369,17 +372,23 @@ class ChargerPlanner:
     Replans when there is no path yet, every ``replan_period_s``, and — at most every quarter
     period — when the drone strays more than ``deviation_tolerance_m`` from its path or A
     changed within ``corridor_m`` of it. A failed plan keeps the last valid path and says why.
+    ``epsilon`` is the team's ε; ``share`` and ``team_size`` say which part of it the drone's
+    controller keeps (``controller.safety_share``; 'team' of 1 for the centralized team's ε).
     """
 
     def __init__(self, grid: Grid, charger: ChargerParams, params: PlannerParams,
                  sigma_m: float, epsilon: float, seed: int = 0,
-                 margin_m: float = 0.0) -> None:
+                 margin_m: float = 0.0, share: str = 'team', team_size: int = 1) -> None:
         if params.goal_margin_m >= charger.radius_m:
             raise ParameterError(f'planner.goal_margin_m ({params.goal_margin_m}) must be '
                                  f'below charger.radius_m ({charger.radius_m})')
         seed_ompl(seed)
         self.grid, self.charger, self.params = grid, charger, params
         self.sigma_m, self.epsilon, self.margin_m = sigma_m, epsilon, margin_m
+        # ε is the team's (the whole ε for a centralized team: share 'team', team_size 1);
+        # each plan checks the drone's part of it with the neighbours it is given.
+        drone_epsilon(epsilon, share, team_size, 1)        # refuses an unknown share now
+        self.share, self.team_size = share, team_size
         self.path: np.ndarray | None = None
         self.last: PlanResult | None = None
         self._planned_at = -math.inf
@@ -394,8 +403,12 @@ class ChargerPlanner:
         result = None
         growth = self._growth(time_s, unsafe) if self.params.front_reach > 0.0 else None
         if self._needs_plan(time_s, x, unsafe):
+            near = (np.empty((0, 2)) if neighbours is None
+                    else np.asarray(neighbours, dtype=float).reshape(-1, 2))
+            epsilon = drone_epsilon(self.epsilon, self.share, self.team_size,
+                                    1 + int(np.isfinite(near).all(axis=1).sum()))
             result = plan_to_charger(self.grid, x, unsafe, self.charger, self.params,
-                                     self.sigma_m, self.epsilon, neighbours, self.margin_m,
+                                     self.sigma_m, epsilon, neighbours, self.margin_m,
                                      growth)
             self.last = result
             self._planned_at = time_s

@@ -63,12 +63,13 @@ class PlannerNode(FleetNode):
         centralized = read_param(self, 'centralized', False, bool)
         c = s['controller']
         self.controller_p, self.charger, self.energy = c, s['charger'], s['energy']
-        # The path is checked against the drone's share of the barrier, as its controller
+        # The path is checked against the drone's part of the barrier, as its controller
         # keeps it (the whole ε for the centralized team's program).
-        share = c.safety_epsilon / (1 if centralized else self.team_size)
-        self.planner = ChargerPlanner(self.grid, s['charger'], s['planner'],
-                                      c.sigma_localization_m, share, seed + self.drone,
-                                      c.safety_margin_m)
+        self.planner = ChargerPlanner(
+            self.grid, s['charger'], s['planner'], c.sigma_localization_m, c.safety_epsilon,
+            seed + self.drone, c.safety_margin_m,
+            share='team' if centralized else c.safety_share,
+            team_size=1 if centralized else self.team_size)
         self.inputs = Inputs(self)
         self.inputs.pose('pose', 'pose')
         self.inputs.unsafe('unsafe', self.grid)

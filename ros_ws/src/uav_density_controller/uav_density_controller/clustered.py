@@ -12,9 +12,11 @@ keeping decentralized behaviour elsewhere. Here, at every step:
 
 The pooled map holds per cell the newest measurement among the group's maps: the members
 relay within their group (multi-hop inside it), where the decentralized drones share one hop.
-A group of k in a team of N guards ε k / N of the spatial barrier, a drone on its own ε / N,
-so the shares add up to the team's ε; two groups are farther than d apart, where the overlap
-of their densities, e^{−d²/(4σ_l²)}, is negligible. Collision pairs are never between groups
+A group of k guards the sum of its members' parts of ε, k ε_i with ε_i of a neighbourhood
+of k (``coefficients.drone_epsilon``): ε with ``controller.safety_share`` neighbourhood (the
+group is one neighbourhood, chained), ε k / N with team, where the shares add up to the
+team's ε; two groups are farther than d apart, where the overlap of their densities,
+e^{−d²/(4σ_l²)}, is negligible. Collision pairs are never between groups
 for the same reason. What a drone commits to (flying home) is its own and follows it from
 program to program.
 
@@ -30,6 +32,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
+from uav_density_controller.coefficients import drone_epsilon
 from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
                                                 DroneState, StepResult)
 from uav_density_controller.local_map import LocalMap
@@ -65,7 +68,6 @@ class ClusteredController:
         self.n = n
         self.args = (grid, thresholds, ambient_K, spray_sigma_m, controller, energy, charger,
                      sensing)
-        self.epsilon = controller.safety_epsilon
         self.ignite_K = thresholds.ignite_K
         self.radius_m = sensing.detection_radius_m
         self.solo = [DecentralizedController(*self.args, team_size=n) for _ in range(n)]
@@ -82,7 +84,9 @@ class ClusteredController:
         """The program of a group of ``k`` (set up on first use, then kept)."""
         if k not in self._joint:
             program = CentralizedController(k, *self.args)
-            program.safety_epsilon = self.epsilon * k / self.n
+            controller = self.args[4]
+            program.safety_epsilon = k * drone_epsilon(controller.safety_epsilon,
+                                                       controller.safety_share, self.n, k)
             self._joint[k] = program
         return self._joint[k]
 

@@ -134,6 +134,28 @@ def safety_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,
         epsilon - float(np.vdot(np.asarray(before, dtype=float) * rho, rho)) * area)
 
 
+def drone_epsilon(epsilon: float, share: str, team_size: int, neighbourhood_size: int
+                  ) -> float:
+    """ε_i, the part of ε that drone i keeps in its share h_i (``safety_share_terms``).
+
+    ``share`` (``controller.safety_share``):
+
+    * 'neighbourhood': ε_i = ε / |N|, N = {i} ∪ N_i (``neighbourhood_size``). Over drones that
+      are all within d of one another the shares add up to the paper's decentralized barrier,
+      Σ_{k∈N} h_k = ε − ∫ χ ρ_N²: each neighbourhood keeps ε, as in the paper, and a drone
+      alone keeps all of it.
+    * 'team': ε_i = ε / N (``team_size``): whatever the neighbourhoods, the shares add up to
+      the team's barrier, ∫ χ ρ² ≤ ε. Each drone's allowance then shrinks with the team, and
+      a team of 10 held off the band D it must spray lost to the fire that teams of 6 put
+      out (docs/results.md).
+    """
+    if share == 'team':
+        return epsilon / team_size
+    if share == 'neighbourhood':
+        return epsilon / neighbourhood_size
+    raise ValueError(f'safety share must be neighbourhood or team, got {share!r}')
+
+
 def safety_share_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray,
                        sigma_localization_m: float, epsilon: float,
                        before: np.ndarray | None = None) -> SafetyTerms:
@@ -147,10 +169,10 @@ def safety_share_terms(region: Region, unsafe: np.ndarray, positions: np.ndarray
         g_i = ½ ∫ χ (ρ_N + ρ_i) ∇ρ_i,   g_j = ½ ∫ χ ρ_i ∇ρ_j  (j ∈ N_i)
 
     (q likewise with Δ), in the same form as the team's barrier so the same rows serve.
-    If every drone keeps h_i ≥ 0 with ε_i = ε/N, the team keeps ∫ χ ρ² ≤ ε. Unlike the
-    paper's h_s,i = ε − ∫ χ ρ_N², a neighbour's own mass in A (∫ χ ρ_j²), which drone i
-    can do nothing about, is not in i's barrier: with it, a drone far from A beside a
-    neighbour at A's edge was handed a barrier its motion could not move (docs/controller.md).
+    ε_i is ``drone_epsilon``'s. Unlike the paper's h_s,i = ε − ∫ χ ρ_N², a neighbour's own
+    mass in A (∫ χ ρ_j²), which drone i can do nothing about, is not in i's barrier: with it,
+    a drone far from A beside a neighbour at A's edge was handed a barrier its motion could
+    not move (docs/controller.md).
     ``before``, the previous step's χ on the region, gives ``value_before``.
     """
     rho_k = SeparableGaussians(region, positions, sigma_localization_m)

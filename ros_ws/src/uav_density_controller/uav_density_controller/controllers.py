@@ -27,7 +27,7 @@ import numpy as np
 from fire_env.grid import Grid
 from fire_env.regions import RegionThresholds
 from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collision_gradient,
-                                                 collision_value, guard_band,
+                                                 collision_value, drone_epsilon, guard_band,
                                                  safety_share_terms, safety_terms,
                                                  spray_footprint_sigma,
                                                  worst_case_neighbour_term)
@@ -153,7 +153,6 @@ class _Program:
         footprint = max(spray_footprint_sigma(controller.sigma_localization_m, spray_sigma_m),
                         controller.sigma_localization_m)
         self.reach_m = controller.window_sigmas * footprint
-        self.safety_epsilon = controller.safety_epsilon   # ε, or this drone's ε_i
         self._previous_unsafe: np.ndarray | None = None
         self._previous_time = -math.inf
 
@@ -361,14 +360,19 @@ class DecentralizedController(_Program):
         super().__init__(*args, **kwargs)
         if team_size < 1:
             raise ValueError(f'team_size must be >= 1, got {team_size}')
-        # Each drone guards its share of the team's belief mass in A: ε_i = ε / N.
-        self.safety_epsilon = self.p.safety_epsilon / team_size
+        self.team_size = team_size
         # One workspace per number of collision rows (0 … max_neighbours), all set up now so
         # that no step pays a set-up: an interior-point iteration costs a few percent more per
         # row, and most steps have 0–2 neighbours to avoid.
         self.programs = [TeamQP(1, [(0, None)] * k, self.settings)
                          for k in range(self.p.max_neighbours + 1)]
         self.returning = False     # committed to flying home (see ``return_velocity``)
+
+    def epsilon_share(self, neighbourhood_size: int) -> float:
+        """ε_i, this drone's part of ε with ``neighbourhood_size`` drones within d, itself
+        included (``coefficients.drone_epsilon``, by ``controller.safety_share``)."""
+        return drone_epsilon(self.p.safety_epsilon, self.p.safety_share, self.team_size,
+                             neighbourhood_size)
 
     def step(self, time_s: float, own: DroneState, neighbours: Sequence[DroneState],
              local_map: LocalMap, unsafe: np.ndarray, path: np.ndarray | None) -> StepResult:
@@ -438,13 +442,14 @@ class DecentralizedController(_Program):
         unsafe = np.asarray(unsafe, dtype=float)
         near_unsafe = self.guarded(own_region.take(unsafe))
         before, elapsed = self.previous_weight(time_s, own_region, unsafe)
+        epsilon = self.epsilon_share(len(team))
         if not near_unsafe.any() and (before is None or not before.any()):
             # Nothing unsafe near this drone, now or a step ago: the integrals are exactly 0.
             n_team = len(team)
-            safety = SafetyTerms(self.safety_epsilon, np.zeros((n_team, 2)), np.zeros(n_team))
+            safety = SafetyTerms(epsilon, np.zeros((n_team, 2)), np.zeros(n_team))
         else:
             safety = safety_share_terms(own_region, near_unsafe, positions,
-                                        p.sigma_localization_m, self.safety_epsilon, before)
+                                        p.sigma_localization_m, epsilon, before)
         drift = self.safety_drift(safety, elapsed)
         delta = worst_case_neighbour_term(safety, slice(1, None), p.max_speed_mps,
                                           p.motion_diffusion_m2ps)
@@ -608,6 +613,7 @@ class CentralizedController(_Program):
         self.qp = TeamQP(n, self.pairs, self.settings)
         self.region = Region.whole(self.grid)
         self.returning = [False] * n   # per drone (see ``return_velocity``)
+        self.safety_epsilon = self.p.safety_epsilon   # the team's ε (a group's: ``clustered``)
 
     def step(self, time_s: float, drones: Sequence[DroneState], temperature: np.ndarray,
              unsafe: np.ndarray, paths: Sequence[np.ndarray | None],

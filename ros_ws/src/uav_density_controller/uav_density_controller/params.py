@@ -14,6 +14,7 @@ f_max          ``max_flow_ps``                  1/s
 ζ              ``flow_weight``                  —
 α_h            ``alpha_safety``                 1/s
 ε              ``safety_epsilon``               1/m²
+ε_i            ``safety_share`` (a drone's part of ε: ``coefficients.drone_epsilon``)
 δ_A            ``safety_margin_m`` (not in the paper: the band around A the barrier also guards)   m
 α_E            ``alpha_energy``                 1/s
 α_c            ``alpha_collision``              1/s
@@ -40,6 +41,8 @@ from fire_env.sensing import SensingParams  # noqa: F401  (re-exported)
 
 
 QP_SOLVERS = ('clarabel', 'osqp')
+# How a decentralized drone's part ε_i of ε is set (``coefficients.drone_epsilon``).
+SAFETY_SHARES = ('neighbourhood', 'team')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +60,10 @@ class ControllerParams:
     deploy_boost: float = param(2.0, '1', 'β: ρ_d is multiplied by (1 + β) inside D')
     alpha_safety: float = param(2.0, '1/s', 'α_h: spatial-safety CBF rate')
     safety_epsilon: float = param(0.01, '1/m^2', 'ε: density mass ∫_A ρ² tolerated in A')
+    safety_share: str = param('neighbourhood', '', "a decentralized drone's part ε_i of ε: "
+                              'neighbourhood (ε shared by the drone and its neighbours '
+                              "within d: the paper's barrier on each neighbourhood) or team "
+                              "(ε / N: the team's barrier); docs/controller.md")
     safety_margin_m: float = param(0.0, 'm', 'δ_A: the barrier guards A widened by this '
                                    'much, so that h_s ≥ 0 holds at the true position '
                                    'while the estimate is within δ_A of it')
@@ -92,6 +99,9 @@ class ControllerParams:
         if self.qp_solver not in QP_SOLVERS:
             raise ParameterError(f'{s}qp_solver must be one of {", ".join(QP_SOLVERS)}, got '
                                  f'{self.qp_solver!r}')
+        if self.safety_share not in SAFETY_SHARES:
+            raise ParameterError(f'{s}safety_share must be one of {", ".join(SAFETY_SHARES)}, '
+                                 f'got {self.safety_share!r}')
         if self.max_neighbours < 0:
             raise ParameterError(f'{s}max_neighbours must be >= 0, got {self.max_neighbours}')
         if self.window_sigmas < 3.0:
