@@ -28,7 +28,7 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),ros_ws/src/$(p)/setup.py)
 demo: $(STAMP)
 	$(BIN)/firefleet mission --scenario experiment --drones 4 --controller decentralized \
 		--out $(OUT) --json $(OUT)/mission.json --plot $(OUT)/mission.png \
-		--record $(OUT)/mission.rrd --snapshots $(OUT)/maps --snapshot-times 0,10,30,60,110
+		--record $(OUT)/mission.rrd --snapshots $(OUT)/maps --snapshot-times 0,5,10,30,110
 	$(BIN)/firefleet simulate --scenario experiment --controller none \
 		--json $(OUT)/baseline.json --plot $(OUT)/baseline.png
 	@echo "results in $(OUT)/"

@@ -108,3 +108,17 @@ def test_bench_planner_prints_and_writes_the_stages(tmp_path):
     early = rows[0]
     assert early['statuses'].get('ok', 0) == early['plans_timed'] > 0
     assert f'{early["ms_median"]:.2f}' in printed
+
+
+def test_a_mission_lists_only_the_maps_it_wrote(tmp_path):
+    """An earlier run's maps in the same folder are not listed as this run's."""
+    import os
+    import time
+    from firefleet.cli import written_since
+    old, new = tmp_path / 'map_t0060.04s.png', tmp_path / 'map_t0005.02s.png'
+    old.write_bytes(b'png')
+    os.utime(old, (time.time() - 3600, time.time() - 3600))
+    started = time.time() - 1.0
+    new.write_bytes(b'png')
+    (tmp_path / 'notes.txt').write_text('not a map')
+    assert written_since(tmp_path, started) == [new]

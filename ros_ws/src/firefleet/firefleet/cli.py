@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -325,6 +326,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
                                     snapshots_dir=args.snapshots or '',
                                     snapshot_times_s=args.snapshot_times or (),
                                     selected_drone=args.local_map_of)
+    started = time.time()
     try:
         summary = run_mission(scenario, drones, args.controller, args.duration, args.seed,
                               Path(args.out), args.domain_id, executor=args.executor,
@@ -350,10 +352,16 @@ def _cmd_mission(args: argparse.Namespace) -> int:
             print(f'  fault {fault["spec"]}: {fault_outcome_text(fault)}')
         print(f'  logs in {Path(args.out) / "logs"}, ROS_DOMAIN_ID {summary["domain_id"]}')
         if station is not None:
-            snaps = sorted(str(p) for p in Path(args.snapshots).glob('map_t*.png')) \
-                if args.snapshots else []
-            _print_recording({'rrd': args.record, 'snapshots': snaps})
+            snaps = written_since(Path(args.snapshots), started) if args.snapshots else []
+            _print_recording({'rrd': args.record, 'snapshots': [str(p) for p in snaps]})
     return 0
+
+
+def written_since(folder: Path, started_s: float) -> list[Path]:
+    """The snapshot maps in ``folder`` written at or after ``started_s`` (wall clock), by
+    name: the station writes them in another process, and an earlier run's maps in the same
+    folder are not this run's."""
+    return sorted(p for p in folder.glob('map_t*.png') if p.stat().st_mtime >= started_s)
 
 
 def _fault_cases() -> tuple[str, ...]:

@@ -104,8 +104,10 @@ def draw_map(frame: MissionFrame, path: Path, scene: MapScene, title: str = '') 
                      f'fire area {frame.fire_area_m2:.2f} m²', fontsize=10)
         handles = [plt.Rectangle((0, 0), 1, 1, fc=np.array(c) / 255.0, alpha=0.6)
                    for _, _, c in REGION_CLASSES]
-        ax.legend(handles, [label for _, label, _ in REGION_CLASSES], loc='upper right',
-                  fontsize=7, framealpha=0.7)
+        # Below the map, not on it: a drone near a corner was hidden behind it.
+        ax.legend(handles, [label for _, label, _ in REGION_CLASSES], loc='upper center',
+                  bbox_to_anchor=(0.5, -0.1), ncol=len(REGION_CLASSES), fontsize=7,
+                  frameon=False)
         fig.tight_layout()
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path)
