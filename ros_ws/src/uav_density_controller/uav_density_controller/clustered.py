@@ -68,6 +68,7 @@ class ClusteredController:
         self.n = n
         self.args = (grid, thresholds, ambient_K, spray_sigma_m, controller, energy, charger,
                      sensing)
+        self.controller = controller
         self.ignite_K = thresholds.ignite_K
         self.radius_m = sensing.detection_radius_m
         self.solo = [DecentralizedController(*self.args, team_size=n) for _ in range(n)]
@@ -84,9 +85,9 @@ class ClusteredController:
         """The program of a group of ``k`` (set up on first use, then kept)."""
         if k not in self._joint:
             program = CentralizedController(k, *self.args)
-            controller = self.args[4]
-            program.safety_epsilon = k * drone_epsilon(controller.safety_epsilon,
-                                                       controller.safety_share, self.n, k)
+            c = self.controller
+            program.safety_epsilon = k * drone_epsilon(c.safety_epsilon, c.safety_share,
+                                                       self.n, k)
             self._joint[k] = program
         return self._joint[k]
 
