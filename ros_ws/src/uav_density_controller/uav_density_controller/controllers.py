@@ -166,8 +166,8 @@ class _Program:
         at its edge, each held off by the others' collision barriers, until their batteries
         run out.
         """
-        return bool(state.docked) or self.charger.contains(*np.asarray(state.position_m,
-                                                                        dtype=float))
+        return bool(state.docked) or self.charger.contains(
+            *np.asarray(state.position_m, dtype=float).tolist())
 
     def landing(self, state: DroneState, returning: bool) -> bool:
         """Docked, or over C while flying home: on or descending to its pad, it avoids no one.
@@ -178,7 +178,7 @@ class _Program:
         the pads together met the teammates waiting at C's rim the moment they crossed it.
         """
         return bool(state.docked) or (bool(returning) and self.charger.contains(
-            *np.asarray(state.position_m, dtype=float)))
+            *np.asarray(state.position_m, dtype=float).tolist()))
 
     def same_layer(self, a: DroneState, a_returning: bool, b: DroneState,
                    b_returning: bool) -> bool:
@@ -266,7 +266,7 @@ class _Program:
                    ) -> tuple[float, np.ndarray, float]:
         """(h_E, disc centre, R²) for one drone; R² = inf inside C. Raises PathError."""
         x = np.asarray(state.position_m, dtype=float)
-        if self.charger.contains(*x):
+        if self.charger.contains(*x.tolist()):
             return math.nan, np.zeros(2), math.inf
         if path is None:
             raise PathError('no path to the charger')
@@ -289,12 +289,14 @@ class _Program:
     def finish(self, velocity: np.ndarray, flow: float, max_flow: float) -> tuple[np.ndarray,
                                                                                  float]:
         """Clip to the exact limits (the solver meets them only to its tolerance)."""
-        velocity = np.where(np.isfinite(velocity), velocity, 0.0)
-        speed = float(np.hypot(*velocity))
+        vx, vy = (v if math.isfinite(v) else 0.0 for v in np.asarray(velocity).tolist())
+        speed = math.hypot(vx, vy)
         if speed > self.p.max_speed_mps:
-            velocity = velocity * (self.p.max_speed_mps / speed)
+            scale = self.p.max_speed_mps / speed
+            vx, vy = vx * scale, vy * scale
         elif speed < VELOCITY_DEADBAND_MPS:
-            velocity = np.zeros(2)
+            vx = vy = 0.0
+        velocity = np.array([vx, vy])
         flow = float(min(max(flow if math.isfinite(flow) else 0.0, 0.0), max_flow))
         if flow < FLOW_DEADBAND_PS:
             flow = 0.0
@@ -318,7 +320,7 @@ class _Program:
         and drops the CLF.
         """
         x = np.asarray(state.position_m, dtype=float)
-        over_charger = self.charger.contains(*x)
+        over_charger = self.charger.contains(*x.tolist())
         if path is None or (over_charger and not returning):
             return None, ''
         if water > 0.0 and not returning and not h_energy <= self.energy.return_margin:
@@ -438,7 +440,7 @@ class DecentralizedController(_Program):
         # integrated over the cells within reach of x_i alone, not the team's box: past
         # reach_m (≥ window_sigmas σ_l) ρ_i is below exp(−window_sigmas²/2) of its peak
         # (e^-40 with the defaults), on a fraction of the cells.
-        own_region = Region.around(self.grid, x[None, :], self.reach_m)
+        own_region = Region.of(self.grid, *self.grid.window(*x.tolist(), self.reach_m))
         unsafe = np.asarray(unsafe, dtype=float)
         near_unsafe = self.guarded(own_region.take(unsafe))
         before, elapsed = self.previous_weight(time_s, own_region, unsafe)
@@ -509,30 +511,39 @@ class DecentralizedController(_Program):
             return np.zeros((0, 2)), np.zeros(0)
         x_j = (np.array([other.position_m for other in neighbours], dtype=float)
                if positions is None else positions)
-        over_pads = self.charger.contains(x_j[:, 0], x_j[:, 1])
-        avoided = [k for k, other in enumerate(neighbours)
-                   if not (other.docked or over_pads[k])
-                   and self.same_air_layer(own, returning, other)][:p.max_neighbours]
+        # Layers compared as Python tuples and the few neighbours' positions as floats: in
+        # every step with neighbours, numpy's per-call cost would be most of this.
+        own_layers = air_layers(returning, own.in_transit)
+        layers = [air_layers(other.returning, other.in_transit) for other in neighbours]
+        avoided = [k for k, ((px, py), other) in enumerate(zip(x_j.tolist(), neighbours))
+                   if not (other.docked or self.charger.contains(px, py))
+                   and share_layer(own_layers, layers[k])][:p.max_neighbours]
         x = np.asarray(own.position_m, dtype=float)
         x_k = x_j if len(avoided) == len(x_j) else x_j[avoided]
         d = collision_gradient(x, x_k)
         rhs = 0.5 * p.alpha_collision * collision_value(x, x_k, p.collision_radius_m)
+        seen = self.seen_layers(own, returning)
         for row, k in enumerate(avoided):
-            if rhs[row] >= 0.0 and not self.counted_back(own, returning, neighbours[k]):
+            if rhs[row] >= 0.0 and not (seen is not None and share_layer(layers[k], seen)):
                 u_j = np.asarray(neighbours[k].velocity_mps, dtype=float)
                 rhs[row] = 2.0 * rhs[row] - float(d[row] @ u_j)
         return d, rhs
 
-    def counted_back(self, own: DroneState, returning: bool, other: DroneState) -> bool:
-        """Whether ``other`` avoids this drone too: this drone is not over C (there the
-        others take it to be on the pads: ``below_traffic``), and ``other``'s layers
-        (``layers.air_layers``) meet the layer it sees this drone in, which over DDS it reads
+    def seen_layers(self, own: DroneState, returning: bool) -> tuple[bool, bool] | None:
+        """The layers (``layers.air_layers``) the teammates see this drone in, or None where
+        they take it to be on the pads (over C: ``below_traffic``). Over DDS they read it
         from this drone's altitude (``own.in_transit``; without altitudes, from the
         commitment)."""
         if self.below_traffic(own):
-            return False
-        seen = air_layers(returning if own.in_transit is None else own.in_transit)
-        return share_layer(air_layers(other.returning, other.in_transit), seen)
+            return None
+        return air_layers(returning if own.in_transit is None else own.in_transit)
+
+    def counted_back(self, own: DroneState, returning: bool, other: DroneState) -> bool:
+        """Whether ``other`` avoids this drone too: its layers meet those it sees this drone
+        in (``seen_layers``)."""
+        seen = self.seen_layers(own, returning)
+        return seen is not None and share_layer(air_layers(other.returning, other.in_transit),
+                                                seen)
 
     def shares_airspace(self, own: DroneState, returning: bool, other: DroneState) -> bool:
         """Whether this drone must avoid ``other``: neither on or down to a pad (``landing``,

@@ -70,15 +70,17 @@ def path_energy(position: np.ndarray, waypoints: np.ndarray, charger: ChargerPar
     if path.ndim != 2 or path.shape[1] != 2 or len(path) == 0:
         raise PathError(f'path must be a non-empty (k, 2) array of waypoints, got shape '
                         f'{path.shape}')
-    if not np.isfinite(path).all():
+    # A path has a few waypoints: as Python floats they cost a fraction of numpy's calls,
+    # in a function every controller step runs.
+    points = path.tolist()
+    if not all(math.isfinite(x) and math.isfinite(y) for x, y in points):
         raise PathError('path has non-finite waypoints')
-    end_x, end_y = path[-1].tolist()
+    end_x, end_y = points[-1]
     if not charger.contains(end_x, end_y):
         raise PathError(f'path ends at ({end_x}, {end_y}), outside the charger')
-    steps = path[1:] - path[:-1]
-    rest = float(np.sqrt(np.einsum('ij,ij->i', steps, steps)).sum())
+    rest = sum(map(math.dist, points[:-1], points[1:]))
     px, py = float(position[0]), float(position[1])
-    first_x, first_y = path[0].tolist()
+    first_x, first_y = points[0]
     ox, oy = px - first_x, py - first_y
     distance = math.hypot(ox, oy)
     e_m = params.energy_per_metre
@@ -86,9 +88,10 @@ def path_energy(position: np.ndarray, waypoints: np.ndarray, charger: ChargerPar
         direction = np.array([ox / distance, oy / distance])
     elif rest > 0:
         # On the first waypoint: moving along the next segment shortens L.
-        sx, sy = steps[0]
-        norm = math.hypot(sx, sy)
-        direction = np.array([-sx / norm, -sy / norm]) if norm > 0 else np.zeros(2)
+        (sx, sy), (nx, ny) = points[0], points[1]
+        norm = math.hypot(nx - sx, ny - sy)
+        direction = (np.array([(sx - nx) / norm, (sy - ny) / norm]) if norm > 0
+                     else np.zeros(2))
     else:
         if not charger.contains(px, py):
             raise PathError('path has length 0 but the drone is outside the charger')
@@ -102,9 +105,10 @@ def energy_disc(energy: float, path: PathEnergy, params: EnergyParams,
     """The energy CBF c_1|u|² + ∇P·u ≤ α_E h_E − c_2 as a disc in u."""
     barrier = energy - params.min_energy - params.landing_reserve - path.energy
     c1 = params.motion_cost
-    centre = -path.gradient / (2.0 * c1)
-    radius_sq = (alpha_energy * barrier - params.hover_cost) / c1 + float(centre @ centre)
-    return EnergyDisc(barrier=barrier, centre=centre, radius_sq=radius_sq)
+    gx, gy = path.gradient.tolist()        # two floats: cheaper than numpy on a 2-vector
+    cx, cy = -gx / (2.0 * c1), -gy / (2.0 * c1)
+    radius_sq = (alpha_energy * barrier - params.hover_cost) / c1 + cx * cx + cy * cy
+    return EnergyDisc(barrier=barrier, centre=np.array([cx, cy]), radius_sq=radius_sq)
 
 
 @dataclasses.dataclass(frozen=True)

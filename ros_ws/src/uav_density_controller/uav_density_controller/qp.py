@@ -74,6 +74,7 @@ from uav_density_controller.energy import inscribed_polygon
 INF = np.inf
 STAGES = ('none', 'energy', 'safety')      # which relaxations are open, in order
 FAMILIES = ('clf', 'safety', 'speed', 'energy', 'geofence', 'collision')
+_SPEED, _ENERGY = FAMILIES.index('speed'), FAMILIES.index('energy')
 # A row whose coefficients on (u, f) are this small cannot be acted on by any input: it is
 # dropped (its bound opened) instead of being divided by ~0.
 NEGLIGIBLE_ROW = 1e-6
@@ -408,10 +409,12 @@ class TeamQP:
     def _hopeless_up_to(self, data: QPData) -> str:
         """'energy' when some energy disc misses the speed disc (or is empty), else 'none'."""
         reach = data.speed_limit * self.cos_half
-        radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
-        far = np.hypot(data.energy_centre[:, 0], data.energy_centre[:, 1]) - radius > reach
-        finite = np.isfinite(data.energy_radius_sq)
-        return 'energy' if (finite & ((data.energy_radius_sq < 0) | far)).any() else 'none'
+        # Per drone in floats: n is small, and numpy's per-call cost is this test's cost.
+        for (cx, cy), r_sq in zip(data.energy_centre.tolist(), data.energy_radius_sq.tolist()):
+            if math.isfinite(r_sq) and (r_sq < 0 or math.hypot(cx, cy) - math.sqrt(r_sq)
+                                        > reach):
+                return 'energy'
+        return 'none'
 
     def _active(self, z: np.ndarray, data: QPData) -> tuple[str, ...]:
         """Constraint families holding with equality at z (within solver accuracy).
@@ -429,14 +432,14 @@ class TeamQP:
         hit[self._family[tight]] = True
         u = z[:3 * self.n].reshape(self.n, 3)[:, :2]
         ring = self.cos_half - 10 * self._active_tol
-        hit[FAMILIES.index('speed')] = bool(
+        hit[_SPEED] = bool(
             (np.hypot(u[:, 0], u[:, 1]) >= data.speed_limit * ring).any())
         finite = np.isfinite(data.energy_radius_sq)
         off = u - data.energy_centre
         radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
-        hit[FAMILIES.index('energy')] = bool(
+        hit[_ENERGY] = bool(
             (finite & (np.hypot(off[:, 0], off[:, 1]) >= radius * ring)).any())
-        return tuple(name for name, on in zip(FAMILIES, hit) if on)
+        return tuple(name for name, on in zip(FAMILIES, hit.tolist()) if on)
 
 
 def _row_scale(*coefficients: np.ndarray) -> float:
@@ -525,8 +528,10 @@ class _InteriorPoint:
         p = qp._p[:variables, :variables].tocsc()
         self._solver = clarabel.DefaultSolver(p, np.zeros(variables), matrix,
                                               np.full(shape[0], self._OPEN), cones, settings)
+        # The lower bounds (0 ≤ f, s, σ) never change: their rows are written once. So are
+        # the speed discs' centres (0).
         self._bound = np.zeros(shape[0])
-        self._bound[n_nonneg:].reshape(-1, 6)[:, 1:3] = 0.0    # the speed discs' centres
+        self._bound[len(self._linear_rows):n_nonneg] = -qp._lower[self._lower_rows]
 
     def _data(self, values: np.ndarray) -> np.ndarray:
         """The matrix's entries in CSC order from TeamQP's ``values``."""
@@ -537,7 +542,6 @@ class _InteriorPoint:
         """(z or None, status, iterations) for the current rows and this step's discs."""
         qp, b, m = self.qp, self._bound, self._n_nonneg
         b[:len(self._linear_rows)] = np.minimum(qp._upper[self._linear_rows], self._OPEN)
-        b[len(self._linear_rows):m] = -qp._lower[self._lower_rows]
         cones = b[m:].reshape(-1, 6)
         cones[:, 0] = data.speed_limit
         inside = np.isinf(data.energy_radius_sq)
@@ -546,10 +550,9 @@ class _InteriorPoint:
         cones[:, 4:6] = np.where(inside[:, None], 0.0, -data.energy_centre)
         self._solver.update(q=qp._q[:self._width], b=b, A=self._data(qp._values))
         solution = self._solver.solve()
-        x = np.array(solution.x)
+        z = np.zeros(qp.nv)
+        z[:self._width] = solution.x
         outcome = str(solution.status)
-        if outcome in ('Solved', 'AlmostSolved') and np.isfinite(x).all():
-            z = np.zeros(qp.nv)
-            z[:self._width] = x
+        if outcome in ('Solved', 'AlmostSolved') and np.isfinite(z).all():
             return z, f'clarabel: {outcome}', solution.iterations
         return None, f'clarabel: {outcome}', solution.iterations

@@ -26,12 +26,14 @@ def target_density(temperature: np.ndarray, certainty: np.ndarray | float,
                    params: ControllerParams) -> np.ndarray:
     """ρ_d on the cells given (any shape); NaN temperatures count as unknown (0)."""
     span = thresholds.unsafe_K - ambient_K
+    unit = params.target_scale / span
     # NaN (unknown) cells stay NaN through the arithmetic and fail every comparison, so the
-    # final selection sets them to 0 without a separate clean-up pass.
-    heat = np.minimum(np.maximum(temperature - ambient_K, 0.0), span) * (params.target_scale
-                                                                        / span)
-    boost = np.where(temperature <= thresholds.unsafe_K, 1.0 + params.deploy_boost, 1.0)
-    rho = np.where(temperature >= thresholds.deploy_low_K, heat * boost, 0.0) * certainty
+    # final selection sets them to 0 without a separate clean-up pass. The boost is a
+    # product with the mask of D rather than a selection: fewer passes over the cells.
+    heat = np.clip(temperature - ambient_K, 0.0, span)
+    heat *= (temperature <= thresholds.unsafe_K) * (params.deploy_boost * unit) + unit
+    heat *= certainty
+    rho = np.where(temperature >= thresholds.deploy_low_K, heat, 0.0)
     if not np.isfinite(rho).all():         # a non-finite certainty: also unknown
         rho = np.nan_to_num(rho, nan=0.0, posinf=0.0, neginf=0.0)
     return rho
