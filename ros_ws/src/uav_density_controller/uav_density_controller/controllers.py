@@ -581,14 +581,17 @@ class DecentralizedController(_Program):
             malformed = True
         if malformed:                       # check them one by one
             return self._neighbours_of(x, [o for o in others if _well_formed(o)])
-        # A non-finite position has a NaN or infinite distance, which is never in range.
-        distance = np.hypot(position[:, 0] - x[0], position[:, 1] - x[1])
-        keep = ((distance <= self.sensing.detection_radius_m)
-                & np.isfinite(velocity).all(axis=1) & np.isfinite(water))
-        kept = keep.nonzero()[0]
-        order = kept[distance[kept].argsort(kind='stable')]
+        # In Python floats: a drone has a few neighbours, and numpy's per-call cost would be
+        # most of this. A non-finite position has a NaN or infinite distance, never in range.
+        x0, y0 = x.tolist()
+        radius = self.sensing.detection_radius_m
+        near = sorted((math.hypot(px - x0, py - y0), k) for k, ((px, py), (vx, vy), w)
+                      in enumerate(zip(position.tolist(), velocity.tolist(), water.tolist()))
+                      if math.hypot(px - x0, py - y0) <= radius and math.isfinite(vx)
+                      and math.isfinite(vy) and math.isfinite(w))
+        order = [k for _, k in near]            # nearest first; ties in the given order
         return _Neighbours([others[k] for k in order], position[order], velocity[order],
-                           np.minimum(np.maximum(water[order], 0.0), 1.0))
+                           np.clip(water[order], 0.0, 1.0))
 
 
 @dataclasses.dataclass(frozen=True)
