@@ -54,6 +54,16 @@ def rows_by_entity(path):
     return rows, static
 
 
+def static_value(path, entity, name):
+    """The value of a static component of ``entity`` (e.g. an image's format)."""
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == entity and chunk.is_static:
+            batch = chunk.to_record_batch()
+            if name in batch.schema.names:
+                return batch.column(name).to_pylist()[-1]
+    raise AssertionError(f'{entity} has no static {name}')
+
+
 def column(path, entity, name):
     """(mission times [s], values) of one component of ``entity``, in time order (rows that
     do not log it left out)."""
@@ -103,10 +113,10 @@ def test_a_recorded_run_holds_every_entity_with_one_row_per_step(recorded_run, p
     _, batteries = column(out / 'run.rrd', '/series/battery', 'Scalars:scalars')
     np.testing.assert_allclose(batteries, summary['series']['battery'], atol=1e-6)
     # The last image decodes to the grid's shape, north up, in kelvin.
-    _, formats = column(out / 'run.rrd', '/map/temperature', 'DepthImage:format')
+    fmt, = static_value(out / 'run.rrd', '/map/temperature', 'DepthImage:format')
     _, buffers = column(out / 'run.rrd', '/map/temperature', 'DepthImage:buffer')
     ny, nx = paper.grid.shape
-    assert (formats[-1][0]['width'], formats[-1][0]['height']) == (nx, ny)
+    assert (fmt['width'], fmt['height']) == (nx, ny)
     image = np.frombuffer(bytes(buffers[-1][0]), dtype=np.float32).reshape(ny, nx)
     np.testing.assert_allclose(image, np.flipud(temperatures[-1]), rtol=1e-6)
 

@@ -58,8 +58,8 @@ TEMPERATURE_COLORMAP = 'inferno'
 # maps every 0.2 s, and logging the image every step took a fifth of a frame's cost.
 LOCAL_MAP_PERIOD_S = 0.2
 # Time series are sent in columns of this many frames (rr.send_columns): one call per
-# series per 10 frames instead of one per frame. A live viewer's plots run this far (0.5 s
-# at 20 Hz) behind its map.
+# series per 10 frames instead of one per frame, the series taking turns so that a frame
+# sends one at most. A live viewer's plots run this far (0.5 s at 20 Hz) behind its map.
 SERIES_BATCH_FRAMES = 10
 # The velocity arrow shows where the drone would be after this long [s].
 ARROW_SECONDS = 1.0
@@ -182,8 +182,8 @@ class Recorder:
                            default_blueprint=blueprint(len(names), selected))
         self.closed = False
         self.frames = 0
-        self.series_times: list[float] = []
-        self.series_rows: dict[str, list[list[float]]] = {}
+        # Per series, the (time, row) pairs not sent yet (``_add_series``).
+        self.series: dict[str, list[tuple[float, list[float]]]] = {}
         self.drawn: tuple | None = None       # which drones the colours were logged for
         self.labels: list[str] | None = None  # the labels last logged
         self.waypoints: dict[int, tuple[bytes, np.ndarray]] = {}
@@ -210,11 +210,16 @@ class Recorder:
         ring = m.points(circle(np.asarray(centre, float), radius))
         log('map/charger', rr.LineStrips2D([ring], colors=[(60, 220, 60)], radii=0.15,
                                            labels=['C: charger'], draw_order=5.0), static=True)
+        # The images' formats too (the grid's size never changes): a frame sends only pixels,
+        # and building an image archetype from an array cost more than logging it.
+        ny, nx = self.grid.shape
         log('map/temperature', rr.DepthImage.from_fields(
+            format=rr.components.ImageFormat(nx, ny, channel_datatype=rr.ChannelDatatype.F32),
             meter=1.0, colormap=TEMPERATURE_COLORMAP, depth_range=self.range, draw_order=0.0),
             static=True)
-        log('map/regions', rr.SegmentationImage.from_fields(opacity=0.35, draw_order=1.0),
-            static=True)
+        log('map/regions', rr.SegmentationImage.from_fields(
+            format=rr.components.ImageFormat(nx, ny, channel_datatype=rr.ChannelDatatype.U8),
+            opacity=0.35, draw_order=1.0), static=True)
         log('series/fire_area_m2', rr.SeriesLines(names=['A_f'], colors=[(230, 80, 20)]),
             static=True)
         if not self.names:
@@ -228,7 +233,10 @@ class Recorder:
                                                  draw_order=11.0), static=True)
         if self.selected is not None:
             k = self.names.index(self.selected)
-            log('local/temperature', rr.Image.from_fields(draw_order=0.0), static=True)
+            log('local/temperature', rr.Image.from_fields(
+                format=rr.components.ImageFormat(nx, ny, color_model='RGBA',
+                                                 channel_datatype=rr.ChannelDatatype.U8),
+                draw_order=0.0), static=True)
             log('local/drone', rr.Points2D.from_fields(
                 radii=m.length(0.08), colors=self.colours[k], labels=[self.selected],
                 draw_order=10.0), static=True)
@@ -250,35 +258,36 @@ class Recorder:
         rec, m = self.rec, self.map
         rec.set_time(TIMELINE, duration=float(frame.time_s))
         t = frame.temperature_K
-        rec.log('map/temperature', rr.DepthImage(m.image(t).astype(np.float32)))
+        rec.log('map/temperature', rr.DepthImage.from_fields(
+            buffer=m.image(t).astype(np.float32).tobytes()))
         classes = m.image(region_classes(t, self.thresholds))
         if self.logged_regions is None or not np.array_equal(classes, self.logged_regions):
             self.logged_regions = classes
-            rec.log('map/regions', rr.SegmentationImage(classes))
-        self.series_times.append(float(frame.time_s))
-        self._add_series('fire_area_m2', [frame.fire_area_m2])
+            rec.log('map/regions', rr.SegmentationImage.from_fields(buffer=classes.tobytes()))
+        self._add_series('fire_area_m2', frame.time_s, [frame.fire_area_m2])
         if self.names:
             self._log_team(frame)
         self.frames += 1
-        if len(self.series_times) >= SERIES_BATCH_FRAMES:
-            self._send_series()
+        # At most one series a frame: once their first batches have gone out (one a frame),
+        # the series take turns, and no frame pays for all of them.
+        due = [name for name, rows in self.series.items() if len(rows) >= SERIES_BATCH_FRAMES]
+        if due:
+            self._send_series(max(due, key=lambda name: len(self.series[name])))
 
-    def _add_series(self, name: str, values: list[float]) -> None:
-        self.series_rows.setdefault(name, []).append(values)
+    def _add_series(self, name: str, time_s: float, values: list[float]) -> None:
+        self.series.setdefault(name, []).append((float(time_s), values))
 
-    def _send_series(self) -> None:
-        """The buffered rows of every series, as one column per series."""
-        if not self.series_times:
+    def _send_series(self, name: str) -> None:
+        """The buffered rows of one series, as one column."""
+        rows = self.series.pop(name, [])
+        if not rows:
             return
-        times = rr.TimeColumn(TIMELINE, duration=self.series_times)
-        for name, rows in self.series_rows.items():
-            values = np.asarray(rows, dtype=float)
-            self.rec.send_columns(
-                f'series/{name}', indexes=[times],
-                columns=rr.Scalars.columns(scalars=values.ravel()).partition(
-                    [values.shape[1]] * values.shape[0]))
-        self.series_times = []
-        self.series_rows = {}
+        values = np.asarray([row for _, row in rows], dtype=float)
+        self.rec.send_columns(
+            f'series/{name}', indexes=[rr.TimeColumn(TIMELINE,
+                                                     duration=[t for t, _ in rows])],
+            columns=rr.Scalars.columns(scalars=values.ravel()).partition(
+                [values.shape[1]] * values.shape[0]))
 
     def _log_team(self, frame: MissionFrame) -> None:
         rec, m = self.rec, self.map
@@ -314,23 +323,38 @@ class Recorder:
         rec.log('map/velocity', rr.Arrows2D.from_fields(
             origins=np.array([centre[i] for i in moving]).reshape(-1, 2),
             vectors=np.column_stack([vectors[:, 0], -vectors[:, 1]]) * m.length(ARROW_SECONDS)))
-        rec.log('map/paths', rr.LineStrips2D.from_fields(
-            strips=[np.vstack([centre[i], self._waypoints(i, drones[i].path)]) for i in routed]))
+        rec.log('map/paths', rr.LineStrips2D.from_fields(strips=self._routes(routed, centre,
+                                                                             drones)))
         truth = [d.true_position for d in drones if d.true_position is not None
                  and np.isfinite(d.true_position).all()]
         if truth:
             rec.log('map/truth', rr.Points2D.from_fields(positions=m.points(np.array(truth))))
-        self._add_series('battery', [d.battery for d in drones])
-        self._add_series('water', [d.water for d in drones])
-        self._add_series('h_s', [frame.h_team] + [d.h_s for d in drones])
+        t = frame.time_s
+        self._add_series('battery', t, [d.battery for d in drones])
+        self._add_series('water', t, [d.water for d in drones])
+        self._add_series('h_s', t, [frame.h_team] + [d.h_s for d in drones])
         ms = [d.controller_ms for d in drones]
         if math.isfinite(frame.team_ms):           # one program for the team
             ms = [frame.team_ms] * len(drones)
-        self._add_series('controller_ms', ms)
+        self._add_series('controller_ms', t, ms)
         if (frame.local_map is not None and frame.local_map.drone == self.selected
                 and frame.time_s - self.local_logged_s >= LOCAL_MAP_PERIOD_S - 1e-9):
             self.local_logged_s = frame.time_s
             self._log_local_map(frame, drones[self.names.index(self.selected)])
+
+    def _routes(self, routed: list[int], centre: dict[int, np.ndarray],
+                drones: tuple[DroneView, ...]) -> np.ndarray:
+        """Each routed drone's route, from it through its waypoints, in one (n, k, 2) array
+        of map units: a shorter route repeats its last waypoint, which draws nothing, so
+        that rerun converts one array instead of one per drone (a third of a frame's cost
+        with ten drones)."""
+        waypoints = [self._waypoints(i, drones[i].path) for i in routed]
+        routes = np.empty((len(routed), 1 + max(map(len, waypoints), default=0), 2))
+        for row, (i, points) in enumerate(zip(routed, waypoints)):
+            routes[row, 0] = centre[i]
+            routes[row, 1:1 + len(points)] = points
+            routes[row, 1 + len(points):] = points[-1]
+        return routes
 
     def _waypoints(self, i: int, path: np.ndarray) -> np.ndarray:
         """Drone ``i``'s waypoints in map units, converted again only after a replan."""
@@ -347,7 +371,7 @@ class Recorder:
         rgba = self.lut[m.image((scaled * 255).astype(np.uint8))]
         rgba[..., 3] = (m.image(np.where(np.isfinite(lm.temperature_K), lm.certainty, 0.0))
                         * 255).astype(np.uint8)
-        self.rec.log('local/temperature', rr.Image(rgba))
+        self.rec.log('local/temperature', rr.Image.from_fields(buffer=rgba.tobytes()))
         if drone.known:
             self.rec.log('local/drone', rr.Points2D.from_fields(
                 positions=m.points(drone.position)))
@@ -357,6 +381,7 @@ class Recorder:
         if self.closed:
             return
         self.closed = True
-        self._send_series()
+        for name in list(self.series):
+            self._send_series(name)
         self.rec.flush()
         self.rec.disconnect()
