@@ -113,3 +113,21 @@ def test_sigterm_to_a_node_stuck_at_its_stop_writes_every_threads_stack_to_its_l
         _, err = proc.communicate(timeout=10)
     # Where it hung, from C, although the interpreter's main thread never came back.
     assert 'most recent call first' in err and 'stuck_in_a_callback' in err, err
+
+
+def test_a_node_that_dies_of_a_fatal_signal_writes_every_threads_stack_to_its_log():
+    """A restarted controller once died of SIGSEGV at its SIGINT with nothing in its log:
+    a fatal signal now leaves the Python stacks of the moment behind."""
+    env = {**os.environ, 'ROS_DOMAIN_ID': '178',
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    proc = subprocess.Popen([sys.executable, '-c', STUCK_NODE], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert proc.stdout.readline().strip() == 'stuck'
+        proc.send_signal(signal.SIGSEGV)
+        proc.wait(timeout=10)
+    finally:
+        proc.kill()
+        _, err = proc.communicate(timeout=10)
+    assert proc.returncode == -signal.SIGSEGV
+    assert 'Segmentation fault' in err and 'stuck_in_a_callback' in err, err

@@ -310,6 +310,9 @@ def run_node(make_node: Callable[[], Node], description: str,
     # stop-watch thread never ran. faulthandler writes every thread's stack from C, without
     # the interpreter, then hands the signal on to rclpy's handler.
     faulthandler.register(signal.SIGTERM, file=sys.stderr, all_threads=True, chain=True)
+    # And a fatal signal (SIGSEGV, SIGABRT, …) writes them too before the process dies: a
+    # restarted controller once died of SIGSEGV at its SIGINT with nothing in its log.
+    faulthandler.enable(file=sys.stderr, all_threads=True)
     node = None
     try:
         node = make_node()

@@ -346,8 +346,8 @@ class Recorder:
                 drones: tuple[DroneView, ...]) -> np.ndarray:
         """Each routed drone's route, from it through its waypoints, in one (n, k, 2) array
         of map units: a shorter route repeats its last waypoint, which draws nothing, so
-        that rerun converts one array instead of one per drone (a third of a frame's cost
-        with ten drones)."""
+        that rerun converts one array (strip by strip, the routes were the costliest of the
+        drone entities with ten drones)."""
         waypoints = [self._waypoints(i, drones[i].path) for i in routed]
         routes = np.empty((len(routed), 1 + max(map(len, waypoints), default=0), 2))
         for row, (i, points) in enumerate(zip(routed, waypoints)):
