@@ -229,6 +229,7 @@ class TeamQP:
         self._lower = np.full(self.nr, -INF)
         self._upper = np.full(self.nr, INF)
         self._lower[self.r_bound:] = 0.0
+        self._released: str | None = None   # the stage ``_release`` last set up
         # Row → constraint family, for reporting which constraints are active.
         self._family = np.repeat(np.arange(len(FAMILIES)), [
             1, 1, self.r_energy - self.r_speed, self.r_fence - self.r_energy,
@@ -261,7 +262,7 @@ class TeamQP:
         v, up = self._values, self._upper
         n = self.n
         clf_scale = _row_scale(data.clf_a, data.clf_b)
-        safety_scale = _row_scale(2.0 * data.safety_g)
+        safety_scale = _row_scale(data.safety_g, factor=2.0)    # the row's −2 g
         self._clf_scale = clf_scale or 1.0
         v[self._e_clf_u] = data.clf_a / self._clf_scale
         v[self._e_clf_f] = data.clf_b / self._clf_scale
@@ -294,9 +295,12 @@ class TeamQP:
             if len(self._coll_q_rows):
                 v[self._e_coll_q] = -coef[self._coll_q_rows]
             rhs = rhs / scale
-            if (rhs < barrier_floor).any():
+            if rhs.min() < barrier_floor:
                 self.clamped.append('collision')
-            up[self.r_coll:self.r_bound] = np.maximum(rhs, barrier_floor) - margin
+            rows = up[self.r_coll:self.r_bound]
+            np.maximum(rhs, barrier_floor, out=rows)
+            if margin:
+                rows -= margin
         if self.settings.solver == 'osqp':     # the polygons (Clarabel has exact discs)
             up[self.r_speed:self.r_energy] = reach - margin
             radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
@@ -304,7 +308,7 @@ class TeamQP:
                       - margin)
             energy[np.isinf(data.energy_radius_sq)] = INF
             up[self.r_energy:self.r_fence] = energy.ravel()
-        up[self.r_fence:self.r_coll] = np.ravel(data.geofence)
+        up[self.r_fence:self.r_coll] = data.geofence.reshape(-1)
         b = self.r_bound
         up[b:b + n] = data.max_flow
         up[b + n] = INF
@@ -324,6 +328,9 @@ class TeamQP:
         # The task comes last: once a barrier must give way, the CLF leaves the program, so
         # that no slack cost, however large the CLF's scale, buys a barrier's violation.
         self._upper[self.r_clf] = INF if energy_open else self._clf_upper
+        if stage == self._released:       # the bounds and costs below are as they were
+            return
+        self._released = stage
         self._upper[b:b + n] = INF if energy_open else 0.0
         self._upper[b + n:b + n + 2] = INF if safety_open else 0.0
         q[self.jE:self.jE + n] = self.settings.energy_slack_weight if energy_open else 0.0
@@ -389,12 +396,14 @@ class TeamQP:
     def _nominal_if_feasible(self, data: QPData) -> np.ndarray | None:
         """z° = (u_i°, f_i = 0, s = 0, σ = 0) if it meets every row of the current stage and
         the exact discs, else None (see the module's docstring: then it is the optimum)."""
+        # Most steps fail on the CLF row alone: look at it before the whole matrix.
+        clf = (0.0 if data.preferred is None else
+               float(np.vdot(data.clf_a, data.preferred)) / self._clf_scale)
+        if not clf <= self._upper[self.r_clf]:
+            return None
         preferred = np.zeros((self.n, 2)) if data.preferred is None else data.preferred
         z = np.zeros(self.nv)
         z[:3 * self.n].reshape(self.n, 3)[:, :2] = preferred
-        # Most steps fail on the CLF row alone: look at it before the whole matrix.
-        if not float(np.vdot(data.clf_a, preferred)) / self._clf_scale <= self._upper[self.r_clf]:
-            return None
         activity = self._activity(z)
         if not ((activity <= self._upper).all() and (activity >= self._lower).all()):
             return None
@@ -430,21 +439,24 @@ class TeamQP:
                  & (upper - activity <= self._active_tol * (1.0 + np.abs(upper))))
         hit = np.zeros(len(FAMILIES), dtype=bool)
         hit[self._family[tight]] = True
-        u = z[:3 * self.n].reshape(self.n, 3)[:, :2]
+        hit = hit.tolist()
+        # The discs per drone in floats (a few numbers each: numpy's per-call cost is most
+        # of it otherwise).
         ring = self.cos_half - 10 * self._active_tol
-        hit[_SPEED] = bool(
-            (np.hypot(u[:, 0], u[:, 1]) >= data.speed_limit * ring).any())
-        finite = np.isfinite(data.energy_radius_sq)
-        off = u - data.energy_centre
-        radius = np.sqrt(np.maximum(data.energy_radius_sq, 0.0))
-        hit[_ENERGY] = bool(
-            (finite & (np.hypot(off[:, 0], off[:, 1]) >= radius * ring)).any())
-        return tuple(name for name, on in zip(FAMILIES, hit.tolist()) if on)
+        speed = data.speed_limit * ring
+        for (ux, uy), (cx, cy), r_sq in zip(z[:3 * self.n].reshape(self.n, 3)[:, :2].tolist(),
+                                            data.energy_centre.tolist(),
+                                            data.energy_radius_sq.tolist()):
+            hit[_SPEED] = hit[_SPEED] or math.hypot(ux, uy) >= speed
+            hit[_ENERGY] = hit[_ENERGY] or (math.isfinite(r_sq) and math.hypot(
+                ux - cx, uy - cy) >= math.sqrt(max(r_sq, 0.0)) * ring)
+        return tuple(name for name, on in zip(FAMILIES, hit) if on)
 
 
-def _row_scale(*coefficients: np.ndarray) -> float:
-    """Norm of a row's coefficients on (u, f), or 0 for a row no input can act on."""
-    norm = math.sqrt(sum(float(np.vdot(c, c)) for c in coefficients))
+def _row_scale(*coefficients: np.ndarray, factor: float = 1.0) -> float:
+    """Norm of a row's coefficients on (u, f), ``factor`` times the given ones, or 0 for a
+    row no input can act on."""
+    norm = factor * math.sqrt(sum(float(np.vdot(c, c)) for c in coefficients))
     return norm if norm > NEGLIGIBLE_ROW else 0.0
 
 
@@ -542,12 +554,13 @@ class _InteriorPoint:
         """(z or None, status, iterations) for the current rows and this step's discs."""
         qp, b, m = self.qp, self._bound, self._n_nonneg
         b[:len(self._linear_rows)] = np.minimum(qp._upper[self._linear_rows], self._OPEN)
-        cones = b[m:].reshape(-1, 6)
-        cones[:, 0] = data.speed_limit
-        inside = np.isinf(data.energy_radius_sq)
-        cones[:, 3] = np.where(inside, self._OPEN,
-                               np.sqrt(np.maximum(data.energy_radius_sq, 0.0)))
-        cones[:, 4:6] = np.where(inside[:, None], 0.0, -data.energy_centre)
+        # Per drone (u_max, 0, 0; R, −u_c): in floats, a few numbers each; inside C (R² = ∞)
+        # the energy disc is open.
+        b[m:].reshape(-1, 6)[:] = [
+            (data.speed_limit, 0.0, 0.0, self._OPEN, 0.0, 0.0) if math.isinf(r_sq) else
+            (data.speed_limit, 0.0, 0.0, math.sqrt(max(r_sq, 0.0)), -cx, -cy)
+            for (cx, cy), r_sq in zip(data.energy_centre.tolist(),
+                                      data.energy_radius_sq.tolist())]
         self._solver.update(q=qp._q[:self._width], b=b, A=self._data(qp._values))
         solution = self._solver.solve()
         z = np.zeros(qp.nv)
