@@ -99,18 +99,28 @@ STUCK_NODE = textwrap.dedent('''
 ''')
 
 
-def test_sigterm_to_a_node_stuck_at_its_stop_writes_every_threads_stack_to_its_log():
-    env = {**os.environ, 'ROS_DOMAIN_ID': '179',
+def signal_the_stuck_node(signum: int, domain_id: int, settle_s: float = 1.0):
+    """Start STUCK_NODE, send it ``signum`` once it is stuck, give it ``settle_s`` to end;
+    (its exit status, its stderr) after that."""
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
     proc = subprocess.Popen([sys.executable, '-c', STUCK_NODE], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     try:
         assert proc.stdout.readline().strip() == 'stuck'
-        proc.send_signal(signal.SIGTERM)
-        time.sleep(1.0)
+        proc.send_signal(signum)
+        try:
+            proc.wait(timeout=settle_s)
+        except subprocess.TimeoutExpired:
+            pass
     finally:
-        proc.kill()
+        proc.kill()                    # nothing to do for a process that has ended
         _, err = proc.communicate(timeout=10)
+    return proc.returncode, err
+
+
+def test_sigterm_to_a_node_stuck_at_its_stop_writes_every_threads_stack_to_its_log():
+    _, err = signal_the_stuck_node(signal.SIGTERM, 179)
     # Where it hung, from C, although the interpreter's main thread never came back.
     assert 'most recent call first' in err and 'stuck_in_a_callback' in err, err
 
@@ -118,16 +128,6 @@ def test_sigterm_to_a_node_stuck_at_its_stop_writes_every_threads_stack_to_its_l
 def test_a_node_that_dies_of_a_fatal_signal_writes_every_threads_stack_to_its_log():
     """A restarted controller once died of SIGSEGV at its SIGINT with nothing in its log:
     a fatal signal now leaves the Python stacks of the moment behind."""
-    env = {**os.environ, 'ROS_DOMAIN_ID': '178',
-           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    proc = subprocess.Popen([sys.executable, '-c', STUCK_NODE], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        assert proc.stdout.readline().strip() == 'stuck'
-        proc.send_signal(signal.SIGSEGV)
-        proc.wait(timeout=10)
-    finally:
-        proc.kill()
-        _, err = proc.communicate(timeout=10)
-    assert proc.returncode == -signal.SIGSEGV
+    status, err = signal_the_stuck_node(signal.SIGSEGV, 178, settle_s=10.0)
+    assert status == -signal.SIGSEGV
     assert 'Segmentation fault' in err and 'stuck_in_a_callback' in err, err
