@@ -524,7 +524,7 @@ class DecentralizedController(_Program):
         rhs = 0.5 * p.alpha_collision * collision_value(x, x_k, p.collision_radius_m)
         seen = self.seen_layers(own, returning)
         for row, k in enumerate(avoided):
-            if rhs[row] >= 0.0 and not (seen is not None and share_layer(layers[k], seen)):
+            if rhs[row] >= 0.0 and not self.counts_back(seen, layers[k]):
                 u_j = np.asarray(neighbours[k].velocity_mps, dtype=float)
                 rhs[row] = 2.0 * rhs[row] - float(d[row] @ u_j)
         return d, rhs
@@ -539,11 +539,15 @@ class DecentralizedController(_Program):
         return air_layers(returning if own.in_transit is None else own.in_transit)
 
     def counted_back(self, own: DroneState, returning: bool, other: DroneState) -> bool:
-        """Whether ``other`` avoids this drone too: its layers meet those it sees this drone
-        in (``seen_layers``)."""
-        seen = self.seen_layers(own, returning)
-        return seen is not None and share_layer(air_layers(other.returning, other.in_transit),
-                                                seen)
+        """Whether ``other`` avoids this drone too (``counts_back``)."""
+        return self.counts_back(self.seen_layers(own, returning),
+                                air_layers(other.returning, other.in_transit))
+
+    @staticmethod
+    def counts_back(seen: tuple[bool, bool] | None, theirs: tuple[bool, bool]) -> bool:
+        """Whether a teammate in the layers ``theirs`` avoids a drone it sees in the layers
+        ``seen`` (``seen_layers``; None: on the pads)."""
+        return seen is not None and share_layer(theirs, seen)
 
     def shares_airspace(self, own: DroneState, returning: bool, other: DroneState) -> bool:
         """Whether this drone must avoid ``other``: neither on or down to a pad (``landing``,
@@ -585,11 +589,14 @@ class DecentralizedController(_Program):
         # most of this. A non-finite position has a NaN or infinite distance, never in range.
         x0, y0 = x.tolist()
         radius = self.sensing.detection_radius_m
-        near = sorted((math.hypot(px - x0, py - y0), k) for k, ((px, py), (vx, vy), w)
-                      in enumerate(zip(position.tolist(), velocity.tolist(), water.tolist()))
-                      if math.hypot(px - x0, py - y0) <= radius and math.isfinite(vx)
-                      and math.isfinite(vy) and math.isfinite(w))
-        order = [k for _, k in near]            # nearest first; ties in the given order
+        near = []
+        for k, ((px, py), (vx, vy), w) in enumerate(zip(position.tolist(), velocity.tolist(),
+                                                        water.tolist())):
+            distance = math.hypot(px - x0, py - y0)
+            if distance <= radius and math.isfinite(vx) and math.isfinite(vy) \
+                    and math.isfinite(w):
+                near.append((distance, k))
+        order = [k for _, k in sorted(near)]    # nearest first; ties in the given order
         return _Neighbours([others[k] for k in order], position[order], velocity[order],
                            np.clip(water[order], 0.0, 1.0))
 

@@ -540,8 +540,7 @@ class _InteriorPoint:
         p = qp._p[:variables, :variables].tocsc()
         self._solver = clarabel.DefaultSolver(p, np.zeros(variables), matrix,
                                               np.full(shape[0], self._OPEN), cones, settings)
-        # The lower bounds (0 ≤ f, s, σ) never change: their rows are written once. So are
-        # the speed discs' centres (0).
+        # The lower bounds (0 ≤ f, s, σ) never change: their rows are written once.
         self._bound = np.zeros(shape[0])
         self._bound[len(self._linear_rows):n_nonneg] = -qp._lower[self._lower_rows]
 
