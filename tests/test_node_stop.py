@@ -131,3 +131,44 @@ def test_a_node_that_dies_of_a_fatal_signal_writes_every_threads_stack_to_its_lo
     status, err = signal_the_stuck_node(signal.SIGSEGV, 178, settle_s=10.0)
     assert status == -signal.SIGSEGV
     assert 'Segmentation fault' in err and 'stuck_in_a_callback' in err, err
+
+
+# A node whose teardown holds the interpreter's lock and never lets go, as rclpy's destroy
+# call did while Fast DDS deadlocked underneath it: a regular expression that backtracks
+# for ever runs in C without releasing the lock, so no Python thread can run meanwhile.
+GREEDY_TEARDOWN_NODE = textwrap.dedent('''
+    import re, sys
+    from rclpy.node import Node
+    from fire_env.ros_node import run_node
+
+    class Greedy(Node):
+        def destroy_node(self):
+            re.match(r'(a+)+$', 'a' * 64 + 'b')     # exponential, in C, lock held
+            super().destroy_node()
+
+    def make():
+        node = Greedy('greedy')
+        node.create_timer(0.05, lambda: print('up', flush=True))
+        return node
+
+    sys.exit(run_node(make, 'a node whose teardown holds the interpreter', [sys.argv[0]]))
+''')
+
+
+def test_a_teardown_that_holds_the_interpreter_is_ended_from_c_with_its_stack():
+    env = {**os.environ, 'ROS_DOMAIN_ID': '177',
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    proc = subprocess.Popen([sys.executable, '-c', GREEDY_TEARDOWN_NODE],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert proc.stdout.readline().strip() == 'up'
+        started = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+        took = time.monotonic() - started
+    finally:
+        proc.kill()
+        _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 1, err
+    assert took < 15                               # not the regular expression's lifetime
+    assert 'Timeout' in err and 'destroy_node' in err, err

@@ -232,6 +232,11 @@ def _exit_when_orphaned(parent: int) -> None:
 # writes every thread's stack to its log; one whose records are closed but whose teardown
 # (executor, DDS, interpreter exit) has not ended TEARDOWN_EXIT_S later exits regardless.
 STOP_DUMP_S, TEARDOWN_EXIT_S = 2.5, 2.0
+# A teardown stuck with the interpreter's lock held (Fast DDS 2.14 deadlocked in deleting a
+# DataWriter, under rclpy's destroy call: docs/reliability.md) starves the StopWatch's
+# thread; faulthandler's C timer, which needs no lock, ends the process this much later
+# (status 1, every thread's stack first).
+TEARDOWN_BACKSTOP_S = 1.5
 
 
 class StopWatch:
@@ -345,6 +350,8 @@ def run_node(make_node: Callable[[], Node], description: str,
         if close is not None:
             close()
         watch.closed()
+        faulthandler.dump_traceback_later(TEARDOWN_EXIT_S + TEARDOWN_BACKSTOP_S, exit=True,
+                                          file=sys.stderr)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
