@@ -314,3 +314,17 @@ def test_a_plan_checks_the_part_of_epsilon_the_drones_controller_keeps(paper, sh
     np.testing.assert_allclose(result.field.h, expected.h, rtol=0, atol=1e-15)
     with pytest.raises(ValueError, match='neighbourhood or team'):
         ChargerPlanner(paper.grid, paper.charger, PlannerParams(), SIGMA, EPS, share='all')
+
+
+@pytest.mark.parametrize('centralized, share, team_size', [(False, 'neighbourhood', 10),
+                                                           (True, 'team', 1)])
+def test_a_drones_planner_takes_its_controllers_part_of_epsilon(paper, centralized, share,
+                                                                team_size):
+    """The batch loop and the planner node build it alike: a centralized team's planner
+    checks the whole ε; a decentralized drone's, ``controller.safety_share`` in its team."""
+    planner = ChargerPlanner.for_controller(paper.grid, paper.charger, paper.planner,
+                                            paper.controller, 3, centralized, 10)
+    assert (planner.share, planner.team_size) == (share, team_size)
+    assert planner.epsilon == paper.controller.safety_epsilon
+    assert planner.sigma_m == paper.controller.sigma_localization_m
+    assert planner.margin_m == paper.controller.safety_margin_m

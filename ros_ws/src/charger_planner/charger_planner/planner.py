@@ -396,6 +396,18 @@ class ChargerPlanner:
         # (time, A) of the recent updates, for A's growing edge (front_reach).
         self._history: collections.deque[tuple[float, np.ndarray]] = collections.deque()
 
+    @classmethod
+    def for_controller(cls, grid: Grid, charger: ChargerParams, params: PlannerParams,
+                       controller, seed: int, centralized: bool,
+                       team_size: int) -> 'ChargerPlanner':
+        """The planner of a drone whose controller has ``controller`` (ControllerParams):
+        the part of ε that program keeps — the whole ε for the centralized team's program,
+        else ``controller.safety_share`` in a team of ``team_size``."""
+        c = controller
+        return cls(grid, charger, params, c.sigma_localization_m, c.safety_epsilon, seed,
+                   c.safety_margin_m, share='team' if centralized else c.safety_share,
+                   team_size=1 if centralized else team_size)
+
     def update(self, time_s: float, position: Sequence[float], unsafe: np.ndarray,
                neighbours: np.ndarray | None = None) -> PlanResult | None:
         """Replan if needed (returns that plan's result), then drop reached waypoints."""

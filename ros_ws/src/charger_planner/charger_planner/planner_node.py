@@ -65,11 +65,9 @@ class PlannerNode(FleetNode):
         self.controller_p, self.charger, self.energy = c, s['charger'], s['energy']
         # The path is checked against the drone's part of the barrier, as its controller
         # keeps it (the whole ε for the centralized team's program).
-        self.planner = ChargerPlanner(
-            self.grid, s['charger'], s['planner'], c.sigma_localization_m, c.safety_epsilon,
-            seed + self.drone, c.safety_margin_m,
-            share='team' if centralized else c.safety_share,
-            team_size=1 if centralized else self.team_size)
+        self.planner = ChargerPlanner.for_controller(self.grid, s['charger'], s['planner'], c,
+                                                     seed + self.drone, centralized,
+                                                     self.team_size)
         self.inputs = Inputs(self)
         self.inputs.pose('pose', 'pose')
         self.inputs.unsafe('unsafe', self.grid)

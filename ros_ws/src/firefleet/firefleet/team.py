@@ -99,12 +99,9 @@ class TeamRun:
         self.altitude = np.full(n, WORKING_ALTITUDE_M)
         self.paths = [straight_path(sc.charger) for _ in range(n)]
         # Each planner checks the drone's part of the barrier, as its controller keeps it.
-        c = sc.controller
-        self.planners = [ChargerPlanner(self.grid, sc.charger, sc.planner,
-                                        c.sigma_localization_m, c.safety_epsilon, seed,
-                                        c.safety_margin_m,
-                                        share='team' if mode == 'centralized' else c.safety_share,
-                                        team_size=1 if mode == 'centralized' else n)
+        self.planners = [ChargerPlanner.for_controller(self.grid, sc.charger, sc.planner,
+                                                       sc.controller, seed,
+                                                       mode == 'centralized', n)
                          for _ in range(n)]
         self.plan_times: list[float] = []
         self.noise_m = sc.controller.sigma_localization_m
