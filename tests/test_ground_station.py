@@ -153,6 +153,41 @@ def test_a_fire_only_run_and_a_drone_with_no_path_or_no_pose_are_recorded(tmp_pa
     assert labels[0] == ['uav1 E 0.70 w 1.00']
 
 
+def test_frames_reach_the_sink_in_columns_one_entity_a_frame_and_none_is_lost(tmp_path,
+                                                                              paper):
+    """Rows wait for their entity's turn (one send a frame) but never more than 14 frames
+    (a team's entities taking turns); closing sends the rest."""
+    path = tmp_path / 'columns.rrd'
+    recorder = Recorder(map_scene(paper), ['uav1', 'uav2'], Sinks(path=str(path)))
+    sends = []
+    send_columns = recorder.rec.send_columns
+    recorder.rec.send_columns = lambda entity, **kw: (sends.append((recorder.frames, entity)),
+                                                      send_columns(entity, **kw))
+    t = np.full(paper.grid.shape, paper.fire.ambient_temperature_K)
+    frames = 60
+    for k in range(frames):
+        drones = tuple(DroneView(f'uav{i}', np.array([0.5 + 0.01 * k, 0.5 * i]), battery=0.7,
+                                 water=1.0, velocity=np.array([0.1, 0.0]),
+                                 path=np.array([[0.2, 0.2]]), true_position=np.zeros(2))
+                       for i in (1, 2))
+        recorder.log(MissionFrame(0.05 * k, t, 0.0, drones))
+    per_frame = collections.Counter(frame for frame, _ in sends)
+    assert max(per_frame.values()) == 1
+    recorder.rec.flush()                  # rerun's own buffers, not the recorder's
+    rows, _ = rows_by_entity(path)
+    every_frame = SERIES | {'/map/temperature', '/map/drones', '/map/density', '/map/velocity',
+                            '/map/paths', '/map/truth'}
+    for entity in every_frame:
+        assert frames - 14 <= rows[entity] <= frames, entity
+    assert any(rows[entity] < frames for entity in every_frame)      # some still wait
+    recorder.close()
+    rows, _ = rows_by_entity(path)
+    for entity in every_frame:
+        assert rows[entity] == frames, entity
+    times, _ = column(path, '/map/drones', 'Points2D:positions')
+    np.testing.assert_allclose(times, 0.05 * np.arange(frames), atol=1e-9)
+
+
 def test_the_recorder_refuses_what_it_cannot_draw(tmp_path, paper):
     scene = map_scene(paper)
     with pytest.raises(ValueError, match='must end in .rrd'):

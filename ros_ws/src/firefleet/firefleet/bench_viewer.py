@@ -7,9 +7,12 @@ recording every step to a .rrd file through the ground station's recorder
 
 * the wall time of logging one frame (building it from the run and logging it), median,
   p95 and max over every recorded step;
-* the CPU time the recording added per step, this process's threads included (rerun
-  encodes and writes from a thread of its own): the median over the pairs of runs of the
-  difference of their process CPU times;
+* the CPU time the recording adds per step, measured inside each recorded run: the
+  logging's own CPU time on the simulation's thread (each frame's and the closing flush),
+  plus what the process's other threads (rerun encodes and writes from threads of its own)
+  spent beyond what they spent in the plain run; the median over the runs. (The difference
+  of whole runs' CPU times, printed before, moved by more than a millisecond a step between
+  pairs of runs on a shared machine: a 4 s run's noise over 401 steps.)
 * the median wall times of the two kinds of run and their ratio;
 * the .rrd size, and per simulated minute.
 
@@ -37,28 +40,30 @@ def bench_viewer(scenario: Scenario, drones: int = 10, duration_s: float = 20.0,
                  repeats: int = 3) -> dict[str, Any]:
     if repeats < 1:
         raise ValueError(f'repeats must be >= 1, got {repeats}')
-    plain_wall, plain_cpu, rec_wall, rec_cpu, log_ms = [], [], [], [], []
+    plain_wall, rec_wall, log_ms, added_s = [], [], [], []
     with tempfile.TemporaryDirectory(prefix='firefleet-bench-viewer-') as tmp:
         for k in range(repeats):
-            wall, cpu = time.perf_counter(), time.process_time()
+            wall, threads = time.perf_counter(), _other_threads_cpu()
             summary = simulate(scenario, controller, drones=drones, seed=seed,
                                duration_s=duration_s)
             plain_wall.append(time.perf_counter() - wall)
-            plain_cpu.append(time.process_time() - cpu)
+            plain_threads = threads()
             path = Path(tmp) / f'bench{k}.rrd'
             recording = RunRecording(scenario, drones, duration_s, record=str(path),
                                      selected=0 if controller == 'decentralized' else None)
-            wall, cpu = time.perf_counter(), time.process_time()
+            wall, threads = time.perf_counter(), _other_threads_cpu()
             simulate(scenario, controller, drones=drones, seed=seed, duration_s=duration_s,
                      observers=[recording])
+            cpu = time.thread_time()
             recording.close()        # flushing the last chunks is part of the cost
+            closing = time.thread_time() - cpu
             rec_wall.append(time.perf_counter() - wall)
-            rec_cpu.append(time.process_time() - cpu)
+            added_s.append(sum(recording.log_cpu_s) + closing + threads() - plain_threads)
             log_ms += [t * 1e3 for t in recording.log_s]
             size = path.stat().st_size
     steps = len(summary['series']['time_s'])
     simulated = summary['duration_s']
-    added = [(r - p) / steps * 1e3 for r, p in zip(rec_cpu, plain_cpu)]
+    added = [a / steps * 1e3 for a in added_s]
     plain, recorded = statistics.median(plain_wall), statistics.median(rec_wall)
     return {
         'scenario': scenario.run.name, 'drones': drones, 'controller': controller,
@@ -73,6 +78,13 @@ def bench_viewer(scenario: Scenario, drones: int = 10, duration_s: float = 20.0,
     }
 
 
+def _other_threads_cpu():
+    """A clock of the CPU time this process's threads other than the calling one spend
+    from now on [s] (process CPU time less the calling thread's)."""
+    process, thread = time.process_time(), time.thread_time()
+    return lambda: (time.process_time() - process) - (time.thread_time() - thread)
+
+
 def format_viewer_table(r: dict[str, Any]) -> str:
     ny, nx = r['grid']
     return '\n'.join([
@@ -83,7 +95,7 @@ def format_viewer_table(r: dict[str, Any]) -> str:
         f'{r["log_ms_p95"]:.2f}  max {r["log_ms_max"]:.2f}  (target <= 2)',
         f'  CPU added per step [ms] median {r["cpu_ms_per_step_added"]:.2f} (runs: '
         + ', '.join(f'{a:.2f}' for a in r['cpu_ms_per_step_added_runs'])
-        + '; rerun\'s writer thread included)',
+        + '; logging, flush and rerun\'s threads)',
         f'  run wall time [s]       plain {r["wall_s_plain"]:.2f}  recording '
         f'{r["wall_s_recording"]:.2f}  ratio {r["wall_ratio"]:.3f} (medians)',
         f'  .rrd size               {r["rrd_bytes"] / 1e6:.2f} MB, '

@@ -105,14 +105,16 @@ class RunRecording:
         if record:
             Path(record).parent.mkdir(parents=True, exist_ok=True)
         self.log_s: list[float] = []          # wall time of each frame's logging [s]
+        self.log_cpu_s: list[float] = []      # its CPU time, on the calling thread [s]
 
     def __call__(self, fire: FireField, run, fire_area_m2: float, h_true: float,
                  call_s: Sequence[float] | None) -> None:
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.thread_time()
         frame = run_frame(fire, run, fire_area_m2, h_true, call_s, self.selected)
         if self.recorder is not None:
             self.recorder.log(frame)
         self.log_s.append(time.perf_counter() - started)
+        self.log_cpu_s.append(time.thread_time() - cpu)
         if self.snapshots is not None:
             self.snapshots.offer(frame)
 

@@ -18,12 +18,17 @@ Entities, all on the ``mission_time`` time line (seconds of mission time, the fi
 ``map/truth``              true positions (simulators only)
 ``local/temperature``      the selected drone's fused local map, alpha = certainty, every
                            ``LOCAL_MAP_PERIOD_S`` (the drones share maps at that rate)
-``series/fire_area_m2``    A_f(t) (every series sent in columns of ``SERIES_BATCH_FRAMES``)
+``series/fire_area_m2``    A_f(t)
 ``series/battery``         E_i(t), one line per drone
 ``series/water``           w_i(t)
 ``series/h_s``             the team's h and each drone's h_s,i
 ``series/controller_ms``   each drone's controller step (or the team's program) [ms]
 =========================  ==============================================================
+
+Whatever changes from frame to frame is sent in columns (``rr.send_columns``), an entity's
+rows of ``BATCH_FRAMES`` frames or more converted in one go, one entity a frame: one ``log``
+call a frame and entity set the cost of a frame. A live viewer shows the mission up to 14
+frames (a team's 14 entities: 0.7 s at 20 Hz) behind it; ``close`` sends the rest.
 
 The map entities live in grid-cell units (x right, y down from the domain's top-left
 corner: ``MapFrame``) because rerun's 2-D views place an image at pixel coordinates; labels
@@ -37,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -57,10 +63,10 @@ TEMPERATURE_COLORMAP = 'inferno'
 # The selected drone's local map is logged at most this often [s]: controllers share their
 # maps every 0.2 s, and logging the image every step took a fifth of a frame's cost.
 LOCAL_MAP_PERIOD_S = 0.2
-# Time series are sent in columns of this many frames (rr.send_columns): one call per
-# series per 10 frames instead of one per frame, the series taking turns so that a frame
-# sends one at most. A live viewer's plots run this far (0.5 s at 20 Hz) behind its map.
-SERIES_BATCH_FRAMES = 10
+# An entity's rows go out once its oldest waiting row is this many frames old (and its
+# turn has come, ``Recorder._send_due``): one send_columns call per entity per batch instead
+# of a log call per frame and entity, each of which cost about as much as a batch's call.
+BATCH_FRAMES = 10
 # The velocity arrow shows where the drone would be after this long [s].
 ARROW_SECONDS = 1.0
 
@@ -112,6 +118,53 @@ def drone_label(d: DroneView) -> str:
         return f'{v:.2f}' if math.isfinite(v) else '?'
     state = ' docked' if d.docked else (' home' if d.returning else '')
     return f'{d.name} E {pct(d.battery)} w {pct(d.water)}{state}'
+
+
+@dataclasses.dataclass
+class PendingRows:
+    """The rows of one entity not sent yet: their mission times and, per component, one
+    value a row (``instances``: a row holds a batch of them, e.g. positions, sent as one
+    column partitioned by row; otherwise one value a row, e.g. an image's pixel buffer)."""
+
+    archetype: type
+    first_frame: int
+    times: list[float] = dataclasses.field(default_factory=list)
+    fields: dict[str, list] = dataclasses.field(default_factory=dict)
+    instances: frozenset[str] = frozenset()
+
+    def add(self, time_s: float, **values) -> None:
+        self.times.append(float(time_s))
+        for name, value in values.items():
+            self.fields.setdefault(name, []).append(value)
+
+    def columns(self) -> list:
+        out = []
+        for name, rows in self.fields.items():
+            if name not in self.instances:
+                out += self.archetype.columns(**{name: np.stack(rows)})
+            else:
+                out += self.archetype.columns(**{name: joined(name, rows)}).partition(
+                    [len(r) for r in rows])
+        return out
+
+
+def joined(name: str, rows: list) -> Any:
+    """Rows of instances as one batch: labels as one list of strings, routes padded to
+    one array (``same_length``), other components concatenated."""
+    if name == 'labels':
+        return [label for row in rows for label in row]
+    if name == 'strips':
+        return np.concatenate(same_length(rows))
+    return np.concatenate(rows)
+
+
+def same_length(routes: list[np.ndarray]) -> list[np.ndarray]:
+    """(n, k, 2) routes padded to the longest k by repeating their last waypoint (which
+    draws nothing), so that rows of routes join into one array."""
+    k = max(r.shape[1] for r in routes)
+    return [r if r.shape[1] == k else
+            np.concatenate([r, np.repeat(r[:, -1:], k - r.shape[1], axis=1)], axis=1)
+            for r in routes]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,10 +235,9 @@ class Recorder:
                            default_blueprint=blueprint(len(names), selected))
         self.closed = False
         self.frames = 0
-        # Per series, the (time, row) pairs not sent yet (``_add_series``).
-        self.series: dict[str, list[tuple[float, list[float]]]] = {}
+        # Per entity, the rows not sent yet (``_add``, ``_send_due``).
+        self.pending: dict[str, PendingRows] = {}
         self.drawn: tuple | None = None       # which drones the colours were logged for
-        self.labels: list[str] | None = None  # the labels last logged
         self.waypoints: dict[int, tuple[bytes, np.ndarray]] = {}
         self.logged_regions: np.ndarray | None = None
         self.local_logged_s = -math.inf
@@ -258,36 +310,47 @@ class Recorder:
         rec, m = self.rec, self.map
         rec.set_time(TIMELINE, duration=float(frame.time_s))
         t = frame.temperature_K
-        rec.log('map/temperature', rr.DepthImage.from_fields(
-            buffer=m.image(t).astype(np.float32).tobytes()))
+        time_s = frame.time_s
+        self._add('map/temperature', rr.DepthImage, time_s,
+                  buffer=m.image(t).astype(np.float32).view(np.uint8).ravel())
         classes = m.image(region_classes(t, self.thresholds))
         if self.logged_regions is None or not np.array_equal(classes, self.logged_regions):
             self.logged_regions = classes
-            rec.log('map/regions', rr.SegmentationImage.from_fields(buffer=classes.tobytes()))
-        self._add_series('fire_area_m2', frame.time_s, [frame.fire_area_m2])
+            self._add('map/regions', rr.SegmentationImage, time_s, buffer=classes.ravel())
+        self._add_series('fire_area_m2', time_s, [frame.fire_area_m2])
         if self.names:
             self._log_team(frame)
         self.frames += 1
-        # At most one series a frame: once their first batches have gone out (one a frame),
-        # the series take turns, and no frame pays for all of them.
-        due = [name for name, rows in self.series.items() if len(rows) >= SERIES_BATCH_FRAMES]
-        if due:
-            self._send_series(max(due, key=lambda name: len(self.series[name])))
+        self._send_due()
+
+    def _add(self, entity: str, archetype: type, time_s: float,
+             instances: tuple[str, ...] = (), **values) -> None:
+        """One row of ``entity`` at ``time_s``, sent later with the entity's other rows."""
+        pending = self.pending.get(entity)
+        if pending is None:
+            pending = self.pending[entity] = PendingRows(archetype, self.frames,
+                                                         instances=frozenset(instances))
+        pending.add(time_s, **values)
 
     def _add_series(self, name: str, time_s: float, values: list[float]) -> None:
-        self.series.setdefault(name, []).append((float(time_s), values))
+        self._add(f'series/{name}', rr.Scalars, time_s, ('scalars',),
+                  scalars=np.asarray(values, dtype=float))
 
-    def _send_series(self, name: str) -> None:
-        """The buffered rows of one series, as one column."""
-        rows = self.series.pop(name, [])
-        if not rows:
-            return
-        values = np.asarray([row for _, row in rows], dtype=float)
-        self.rec.send_columns(
-            f'series/{name}', indexes=[rr.TimeColumn(TIMELINE,
-                                                     duration=[t for t, _ in rows])],
-            columns=rr.Scalars.columns(scalars=values.ravel()).partition(
-                [values.shape[1]] * values.shape[0]))
+    def _send_due(self) -> None:
+        """The columns of the entity that has waited longest, once its oldest row is a
+        batch old: one entity a frame, so that no frame pays for several. Each send empties
+        its entity, so with more entities than frames in a batch (a team's 14 against 10) each
+        goes out every 14 frames: the lag is the larger of the two."""
+        due = min(((p.first_frame, entity) for entity, p in self.pending.items()),
+                  default=None)
+        if due is not None and self.frames - due[0] >= BATCH_FRAMES:
+            self._send(due[1])
+
+    def _send(self, entity: str) -> None:
+        pending = self.pending.pop(entity)
+        self.rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE,
+                                                             duration=pending.times)],
+                              columns=pending.columns())
 
     def _log_team(self, frame: MissionFrame) -> None:
         rec, m = self.rec, self.map
@@ -310,26 +373,27 @@ class Recorder:
         centre = dict(zip(known, m.points(np.array([drones[i].position for i in known])
                                           .reshape(-1, 2))))
         centres = np.array([centre[i] for i in known]).reshape(-1, 2)
-        labels = [drone_label(drones[i]) for i in known]
-        if labels != self.labels:          # they change every few steps, positions every step
-            self.labels = labels
-            rec.log('map/drones', rr.Points2D.from_fields(positions=centres, labels=labels))
-        else:
-            rec.log('map/drones', rr.Points2D.from_fields(positions=centres))
+        t = frame.time_s
+        # The labels with the positions: with ten drones one of them changes nearly every
+        # frame, and a column converts them all at once.
+        self._add('map/drones', rr.Points2D, t, ('positions', 'labels'), positions=centres,
+                  labels=[drone_label(drones[i]) for i in known])
         # Discs, not contour lines: one batch of points costs a tenth of 2n line strips; the
         # discs' edges are the density's 1σ and 2σ contours.
-        rec.log('map/density', rr.Points2D.from_fields(positions=np.repeat(centres, 2, axis=0)))
+        self._add('map/density', rr.Points2D, t, ('positions',),
+                  positions=np.repeat(centres, 2, axis=0))
         vectors = np.array([drones[i].velocity for i in moving]).reshape(-1, 2)
-        rec.log('map/velocity', rr.Arrows2D.from_fields(
-            origins=np.array([centre[i] for i in moving]).reshape(-1, 2),
-            vectors=np.column_stack([vectors[:, 0], -vectors[:, 1]]) * m.length(ARROW_SECONDS)))
-        rec.log('map/paths', rr.LineStrips2D.from_fields(strips=self._routes(routed, centre,
-                                                                             drones)))
+        self._add('map/velocity', rr.Arrows2D, t, ('origins', 'vectors'),
+                  origins=np.array([centre[i] for i in moving]).reshape(-1, 2),
+                  vectors=np.column_stack([vectors[:, 0], -vectors[:, 1]])
+                  * m.length(ARROW_SECONDS))
+        self._add('map/paths', rr.LineStrips2D, t, ('strips',),
+                  strips=self._routes(routed, centre, drones))
         truth = [d.true_position for d in drones if d.true_position is not None
                  and np.isfinite(d.true_position).all()]
         if truth:
-            rec.log('map/truth', rr.Points2D.from_fields(positions=m.points(np.array(truth))))
-        t = frame.time_s
+            self._add('map/truth', rr.Points2D, t, ('positions',),
+                      positions=m.points(np.array(truth)))
         self._add_series('battery', t, [d.battery for d in drones])
         self._add_series('water', t, [d.water for d in drones])
         self._add_series('h_s', t, [frame.h_team] + [d.h_s for d in drones])
@@ -371,17 +435,17 @@ class Recorder:
         rgba = self.lut[m.image((scaled * 255).astype(np.uint8))]
         rgba[..., 3] = (m.image(np.where(np.isfinite(lm.temperature_K), lm.certainty, 0.0))
                         * 255).astype(np.uint8)
-        self.rec.log('local/temperature', rr.Image.from_fields(buffer=rgba.tobytes()))
+        self._add('local/temperature', rr.Image, frame.time_s, buffer=rgba.ravel())
         if drone.known:
-            self.rec.log('local/drone', rr.Points2D.from_fields(
-                positions=m.points(drone.position)))
+            self._add('local/drone', rr.Points2D, frame.time_s, ('positions',),
+                      positions=m.points(drone.position))
 
     def close(self) -> None:
         """Flush every sink and close the file (its footer written); idempotent."""
         if self.closed:
             return
         self.closed = True
-        for name in list(self.series):
-            self._send_series(name)
+        for entity in list(self.pending):
+            self._send(entity)
         self.rec.flush()
         self.rec.disconnect()
