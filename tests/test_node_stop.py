@@ -172,3 +172,33 @@ def test_a_teardown_that_holds_the_interpreter_is_ended_from_c_with_its_stack():
     assert proc.returncode == 1, err
     assert took < 15                               # not the regular expression's lifetime
     assert 'Timeout' in err and 'destroy_node' in err, err
+
+
+# A bench's in-process teardown that holds the interpreter's lock (as Fast DDS's deadlock
+# did under a tap node's destroy call), inside bounded_teardown; then, had it returned, a
+# bounded teardown that ends in time must leave the process running past its bound.
+BOUNDED_TEARDOWN = textwrap.dedent('''
+    import re, sys, time
+    from fire_env.ros_node import bounded_teardown
+
+    def destroy_the_tap():
+        re.match(r'(a+)+$', 'a' * 64 + 'b')         # exponential, in C, lock held
+
+    with bounded_teardown(0.5):
+        pass                                      # a teardown that ends: the bound is lifted
+    time.sleep(1.0)
+    print('past the first bound', flush=True)
+    with bounded_teardown(0.5):
+        destroy_the_tap()
+''')
+
+
+def test_a_benchs_teardown_that_holds_the_interpreter_ends_the_process_with_its_stack():
+    started = time.monotonic()
+    proc = subprocess.run([sys.executable, '-c', BOUNDED_TEARDOWN], capture_output=True,
+                          text=True, timeout=30)
+    assert proc.returncode == 1, proc.stderr
+    assert time.monotonic() - started < 15
+    assert proc.stdout.strip() == 'past the first bound'
+    assert 'Timeout' in proc.stderr and 'destroy_the_tap' in proc.stderr, proc.stderr
+

@@ -279,6 +279,19 @@ class StopWatch:
         os._exit(0)
 
 
+@contextlib.contextmanager
+def bounded_teardown(limit_s: float = TEARDOWN_EXIT_S + TEARDOWN_BACKSTOP_S):
+    """A DDS teardown in a process that is no node's own (a bench's in-process node): if it
+    has not ended ``limit_s`` later — Fast DDS's deadlock in deleting a DataWriter holds the
+    interpreter's lock, so no Python thread can help — faulthandler's C timer writes every
+    thread's stack to stderr and ends the process with status 1, instead of a hang."""
+    faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.stderr)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+
+
 # How long a callback's failure waits for a shutdown in progress (see run_node).
 SHUTDOWN_RACE_S = 0.5
 

@@ -36,6 +36,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from fire_env import messages as msg
+from fire_env.ros_node import bounded_teardown
 from firefleet.mission import _environment, start, stop
 from firefleet.mission_config import NodeSpec, write_params_file
 from firefleet.scenario import Scenario
@@ -186,10 +187,11 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.01)
     finally:
-        executor.remove_node(commander)
-        commander.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown()
+        with bounded_teardown():
+            executor.remove_node(commander)
+            commander.destroy_node()
+            executor.shutdown()
+            rclpy.try_shutdown()
         stop(processes)
         stop_sims.set()
         try:

@@ -9,18 +9,20 @@ and prints, from that one run:
   controller reports it in its diagnostics);
 * CPU per node while the mission ran (share of one core; start-up excluded), by kind;
 * DDS payload bytes per second by topic while the mission ran, as received by one
-  listener: a tap node in the
-  launcher's process with raw subscriptions (serialized CDR, no decoding) to the world's
-  topics and to drone 1's; a drone's topics are scaled by the team size (every drone
-  publishes the same streams), which keeps the tap's own load off the figures.
+  listener: a tap node in a process of its own with raw subscriptions (serialized CDR, no
+  decoding) to the world's topics and to drone 1's; a drone's topics are scaled by the team
+  size (every drone publishes the same streams), which keeps the tap's own load off the
+  figures. The tap's process sends its counts and ends without a DDS teardown: destroyed
+  in the launcher's process as the mission's nodes left, the tap hung it (Fast DDS 2.14's
+  deadlock in deleting a DataWriter, eProsima/Fast-DDS#6502; docs/reliability.md).
 """
 
 from __future__ import annotations
 
 import collections
+import multiprocessing
 import os
 import statistics
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -75,6 +77,24 @@ class Tap(FleetNode):
         self.count[key] += 1
 
 
+# How long the tap's process may take to subscribe, and to send its counts at the end [s].
+TAP_READY_S, TAP_RESULT_S = 60.0, 10.0
+
+
+def _run_tap(domain_id: int, stop, results) -> None:
+    """The tap's process: count until ``stop``, send (bytes, count) on ``results``, end."""
+    rclpy.init(domain_id=domain_id)
+    tap = Tap()
+    executor = SingleThreadedExecutor()
+    executor.add_node(tap)
+    results.send('ready')
+    while not stop.is_set():
+        executor.spin_once(timeout_sec=0.05)
+    results.send((dict(tap.bytes), dict(tap.count)))
+    results.close()
+    os._exit(0)            # no DDS teardown (see the module's docstring): nothing is left
+
+
 def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0,
                   controller: str = 'decentralized', out_dir: Path = Path('out/bench/mission'),
                   domain_id: int = 140, executor: str | None = None,
@@ -82,30 +102,30 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
     """``record``: with the ground-station node recording the mission to a .rrd file."""
     station = (GroundStationSpec(recording_path=str(Path(out_dir) / 'mission.rrd'))
                if record else None)
-    rclpy.init(domain_id=domain_id)
-    tap = Tap()
-    tap_executor = SingleThreadedExecutor()
-    tap_executor.add_node(tap)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            tap_executor.spin_once(timeout_sec=0.05)
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
+    spawn = multiprocessing.get_context('spawn')
+    stop = spawn.Event()
+    results, sender = spawn.Pipe(duplex=False)
+    tap = spawn.Process(target=_run_tap, args=(domain_id, stop, sender), daemon=True,
+                        name='bench-tap')
+    tap.start()
     try:
+        if not results.poll(TAP_READY_S) or results.recv() != 'ready':
+            raise RuntimeError(f'the bench tap did not start within {TAP_READY_S:.0f} s')
         summary = run_mission(scenario, drones, controller, duration_s, out_dir=out_dir,
                               domain_id=domain_id, executor=executor,
                               ground_station=station)
         # The mission's wall time as the monitor saw it (the tap counted from its start).
         tapped_s = summary['dds']['wall_time_s']
+        stop.set()
+        if not results.poll(TAP_RESULT_S):
+            raise RuntimeError(f'the bench tap sent no counts within {TAP_RESULT_S:.0f} s')
+        tapped_bytes, tapped_count = results.recv()
     finally:
         stop.set()
-        thread.join()          # spin_once returns within its 0.05 s timeout
-        tap_executor.remove_node(tap)
-        tap_executor.shutdown()
-        tap.destroy_node()
-        rclpy.try_shutdown()
+        tap.join(TAP_RESULT_S)
+        if tap.is_alive():
+            tap.kill()
+            tap.join()
     dds = summary['dds']
     mission_s = dds['wall_time_s']
     cpu = collections.defaultdict(list)
@@ -114,8 +134,8 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
             cpu[node['node'].split('_', 1)[-1] if node['node'].startswith('uav')
                 else node['node']].append(node['cpu_share'])
     per_s = {k: v / tapped_s * (drones if k in DRONE_TOPICS else 1)
-             for k, v in tap.bytes.items()}
-    messages = sum(c * (drones if k in DRONE_TOPICS else 1) for k, c in tap.count.items())
+             for k, v in tapped_bytes.items()}
+    messages = sum(c * (drones if k in DRONE_TOPICS else 1) for k, c in tapped_count.items())
     return {
         'scenario': scenario.run.name, 'drones': drones, 'controller': controller,
         'executor': executor or 'each node\'s default', 'recording': record,

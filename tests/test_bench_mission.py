@@ -1,0 +1,54 @@
+"""`firefleet bench mission`'s tap: a process of its own that counts what it hears and ends
+without a DDS teardown (the launcher's process never destroys a DataWriter)."""
+
+import multiprocessing
+import time
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
+from std_msgs.msg import Header
+
+from fire_env import messages as msg
+from firefleet.bench_mission import _run_tap
+
+DOMAIN_ID = 180
+
+
+def test_the_tap_counts_drone_and_world_messages_from_the_start_and_sends_them_back():
+    spawn = multiprocessing.get_context('spawn')
+    stop = spawn.Event()
+    results, sender = spawn.Pipe(duplex=False)
+    tap = spawn.Process(target=_run_tap, args=(DOMAIN_ID, stop, sender), daemon=True)
+    tap.start()
+    context = Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    try:
+        assert results.poll(60) and results.recv() == 'ready'
+        node = rclpy.create_node('feeder', context=context)
+        pose = node.create_publisher(PoseStamped, '/uav1/pose', msg.STREAM_QOS)
+        start = node.create_publisher(Header, '/mission/start', msg.LATCHED_QOS)
+        deadline = time.monotonic() + 20
+        while pose.get_subscription_count() == 0 or start.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, 'the tap never subscribed'
+            time.sleep(0.05)
+        pose.publish(msg.pose_message(0.0, 1.0, 2.0, 2.0))     # before the start: not counted
+        time.sleep(0.3)
+        start.publish(msg.header(0.0))
+        time.sleep(0.5)
+        for k in range(5):
+            pose.publish(msg.pose_message(0.05 * k, 1.0, 2.0, 2.0))
+            time.sleep(0.02)
+        time.sleep(0.5)
+        stop.set()
+        assert results.poll(10)
+        tapped_bytes, tapped_count = results.recv()
+        tap.join(10)
+        assert tap.exitcode == 0            # it ended by itself, without a teardown to hang
+        assert tapped_count == {'pose': 5}
+        assert tapped_bytes['pose'] > 5 * 8            # serialized messages, header included
+        node.destroy_node()
+    finally:
+        if tap.is_alive():
+            tap.kill()
+        rclpy.try_shutdown(context=context)
