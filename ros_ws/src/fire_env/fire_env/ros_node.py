@@ -284,8 +284,10 @@ def bounded_teardown(limit_s: float = TEARDOWN_EXIT_S + TEARDOWN_BACKSTOP_S):
     """A DDS teardown in a process that is no node's own (a bench's in-process node): if it
     has not ended ``limit_s`` later — Fast DDS's deadlock in deleting a DataWriter holds the
     interpreter's lock, so no Python thread can help — faulthandler's C timer writes every
-    thread's stack to stderr and ends the process with status 1, instead of a hang."""
-    faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.stderr)
+    thread's stack to stderr and ends the process with status 1, instead of a hang.
+    The process's own stderr (``sys.__stderr__``): faulthandler writes to a file
+    descriptor, which a captured ``sys.stderr`` (pytest's) need not have."""
+    faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.__stderr__)
     try:
         yield
     finally:
