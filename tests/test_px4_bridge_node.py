@@ -144,14 +144,41 @@ def test_a_bad_cmd_vel_is_refused_and_never_reaches_px4(flight):
     assert np.isfinite(sim.setpoint).all() and not np.any(sim.setpoint[:2])
 
 
-def test_bench_bridge_prints_and_writes_the_same_figures(tmp_path, capsys):
+def test_bench_bridge_prints_and_writes_the_same_figures_for_both_phase_cases(tmp_path,
+                                                                             capsys):
     out = tmp_path / 'bridge.json'
-    assert main(['bench', 'bridge', '--drones', '1', '--duration', '1',
+    assert main(['bench', 'bridge', '--drones', '2', '--duration', '1',
                  '--json', str(out)]) == 0
     printed = capsys.readouterr().out
     result = json.loads(out.read_text())
-    assert result['bridges'] == 1 and result['commands'] >= 15
-    assert result['commands_lost'] < result['commands']
-    assert 0 < result['latency_ms_p50'] <= result['latency_ms_p95']
-    assert f'p95 {result["latency_ms_p95"]:.2f}' in printed
-    assert min(result['setpoint_rate_hz']) >= 15.0            # the stream fills the gaps
+    assert result['bridges'] == 2 and set(result['cases']) == {'independent', 'burst'}
+    for case in result['cases'].values():
+        assert case['commands'] >= 30 and case['commands_lost'] < case['commands']
+        assert 0 < case['latency_ms_p50'] <= case['latency_ms_p95']
+        assert f'p95 {case["latency_ms_p95"]:.2f}' in printed
+        assert min(case['setpoint_rate_hz']) >= 15.0        # the stream fills the gaps
+        assert len(case['cpu_share_per_bridge']) == 2
+
+
+def test_the_bench_commander_keeps_each_drones_phase_and_numbers_its_commands():
+    from firefleet.bench_bridge import Commander, phase_cases
+
+    cases = phase_cases(3, 20.0)
+    assert cases['burst'] == [0.0] * 3
+    independent = cases['independent']
+    assert all(0.0 <= p < 0.05 for p in independent) and len(set(independent)) == 3
+    assert phase_cases(3, 20.0) == cases                          # seeded: every run alike
+    with ros_domain(198) as executor:
+        commander = Commander(3, 20.0)
+        executor.add_node(commander)
+        commander.set_phases(independent)
+        # The schedule: drone i due phase i into every period, whatever it published before.
+        offsets = (np.array(commander.due) - commander.due[0]) % 0.05
+        assert np.allclose(offsets, (np.array(independent) - independent[0]) % 0.05)
+        commander.publish_until(max(commander.due))                 # under way
+        commander.sent = [{} for _ in range(3)]
+        commander.publish_until(time.monotonic() + 0.5)
+        assert np.allclose((np.array(commander.due) - commander.due[0]) % 0.05, offsets)
+        for sent in commander.sent:             # about ten each, numbered without a gap
+            seqs = sorted(sent)
+            assert seqs == list(range(seqs[0], seqs[0] + len(seqs))) and len(seqs) >= 8

@@ -2,9 +2,10 @@
 
 Starts ``bridges`` bridge nodes (``px4_bridge bridge_node``, as ``firefleet mission`` starts
 nodes) and as many PX4-like simulators, in one niced process of their own, on loopback;
-publishes every drone's ``cmd_vel`` at ``rate_hz`` for ``duration_s``, each command's east
-velocity a sequence number (×1e-4 m/s) so that the simulator can tell which command a
-setpoint carries; and prints
+publishes every drone's ``cmd_vel`` at ``rate_hz``, each command's east velocity a sequence
+number (×1e-4 m/s) so that the simulator can tell which command a setpoint carries: for
+``duration_s`` with each drone at a phase of its own, then for ``duration_s`` with all in one
+burst (``phase_cases``). It prints, for each of the two schedules,
 
 * the latency from publishing a cmd_vel to the first SET_POSITION_TARGET_LOCAL_NED that
   carries it, or a newer command, arriving at the simulator's socket (p50 / p95), and how
@@ -32,7 +33,6 @@ from typing import Any
 import numpy as np
 import rclpy
 from geometry_msgs.msg import TwistStamped
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from fire_env import messages as msg
@@ -50,6 +50,8 @@ CODE_MPS = 1e-4
 WARMUP_S, WARMUP_LIMIT_S = 1.0, 60.0
 # Niceness of the simulators' process (see run_autopilots).
 SIMULATOR_NICE = 19
+# Seed of the independent case's phases (phase_cases): the same schedule in every run.
+PHASE_SEED = 0
 
 
 class Autopilots:
@@ -115,30 +117,56 @@ def run_autopilots(ports: list[int], ready, stop, results, latest) -> None:
 
 
 class Commander(Node):
-    """Publishes every drone's numbered cmd_vel at ``rate_hz``."""
+    """Publishes every drone's numbered cmd_vel at ``rate_hz``, drone i at its own phase
+    (``phases_s[i]`` into each period); each drone's commands numbered from 1."""
 
     def __init__(self, n: int, rate_hz: float) -> None:
         super().__init__('bench_commander')
         self.pubs = [self.create_publisher(TwistStamped, f'/uav{i + 1}/cmd_vel', msg.STREAM_QOS)
                      for i in range(n)]
-        self.sent: list[dict[int, float]] = [{} for _ in range(n)]
-        self.seq = 0
-        self.measuring = False
-        self.create_timer(1.0 / rate_hz, self._send)
+        self.period_s = 1.0 / rate_hz
+        self.seq = [0] * n
+        self.sent: list[dict[int, float]] | None = None   # while measuring: seq -> wall time
+        self.due = [time.monotonic()] * n
+        self.set_phases([0.0] * n)
 
-    def _send(self) -> None:
-        self.seq += 1
-        now = self.get_clock().now().nanoseconds * 1e-9
-        for i, pub in enumerate(self.pubs):
+    def set_phases(self, phases_s: list[float]) -> None:
+        """From the next period on, drone i publishes ``phases_s[i]`` into each period."""
+        base = max(self.due)
+        self.due = [base + self.period_s + phase for phase in phases_s]
+
+    def publish_until(self, t_end: float) -> None:
+        """Publish every command that falls due before monotonic time ``t_end``."""
+        while True:
+            i = min(range(len(self.due)), key=self.due.__getitem__)
+            if self.due[i] >= t_end:
+                time.sleep(max(0.0, t_end - time.monotonic()))
+                return
+            time.sleep(max(0.0, self.due[i] - time.monotonic()))
+            self.due[i] += self.period_s
+            self.seq[i] += 1
+            now = self.get_clock().now().nanoseconds * 1e-9
             sent = time.time()
-            pub.publish(msg.twist_message(now, np.array([self.seq * CODE_MPS, 0.0]), 0.0))
-            if self.measuring:
-                self.sent[i][self.seq] = sent
+            self.pubs[i].publish(msg.twist_message(now, np.array([self.seq[i] * CODE_MPS, 0.0]),
+                                                   0.0))
+            if self.sent is not None:
+                self.sent[i][self.seq[i]] = sent
+
+
+def phase_cases(bridges: int, rate_hz: float) -> dict[str, list[float]]:
+    """The two schedules measured: each drone at a phase of its own, drawn once (seeded) as
+    independent clocks give them (in a mission each controller steps on its own vehicle's
+    pose), and every drone in the same instant, the worst case for the shared cores."""
+    rng = np.random.default_rng(PHASE_SEED)
+    return {'independent': sorted(rng.uniform(0.0, 1.0 / rate_hz, bridges).tolist()),
+            'burst': [0.0] * bridges}
 
 
 def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0,
                  rate_hz: float = 20.0, domain_id: int = 141,
                  out_dir: Path = Path('out/bench/bridge')) -> dict[str, Any]:
+    """Both phase cases (``phase_cases``), ``duration_s`` each, one after the other on the
+    same bridges; the figures of each under ``cases``."""
     ports = free_udp_ports(2 * bridges)
     spawn = multiprocessing.get_context('spawn')
     ready, stop_sims, results = spawn.Event(), spawn.Event(), spawn.Queue()
@@ -161,36 +189,37 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
     processes = [start(spec, params, out_dir, _environment(domain_id)) for spec in specs]
     rclpy.init(domain_id=domain_id)
     commander = Commander(bridges, rate_hz)
-    executor = SingleThreadedExecutor()
-    executor.add_node(commander)
+    windows: dict[str, tuple[list[dict[int, float]], float, float, list[float]]] = {}
     try:
         warm_since, limit = None, time.monotonic() + WARMUP_LIMIT_S
         while warm_since is None or time.monotonic() - warm_since < WARMUP_S:
-            executor.spin_once(timeout_sec=0.01)
-            behind = [i + 1 for i in range(bridges) if latest[i] < commander.seq - 1]
-            if behind or commander.seq == 0:
+            commander.publish_until(time.monotonic() + 0.01)
+            behind = [i + 1 for i in range(bridges)
+                      if commander.seq[i] == 0 or latest[i] < commander.seq[i] - 1]
+            if behind:
                 warm_since = None
             elif warm_since is None:
                 warm_since = time.monotonic()
             if time.monotonic() > limit:
                 raise RuntimeError(f'bridges {behind} did not forward the commands within '
                                    f'{WARMUP_LIMIT_S:.0f} s (logs in {out_dir})')
-        cpu0 = [p.cpu_s() for p in processes]
-        started, started_wall = time.monotonic(), time.time()
-        commander.measuring = True
-        while time.monotonic() - started < duration_s:
-            executor.spin_once(timeout_sec=0.01)
-        commander.measuring = False
-        measured = time.monotonic() - started
-        cpu1 = [p.cpu_s() for p in processes]
-        end = time.monotonic() + 0.5                     # the last ones in flight
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.01)
+        for case, phases in phase_cases(bridges, rate_hz).items():
+            commander.set_phases(phases)
+            commander.publish_until(max(commander.due))    # the new schedule under way
+            cpu0 = [p.cpu_s() for p in processes]
+            commander.sent = [{} for _ in range(bridges)]
+            started, started_wall = time.monotonic(), time.time()
+            commander.publish_until(started + duration_s)
+            sent, commander.sent = commander.sent, None
+            measured = time.monotonic() - started
+            cpu1 = [p.cpu_s() for p in processes]
+            windows[case] = (sent, started_wall, measured,
+                             [(b - a) / measured for a, b in zip(cpu0, cpu1)
+                              if a is not None and b is not None])
+        commander.publish_until(time.monotonic() + 0.5)     # the last ones in flight
     finally:
         with bounded_teardown():
-            executor.remove_node(commander)
             commander.destroy_node()
-            executor.shutdown()
             rclpy.try_shutdown()
         stop(processes)
         stop_sims.set()
@@ -200,9 +229,19 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
             simulators.join(timeout=5.0)
             if simulators.is_alive():
                 simulators.kill()
+    return {'bridges': bridges, 'cmd_rate_hz': rate_hz,
+            'cases': {case: {'duration_s': measured, **case_figures(arrivals, sent, started_wall,
+                                                                     measured, cpu)}
+                      for case, (sent, started_wall, measured, cpu) in windows.items()}}
+
+
+def case_figures(arrivals: list[list[tuple[float, float, float]]],
+                 sent: list[dict[int, float]], started_wall: float, measured: float,
+                 cpu: list[float]) -> dict[str, Any]:
+    """Latency, losses, rates and gaps of one measurement window (wall clock)."""
     latencies, handled, lost, superseded, sent_total = [], [], 0, 0, 0
     rates, gaps = [], []
-    for i in range(bridges):
+    for i, sent_i in enumerate(sent):
         # A command reaches the vehicle with the first setpoint that carries it or a newer one
         # (the bridge forwards the newest command: one that a newer one overtook in its
         # queue is delivered by that one, late, and counts so).
@@ -211,11 +250,11 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
             seq = int(round(east / CODE_MPS))
             delivered.setdefault(seq, (stamp, took))
         newest: tuple[float, float] | None = None
-        for seq in sorted(commander.sent[i], reverse=True):
+        for seq in sorted(sent_i, reverse=True):
             if seq in delivered and (newest is None or delivered[seq][0] < newest[0]):
                 newest = delivered[seq]
             sent_total += 1
-            t_sent = commander.sent[i][seq]
+            t_sent = sent_i[seq]
             if newest is None or newest[0] < t_sent:
                 lost += 1
                 continue
@@ -229,9 +268,7 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
         span = in_window[-1] - in_window[0] if len(in_window) > 1 else 0.0
         rates.append((len(in_window) - 1) / span if span > 0 else 0.0)
         gaps.append(float(np.diff(in_window).max()) * 1e3 if len(in_window) > 1 else math.inf)
-    cpu = [(b - a) / measured for a, b in zip(cpu0, cpu1) if a is not None and b is not None]
     return {
-        'bridges': bridges, 'duration_s': measured, 'cmd_rate_hz': rate_hz,
         'latency_ms_p50': float(np.percentile(latencies, 50)) if latencies else None,
         'latency_ms_p95': float(np.percentile(latencies, 95)) if latencies else None,
         'latency_ms_p99': float(np.percentile(latencies, 99)) if latencies else None,
@@ -245,20 +282,30 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
     }
 
 
+CASE_TITLES = {
+    'independent': 'each drone\'s commands at a phase of its own (independent clocks, as in a '
+                   'mission)',
+    'burst': 'every drone\'s command in the same instant (the worst case for the shared cores)',
+}
+
+
 def format_bridge_table(r: dict[str, Any]) -> str:
-    rates = r['setpoint_rate_hz']
-    return '\n'.join([
-        f'bridge: {r["bridges"]} bridges (one process each), cmd_vel at '
-        f'{r["cmd_rate_hz"]:.0f} Hz for {r["duration_s"]:.1f} s',
-        f'  cmd_vel -> setpoint on the wire [ms]  p50 {r["latency_ms_p50"]:.2f}  p95 '
-        f'{r["latency_ms_p95"]:.2f}  p99 {r["latency_ms_p99"]:.2f}  max {r["latency_ms_max"]:.1f}  '
-        f'(target p95 <= 5); of {r["commands"]} commands '
-        f'{r["commands_superseded"]} delivered by a newer one, {r["commands_lost"]} never',
-        f'  ... handled by the simulator [ms]   p50 {r["handled_ms_p50"]:.2f}  p95 '
-        f'{r["handled_ms_p95"]:.2f}  (adds the harness\'s own waiting)',
-        f'  setpoints per second per bridge     min {min(rates):.1f}  median '
-        f'{statistics.median(rates):.1f}  max {max(rates):.1f}  (target >= 20)',
-        f'  longest gap between setpoints [ms]  max {max(r["longest_gap_ms"]):.1f}  (PX4 holds after '
-        'COM_OF_LOSS_T, 1000)',
-        f'  CPU per bridge [share of a core]    median {r["cpu_share_median"]:.3f}  max '
-        f'{max(r["cpu_share_per_bridge"]):.3f}'])
+    lines = [f'bridge: {r["bridges"]} bridges (one process each), cmd_vel at '
+             f'{r["cmd_rate_hz"]:.0f} Hz']
+    for case, c in r['cases'].items():
+        rates = c['setpoint_rate_hz']
+        lines += [
+            f'{CASE_TITLES[case]}, {c["duration_s"]:.1f} s',
+            f'  cmd_vel -> setpoint on the wire [ms]  p50 {c["latency_ms_p50"]:.2f}  p95 '
+            f'{c["latency_ms_p95"]:.2f}  p99 {c["latency_ms_p99"]:.2f}  max '
+            f'{c["latency_ms_max"]:.1f}  (target p95 <= 5); of {c["commands"]} commands '
+            f'{c["commands_superseded"]} delivered by a newer one, {c["commands_lost"]} never',
+            f'  ... handled by the simulator [ms]   p50 {c["handled_ms_p50"]:.2f}  p95 '
+            f'{c["handled_ms_p95"]:.2f}  (adds the harness\'s own waiting)',
+            f'  setpoints per second per bridge     min {min(rates):.1f}  median '
+            f'{statistics.median(rates):.1f}  max {max(rates):.1f}  (target >= 20)',
+            f'  longest gap between setpoints [ms]  max {max(c["longest_gap_ms"]):.1f}  (PX4 '
+            'holds after COM_OF_LOSS_T, 1000)',
+            f'  CPU per bridge [share of a core]    median {c["cpu_share_median"]:.3f}  max '
+            f'{max(c["cpu_share_per_bridge"]):.3f}']
+    return '\n'.join(lines)

@@ -637,7 +637,7 @@ def build_parser() -> argparse.ArgumentParser:
                         'bridge benchmark')
     p.add_argument('--duration', type=_positive_float, default=20.0, metavar='S',
                    help='mission time of the mission and viewer benchmarks; measured time of '
-                        'the bridge benchmark')
+                        'each schedule of the bridge benchmark')
     p.add_argument('--controller', choices=('decentralized', 'centralized'),
                    default='decentralized', help='controller of the mission and viewer '
                                                  'benchmarks')
