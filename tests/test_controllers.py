@@ -399,8 +399,8 @@ def test_drones_docked_or_over_the_charger_are_below_the_collision_layer(paper):
 
 def test_drones_flying_home_travel_in_their_own_layer(paper):
     """A drone flying home and one at work do not avoid each other (different altitudes);
-    two flying home do."""
-    ctl = decentralized(paper)
+    two flying home do (here without their queue: ``transit_queue_m`` 0)."""
+    ctl = decentralized(paper, transit_queue_m=0.0)
     own = state(0.0, 0.0)
     coming = state(0.6, 0.0, velocity=np.array([-0.5, 0.0]), returning=True)
     _, rhs = ctl.collision_rows(own, [coming], returning=False)
@@ -506,6 +506,82 @@ def test_a_climbing_drone_takes_the_whole_barrier_with_a_teammate_that_does_not_
     # Without altitudes the commitment is the layer and every pair is reciprocal.
     flat = state(0.0, 0.0, returning=True)
     assert ctl.counted_back(flat, True, above)
+
+
+def test_two_drones_of_the_transit_layer_queue_by_distance_to_the_charger(paper):
+    """With ``transit_queue_m`` q: the drone nearer C by more than q has no row for the
+    other; the farther (by more than q/2) takes the whole barrier with the other's last
+    command; nearer ties, a drone at work or one climbing: both take half."""
+    q = 0.2
+    ctl = decentralized(paper, transit_queue_m=q)
+    alpha, d_c = paper.controller.alpha_collision, paper.controller.collision_radius_m
+    cx, cy = paper.charger.center_m
+    u_near, u_far = np.array([-0.4, 0.0]), np.array([-0.5, 0.0])
+    near = DroneState(np.array([cx + 1.0, cy]), 1.0, 0.3, u_near, returning=True,
+                      in_transit=True)
+    far = DroneState(np.array([cx + 1.9, cy]), 1.0, 0.3, u_far, returning=True,
+                     in_transit=True)
+    h = 0.9 ** 2 - d_c ** 2
+    d, rhs = ctl.collision_rows(near, [far], returning=True)
+    assert d.shape == (0, 2) and rhs.shape == (0,)                # flies on
+    d, rhs = ctl.collision_rows(far, [near], returning=True)
+    np.testing.assert_allclose(d[0], [1.8, 0.0])
+    assert rhs[0] == pytest.approx(alpha * h - float(d[0] @ u_near))   # yields: all of it
+    # The two never leave each other with less than the whole barrier: for any gap, the
+    # shares the two take (0, 1/2 or 1) add up to at least one.
+    def share(a, b):
+        rows = ctl.collision_rows(a, [b], returning=True)[1]
+        if not rows.size:
+            return 0.0
+        return 1.0 if rows[0] != pytest.approx(0.5 * alpha * ((a.position_m - b.position_m)
+                                                               @ (a.position_m - b.position_m)
+                                                               - d_c ** 2)) else 0.5
+    for gap in (0.0, 0.05, 0.1, 0.15, 0.25, 0.5):
+        b = DroneState(np.array([cx + 1.0 + gap, cy + 0.75]), 1.0, 0.3, u_far,
+                       returning=True, in_transit=True)
+        assert share(near, b) + share(b, near) >= 1.0, gap
+    # Off: reciprocal halves.
+    _, rhs = decentralized(paper, transit_queue_m=0.0).collision_rows(near, [far], returning=True)
+    assert rhs[0] == pytest.approx(0.5 * alpha * h)
+    # A drone still climbing to the transit layer keeps its rule, queue or not.
+    climbing = DroneState(near.position_m, 1.0, 0.3, u_near, returning=True, in_transit=False)
+    off = decentralized(paper, transit_queue_m=0.0)
+    np.testing.assert_allclose(ctl.collision_rows(climbing, [far], returning=True)[1],
+                               off.collision_rows(climbing, [far], returning=True)[1])
+
+
+def test_drones_queued_in_the_transit_layer_keep_apart_and_both_reach_the_charger(paper):
+    """Closed loop, noise-free: two drones flying home side by side in the transit layer,
+    the farther a little behind; with the queue the nearer one leads, neither comes within
+    d_c of the other, and both reach C."""
+    from uav_density_controller.energy import straight_path
+    ctl = [decentralized(paper, 2, transit_queue_m=0.1) for _ in range(2)]
+    empty = LocalMap(paper.grid, paper.sensing.certainty_decay_s)
+    unsafe = np.zeros(paper.grid.shape, dtype=bool)
+    path = straight_path(paper.charger)
+    cx, cy = paper.charger.center_m
+    x = [np.array([cx + 1.4, cy + 0.45]), np.array([cx + 1.6, cy - 0.45])]
+    v = [np.zeros(2), np.zeros(2)]
+    d_c = paper.controller.collision_radius_m
+    closest, arrived = math.inf, [None, None]
+    for k in range(400):
+        out = []
+        for i in range(2):
+            own = DroneState(x[i], 0.0, 0.2, v[i], returning=True, in_transit=True)
+            other = DroneState(x[1 - i], 0.0, 0.2, v[1 - i], returning=True,
+                               in_transit=True)
+            out.append(ctl[i].step(k * DT, own, [other], empty, unsafe, path).velocity_mps)
+        for i in range(2):
+            v[i] = np.asarray(out[i], dtype=float)
+            x[i] = x[i] + DT * v[i]
+            if arrived[i] is None and paper.charger.contains(*x[i]):
+                arrived[i] = k * DT
+        if all(a is not None for a in arrived):
+            break
+        if not any(paper.charger.contains(*p) for p in x):
+            closest = min(closest, float(np.hypot(*(x[0] - x[1]))))
+    assert closest >= d_c - 1e-3
+    assert arrived[0] is not None and arrived[1] is not None and arrived[0] < arrived[1]
 
 
 def test_the_centralized_program_puts_a_climbing_drone_in_both_layers(paper):

@@ -504,7 +504,8 @@ class DecentralizedController(_Program):
         h_ij ≥ 0: that is where it may climb (``layers.transit_clear``). Inside d_c it waits
         below the teammate, a layer apart, and keeps the reciprocal row that moves it clear.
         The same for a drone taking off from C (``landing``): the teammates outside C do not
-        count it. ``positions``: the neighbours' as an array, if at hand.
+        count it. Two drones of the transit layer may queue instead (``transit_queue``).
+        ``positions``: the neighbours' as an array, if at hand.
         """
         p = self.p
         if not neighbours or self.landing(own, returning):   # on or down to its pad
@@ -515,19 +516,48 @@ class DecentralizedController(_Program):
         # every step with neighbours, numpy's per-call cost would be most of this.
         own_layers = air_layers(returning, own.in_transit)
         layers = [air_layers(other.returning, other.in_transit) for other in neighbours]
+        queue = self.transit_queue(own, own_layers, x_j.tolist(), layers)
         avoided = [k for k, ((px, py), other) in enumerate(zip(x_j.tolist(), neighbours))
                    if not (other.docked or self.charger.contains(px, py))
-                   and share_layer(own_layers, layers[k])][:p.max_neighbours]
+                   and share_layer(own_layers, layers[k])
+                   and queue[k] <= 0][:p.max_neighbours]
         x = np.asarray(own.position_m, dtype=float)
         x_k = x_j if len(avoided) == len(x_j) else x_j[avoided]
         d = collision_gradient(x, x_k)
         rhs = 0.5 * p.alpha_collision * collision_value(x, x_k, p.collision_radius_m)
         seen = self.seen_layers(own, returning)
         for row, k in enumerate(avoided):
-            if rhs[row] >= 0.0 and not self.counts_back(seen, layers[k]):
+            if rhs[row] >= 0.0 and (queue[k] < 0 or not self.counts_back(seen, layers[k])):
                 u_j = np.asarray(neighbours[k].velocity_mps, dtype=float)
                 rhs[row] = 2.0 * rhs[row] - float(d[row] @ u_j)
         return d, rhs
+
+    def transit_queue(self, own: DroneState, own_layers: tuple[bool, bool],
+                      positions: list[list[float]], layers: list[tuple[bool, bool]]
+                      ) -> list[int]:
+        """For each neighbour, +1 where this drone goes first, −1 where it yields, 0 where
+        both take half (``transit_queue_m``; 0 for all where it is off).
+
+        Two drones flying home in the transit layer (neither climbing) converge on C; each
+        taking half of their barrier, five of them were seen to slow one another for seconds
+        near C until a battery ran out. They queue instead, by distance to C: one nearer by
+        more than q flies on without the row; one farther by more than q/2 takes the whole
+        barrier with the other's last command (as for a teammate that does not count it
+        back). The bands overlap so that two estimates of the same gap that differ by less
+        than q/2 never leave the pair with less than the whole barrier between them.
+        """
+        q = self.p.transit_queue_m
+        if q <= 0.0 or own_layers != (False, True):
+            return [0] * len(layers)
+        cx, cy = self.charger.center_m
+        ox, oy = (float(v) for v in own.position_m)
+        mine = math.hypot(ox - cx, oy - cy)
+        out = []
+        for (px, py), theirs in zip(positions, layers):
+            lead = math.hypot(px - cx, py - cy) - mine       # > 0: this drone is nearer
+            out.append(0 if theirs != (False, True) else
+                       1 if lead > q else -1 if lead < -0.5 * q else 0)
+        return out
 
     def seen_layers(self, own: DroneState, returning: bool) -> tuple[bool, bool] | None:
         """The layers (``layers.air_layers``) the teammates see this drone in, or None where

@@ -70,6 +70,10 @@ class ControllerParams:
     alpha_energy: float = param(0.5, '1/s', 'α_E: energy CBF rate')
     alpha_collision: float = param(1.0, '1/s', 'α_c: collision CBF rate')
     collision_radius_m: float = param(0.7, 'm', 'd_c: smallest allowed distance between drones')
+    transit_queue_m: float = param(0.1, 'm', 'two drones of the transit layer whose '
+                                   'distances to C differ by more than this queue: the '
+                                   'nearer flies on, the farther yields (0: off, both '
+                                   'take half; decentralized; docs/controller.md)')
     geofence_margin_m: float = param(0.1, 'm', 'keep the measured position this far inside Ω')
     alpha_geofence: float = param(1.0, '1/s', 'rate of the domain-keeping barrier')
     polygon_sides: int = param(16, '', 'sides of the polygons inscribed in the speed and '
@@ -92,7 +96,7 @@ class ControllerParams:
                      'window_sigmas', 'energy_slack_weight', 'safety_slack_weight'):
             require_positive(s + name, getattr(self, name))
         for name in ('motion_diffusion_m2ps', 'deploy_boost', 'collision_radius_m',
-                     'geofence_margin_m', 'safety_margin_m'):
+                     'geofence_margin_m', 'safety_margin_m', 'transit_queue_m'):
             require_non_negative(s + name, getattr(self, name))
         if self.polygon_sides < 4:
             raise ParameterError(f'{s}polygon_sides must be >= 4, got {self.polygon_sides}')
