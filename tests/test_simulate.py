@@ -9,7 +9,7 @@ from fire_env.params import ParameterError
 from fire_env.regions import fire_area_m2
 from firefleet import study
 from firefleet.cli import main
-from firefleet.simulate import airborne_collisions_3d, simulate
+from firefleet.simulate import TeamTimeline, _team_summary, airborne_collisions_3d, simulate
 
 SHORT_S = 2.0
 
@@ -60,6 +60,19 @@ def test_collisions_are_counted_in_3d_among_drones_in_the_air(paper):
     assert [(i, j) for i, j, _ in pairs] == [(0, 2)]
     assert pairs[0][2] == pytest.approx(np.hypot(0.3, 0.1))
     assert airborne_collisions_3d(xy, z, [False, False, True, False, False], paper) == []
+
+
+def test_a_battery_not_heard_yet_neither_hides_the_lowest_nor_counts_as_a_violation(paper):
+    """The mission monitor's rows hold NaN for a drone it has not heard from yet."""
+    nan = float('nan')
+    team = TeamTimeline(battery=[[nan, 0.65], [0.64, 0.05], [0.63, 0.5]], h_true=[0.1] * 3,
+                        h_measured=[0.1] * 3, charge_visits=[0, 0])
+    summary = _team_summary(team, paper)
+    assert summary['min_battery'] == pytest.approx(0.05)
+    assert summary['energy_violations'] == 1
+    unheard = TeamTimeline(battery=[[nan, nan]], h_true=[0.1], h_measured=[0.1],
+                           charge_visits=[0, 0])
+    assert _team_summary(unheard, paper)['min_battery'] is None
 
 
 def test_a_drone_flying_home_waits_below_a_teammate_in_transit_then_climbs(paper):

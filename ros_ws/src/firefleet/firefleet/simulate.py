@@ -253,12 +253,15 @@ def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float
 
 
 def _team_summary(team: TeamTimeline, scenario: Scenario) -> dict[str, Any]:
-    battery = np.array(team.battery)
+    battery = np.array(team.battery, dtype=float)
+    # Over DDS the monitor has no battery of a drone until its first message (NaN): the
+    # lowest is that of the batteries heard, not NaN (the fault report lost link-cut's).
+    heard = battery[np.isfinite(battery)]
     e_min = scenario.energy.min_energy
     h_true = np.array(team.h_true)
     solved = max(team.solved, 1)
     return {
-        'min_battery': float(battery.min()),
+        'min_battery': float(heard.min()) if heard.size else None,
         'energy_violations': int(np.count_nonzero((battery < e_min).any(axis=1))),
         'charge_visits': list(team.charge_visits),
         'safety_min_h_true': float(h_true.min()),
