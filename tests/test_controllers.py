@@ -541,11 +541,11 @@ def test_two_drones_of_the_transit_layer_queue_by_distance_to_the_charger(paper)
                        returning=True, in_transit=True)
         assert share(near, b) + share(b, near) >= 1.0, gap
     # Off: reciprocal halves.
-    _, rhs = decentralized(paper, transit_queue_m=0.0).collision_rows(near, [far], returning=True)
+    off = decentralized(paper, transit_queue_m=0.0)
+    _, rhs = off.collision_rows(near, [far], returning=True)
     assert rhs[0] == pytest.approx(0.5 * alpha * h)
     # A drone still climbing to the transit layer keeps its rule, queue or not.
     climbing = DroneState(near.position_m, 1.0, 0.3, u_near, returning=True, in_transit=False)
-    off = decentralized(paper, transit_queue_m=0.0)
     np.testing.assert_allclose(ctl.collision_rows(climbing, [far], returning=True)[1],
                                off.collision_rows(climbing, [far], returning=True)[1])
 

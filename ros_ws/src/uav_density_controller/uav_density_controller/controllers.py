@@ -516,8 +516,9 @@ class DecentralizedController(_Program):
         # every step with neighbours, numpy's per-call cost would be most of this.
         own_layers = air_layers(returning, own.in_transit)
         layers = [air_layers(other.returning, other.in_transit) for other in neighbours]
-        queue = self.transit_queue(own, own_layers, x_j.tolist(), layers)
-        avoided = [k for k, ((px, py), other) in enumerate(zip(x_j.tolist(), neighbours))
+        xy = x_j.tolist()
+        queue = self.transit_queue(own, own_layers, xy, layers)
+        avoided = [k for k, ((px, py), other) in enumerate(zip(xy, neighbours))
                    if not (other.docked or self.charger.contains(px, py))
                    and share_layer(own_layers, layers[k])
                    and queue[k] <= 0][:p.max_neighbours]
