@@ -1,5 +1,6 @@
 """The controllers in closed loop (noise-free kinematics) and on bad input."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -181,6 +182,61 @@ def test_a_charged_drone_takes_off_when_there_is_work_and_parks_when_there_is_no
                           unsafe_of(paper, temperature), path)
         after = step_energy(vehicle, result.velocity_mps, result.flow_ps, DT, True, paper.energy)
         assert after.docked is not leaves, result.reason
+
+
+def test_a_ready_drone_stays_on_its_pad_while_a_teammate_in_the_air_is_over_it(paper):
+    """A teammate taking off, landing or at work within d_c keeps a ready drone on its pad
+    (zero command, so the vehicle stays docked); one in the transit layer above, one docked
+    beside it or one beyond d_c does not."""
+    cx, cy = paper.charger.center_m
+    path = straight_path(paper.charger)
+    fire = ring_fire(paper.grid, centre=(-0.3, -0.3), core_m=0.2, band_m=0.3)
+    full = paper.energy.full_energy
+    own = state(cx + 0.3, cy, energy=full, docked=True)
+
+    def leaves(neighbour):
+        ctl = decentralized(paper)
+        result = ctl.step(0.0, own, [neighbour], known_map(paper, fire, 0.0),
+                          unsafe_of(paper, fire), path)
+        after = step_energy(VehicleEnergy(full, 1.0, True), result.velocity_mps,
+                            result.flow_ps, DT, True, paper.energy)
+        assert not after.docked or result.status == 'docked', result.reason
+        return not after.docked, result.reason
+
+    assert leaves(state(cx + 0.5, cy - 0.2, docked=True))[0]            # on its own pad
+    assert leaves(state(cx + 1.1, cy))[0]                               # beyond d_c
+    assert leaves(state(cx + 0.5, cy - 0.2, returning=True))[0]         # in the transit layer
+    for airborne in (state(cx + 0.5, cy - 0.2), state(cx + 0.1, cy + 0.2)):   # rising, at work
+        went, reason = leaves(airborne)
+        assert not went and 'over the pad' in reason
+    beneath = dataclasses.replace(state(cx + 0.5, cy - 0.2, returning=True), in_transit=False)
+    assert not leaves(beneath)[0]                                       # committed, still low
+    # Two ready side by side on their pads: the lower number leaves first.
+    own = dataclasses.replace(own, number=2)
+    beside = dataclasses.replace(state(cx + 0.5, cy - 0.2, energy=full, docked=True), number=1)
+    went, reason = leaves(beside)
+    assert not went and 'over the pad' in reason
+    assert leaves(dataclasses.replace(beside, number=3))[0]
+    assert leaves(dataclasses.replace(beside, energy=0.5))[0]           # still charging
+    assert leaves(dataclasses.replace(beside, energy=math.nan))[0]      # readiness unknown
+
+
+def test_of_two_ready_drones_side_by_side_the_centralized_team_sends_one_at_a_time(paper):
+    """Both on their pads 0.2 m apart, charged, with a fire in view: the first leaves, the
+    second stays docked; once the first is clear the second goes."""
+    team = centralized(paper, 2)
+    cx, cy = paper.charger.center_m
+    fire = ring_fire(paper.grid, centre=(-0.3, -0.3), core_m=0.2, band_m=0.3)
+    full = paper.energy.full_energy
+    paths = [straight_path(paper.charger)] * 2
+    pads = [state(cx + 0.3, cy, energy=full, docked=True),
+            state(cx + 0.3, cy + 0.2, energy=full, docked=True)]
+    first, second = team.step(0.0, pads, fire, unsafe_of(paper, fire), paths).drones
+    assert np.hypot(*first.velocity_mps) > 0.1, first.reason
+    assert second.status == 'docked' and 'over the pad' in second.reason
+    gone = [state(cx + 1.2, cy + 0.4, energy=full), pads[1]]
+    _, second = team.step(DT, gone, fire, unsafe_of(paper, fire), paths).drones
+    assert np.hypot(*second.velocity_mps) > 0.1, second.reason
 
 
 def test_a_low_drone_commits_to_flying_home_and_keeps_going(paper):
@@ -484,8 +540,9 @@ def test_with_altitudes_a_drone_climbing_to_the_transit_layer_avoids_both_layers
 def test_a_climbing_drone_takes_the_whole_barrier_with_a_teammate_that_does_not_count_it(paper):
     """Climbing to the transit layer, a drone avoids the drones already there, which still
     see it in the working layer: no half from them, so it takes all of the barrier, with the
-    teammate's last command as its motion. Inside d_c it waits below (a layer apart) and
-    keeps the reciprocal row."""
+    teammate's last command as its motion. Inside d_c its climb is held: it waits below, a
+    layer apart, in the working layer only, so the teammate above gets no row (it would push
+    the drone out from under it) while a teammate at work keeps its reciprocal one."""
     ctl = decentralized(paper)
     alpha, d_c = paper.controller.alpha_collision, paper.controller.collision_radius_m
     climbing = DroneState(np.array([0.0, 0.0]), 0.0, 0.5, returning=True, in_transit=False)
@@ -501,8 +558,21 @@ def test_a_climbing_drone_takes_the_whole_barrier_with_a_teammate_that_does_not_
     _, rhs = ctl.collision_rows(climbing, [at_work], returning=True)
     assert rhs[0] == pytest.approx(0.5 * alpha * h)
     close = state(0.3, 0.0, velocity=u_j, returning=True)
-    _, rhs = ctl.collision_rows(climbing, [close], returning=True)
-    assert rhs[0] == pytest.approx(0.5 * alpha * (0.3 ** 2 - d_c ** 2))
+    assert ctl.climb_held(climbing, True, [[0.3, 0.0]], [(False, True)])
+    assert not ctl.climb_held(climbing, True, [[0.9, 0.0]], [(False, True)])
+    assert not ctl.climb_held(climbing, True, [[0.3, 0.0]], [(True, False)])
+    # The batch simulator's altitudes give numpy's bools.
+    from_numpy = DroneState(climbing.position_m, 0.0, 0.5, returning=True,
+                            in_transit=np.float64(2.0) > 2.5)
+    assert ctl.climb_held(from_numpy, True, [[0.3, 0.0]], [(False, True)])
+    d, rhs = ctl.collision_rows(climbing, [close], returning=True)
+    assert d.shape == (0, 2) and rhs.shape == (0,)
+    # Held by the drone above, it still avoids the one at work beside it, reciprocally,
+    # and no longer the far one of the transit layer.
+    beside = state(0.0, 0.5, velocity=u_j, returning=False)
+    d, rhs = ctl.collision_rows(climbing, [close, beside, above], returning=True)
+    np.testing.assert_allclose(d, [[0.0, -1.0]])
+    assert rhs[0] == pytest.approx(0.5 * alpha * (0.5 ** 2 - d_c ** 2))
     # Without altitudes the commitment is the layer and every pair is reciprocal.
     flat = state(0.0, 0.0, returning=True)
     assert ctl.counted_back(flat, True, above)

@@ -4,7 +4,8 @@ import pytest
 
 from uav_density_controller.layers import (MAX_CLIMB_MPS, TRANSIT_ALTITUDE_M,
                                            WORKING_ALTITUDE_M, air_layers, climb_rate,
-                                           in_transit, share_layer, transit_clear)
+                                           in_transit, on_pad, pad_clear, share_layer,
+                                           transit_clear)
 
 
 def test_a_drone_climbs_to_its_layer_and_holds_it():
@@ -23,6 +24,15 @@ def test_a_drone_flying_home_waits_below_a_teammate_of_the_transit_layer():
     assert climb_rate(WORKING_ALTITUDE_M, True, transit_clear=False) == 0.0
     # Once in the transit layer it stays there, clear or not.
     assert climb_rate(TRANSIT_ALTITUDE_M, True, transit_clear=False) == 0.0
+
+
+def test_a_drone_on_its_pad_takes_off_only_with_no_teammate_in_the_air_over_it():
+    """Teammates flagged as in the air below the transit layer block a take-off within the
+    radius; one in transit (flagged False by the caller) does not; a pose at 0 is a pad."""
+    assert not pad_clear((0.0, 0.0), [((0.2, 0.1), True)], radius_m=0.7)
+    assert pad_clear((0.0, 0.0), [((0.2, 0.1), False)], radius_m=0.7)
+    assert pad_clear((0.0, 0.0), [((0.71, 0.0), True)], radius_m=0.7)
+    assert on_pad(0.0) and not on_pad(WORKING_ALTITUDE_M)
 
 
 @pytest.mark.parametrize('returning, up, layers', [

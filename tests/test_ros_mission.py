@@ -1,6 +1,7 @@
 """The ROS 2 stack in one process over real DDS: a short mission, frames, units, one-hop maps."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -158,6 +159,22 @@ def test_a_teammate_whose_pose_stops_stays_an_obstacle_where_last_seen_until_los
         assert any(heard_of_uav2() for _ in range(50)), 'uav2 never became a neighbour'
         assert controller.lost == [] and controller.silent == []
         assert controller.neighbours(100.0, here)[2].velocity_mps.tolist() == [0.2, 0.0]
+        assert not controller.neighbours(100.0, here)[2].docked
+
+        def seen_on_its_pad():     # a pose at 0 m: docked, as the batch team has it
+            pose_pub.publish(m.pose_message(1.1, 0.3, -0.5, 0.0))
+            spin(executor, 0.1)
+            return controller.neighbours(100.0, here)[2].docked
+        assert any(seen_on_its_pad() for _ in range(50)), 'uav2 on its pad not seen docked'
+        assert math.isnan(controller.neighbours(100.0, here)[2].energy)   # no battery heard
+        battery_pub = feeder.create_publisher(BatteryState, '/uav2/battery', m.STREAM_QOS)
+
+        def battery_heard():       # ready on its pad: who leaves first needs its battery
+            battery_pub.publish(m.battery_message(1.1, 0.95, docked=True, full=True))
+            spin(executor, 0.1)
+            seen = controller.neighbours(100.0, here)[2]
+            return seen.docked and seen.energy == pytest.approx(0.95) and seen.number == 2
+        assert any(battery_heard() for _ in range(50)), 'uav2 battery not heard'
         # Nothing more from uav2: past the neighbour timeout it is lost, not gone, and kept
         # at rest where it was last seen, with nothing to spray, until the lost timeout.
         later = 100.0 + controller.neighbour_timeout + 0.5

@@ -75,32 +75,76 @@ def test_a_battery_not_heard_yet_neither_hides_the_lowest_nor_counts_as_a_violat
     assert _team_summary(unheard, paper)['min_battery'] is None
 
 
-def test_a_drone_flying_home_waits_below_a_teammate_in_transit_then_climbs(paper):
+def test_a_drone_flying_home_under_a_teammate_in_transit_flies_on_beneath_it(paper):
     """The batch team flies the layers as the vehicles over DDS do: a drone committing to fly
-    home right under a teammate in the transit layer stays at the working altitude until it
-    has moved clear, then climbs; the two never meet in 3-D."""
+    home right under a teammate in the transit layer does not climb while that teammate is
+    within d_c (the gate), is not pushed out from under it, and flies on home beneath it,
+    a layer apart; the two never meet in 3-D and both reach C."""
     import numpy as np
     from firefleet.team import TeamRun
     from uav_density_controller.energy import VehicleEnergy
-    from uav_density_controller.layers import (TRANSIT_ABOVE_M, TRANSIT_ALTITUDE_M,
-                                               WORKING_ALTITUDE_M)
+    from uav_density_controller.layers import TRANSIT_ALTITUDE_M, WORKING_ALTITUDE_M
     run = TeamRun(paper, 2, 'decentralized', seed=1,
                   start=np.array([[0.5, -1.5], [0.3, -1.3]]))
     run.vehicles = [VehicleEnergy(0.8, 0.0, False), VehicleEnergy(0.8, 0.0, False)]
     run.altitude[1] = TRANSIT_ALTITUDE_M       # already up there, flying home to refill
     radius = paper.controller.collision_radius_m
-    climbed = None
-    for k in range(30):
+    centre = np.asarray(paper.charger.center_m)
+    start_gap = float(np.hypot(*(run.position[0] - centre)))
+    held_steps = 0
+    for k in range(120):
+        below = run.altitude[0]
         run.step()
+        if all(v.docked for v in run.vehicles):
+            break
         gap = np.hypot(*(run.measured[0] - run.measured[1]))   # as this step measured them
-        assert run.returning[0]
-        if climbed is None and run.altitude[0] > WORKING_ALTITUDE_M:
-            climbed = k
-            assert gap >= radius              # it started up only where it was clear
+        if run.altitude[1] > TRANSIT_ALTITUDE_M - 0.5 and gap < radius:
+            held_steps += 1
+            assert run.altitude[0] <= max(below, WORKING_ALTITUDE_M) + 1e-9   # no climb
         assert not airborne_collisions_3d(run.position, run.altitude,
                                           [v.docked for v in run.vehicles], paper)
-    assert climbed is not None and climbed > 0
-    assert run.altitude[0] > TRANSIT_ABOVE_M
+    assert held_steps > 5
+    assert all(v.docked for v in run.vehicles), 'both drones reach C'
+    # Flying on beneath the teammate at full speed, not pushed aside: the straight line to
+    # C's rim, and half a second to spare (pushed out from under it, it took a second more).
+    straight_s = (start_gap - paper.charger.radius_m) / paper.controller.max_speed_mps
+    assert (k + 1) * paper.run.dt_s <= straight_s + 0.5
+
+
+@pytest.mark.parametrize('controller', ['decentralized', 'centralized'])
+def test_two_drones_docked_side_by_side_take_off_one_at_a_time(paper, controller):
+    """Two drones that dock together (out of water, one flying home beneath the other) sit
+    still on their pads, and leave them one at a time: the second waits until the first has
+    flown d_c clear, so the two never meet rising out of C."""
+    import numpy as np
+    from firefleet.team import TeamRun
+    from uav_density_controller.energy import VehicleEnergy
+    from uav_density_controller.layers import TRANSIT_ALTITUDE_M
+    run = TeamRun(paper, 2, controller, seed=1, start=np.array([[0.5, -1.5], [0.3, -1.3]]))
+    run.vehicles = [VehicleEnergy(0.8, 0.0, False), VehicleEnergy(0.8, 0.0, False)]
+    run.altitude[1] = TRANSIT_ALTITUDE_M
+    radius = paper.controller.collision_radius_m
+    was_docked, pads, left, gap_at_second = [False, False], [None, None], [None, None], None
+    for k in range(400):
+        run.step()
+        docked = [v.docked for v in run.vehicles]
+        assert not airborne_collisions_3d(run.position, run.altitude, docked, paper)
+        for i in range(2):
+            if docked[i] and was_docked[i]:
+                assert np.array_equal(run.position[i], pads[i]), 'a drone on its pad is still'
+            if docked[i] and not was_docked[i]:
+                pads[i] = run.position[i].copy()
+            if was_docked[i] and not docked[i]:
+                left[i] = k
+                if left[1 - i] is not None:
+                    gap_at_second = float(np.hypot(*(run.measured[i] - run.measured[1 - i])))
+        was_docked = docked
+        if None not in left:
+            break
+    assert all(p is not None for p in pads), 'both drones docked'
+    assert float(np.hypot(*(pads[0] - pads[1]))) < radius, 'side by side: the case tested'
+    assert None not in left and left[0] != left[1], 'both left, not in the same step'
+    assert gap_at_second >= radius * 0.9      # the first had flown clear (noisy estimates)
 
 
 def test_the_centralized_team_runs_and_reports_per_team_steps(paper):

@@ -168,7 +168,7 @@ class TeamRun:
         returning = self.returning
         up = [in_transit(z) for z in self.altitude]
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
-                             returning[i], in_transit=up[i])
+                             returning[i], in_transit=up[i], number=i + 1)
                   for i, v in enumerate(self.vehicles)]
         self.plan(t, measured, unsafe > 0.0)
         if self.mode == 'centralized':
@@ -212,6 +212,8 @@ class TeamRun:
                                      sc.charger.contains(*self.position[i]), sc.energy)
                          for i, v in enumerate(self.vehicles)]
         noise = self.rng.normal(size=self.position.shape) * math.sqrt(2 * self.diffusion * dt)
+        # Motion noise is the hover's; a drone on its pad stays where it landed.
+        noise[[v.docked for v in self.vehicles]] = 0.0
         self.position = self.position + velocity * dt + noise
         self.velocity = velocity
         self.altitude = self.climb(measured, up, dt)

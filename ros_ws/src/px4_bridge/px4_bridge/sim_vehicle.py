@@ -137,6 +137,8 @@ class SimVehicle(FleetNode):
         if self.state.docked:
             u, released = np.zeros(2), 0.0
         noise = self.rng.normal(size=2) * math.sqrt(2.0 * self.p.motion_diffusion_m2ps * dt)
+        if self.state.docked:
+            noise[:] = 0.0     # the hover's noise: on its pad a drone stays where it landed
         x_min, x_max, y_min, y_max = self.grid.bounds
         moved = self.position + u * dt + noise
         # The cage's walls: a vehicle cannot leave the domain.

@@ -2,7 +2,7 @@
 
 Subscribes (in its namespace ``uavI``): ``pose``, ``battery``, ``water``, ``thermal``,
 ``charge_path``; ``/fire/unsafe_region``; and every teammate's ``pose``, ``cmd_vel``,
-``water`` and ``local_map``. Publishes ``cmd_vel``, ``flow_cmd``, ``local_map`` (its own
+``water``, ``battery`` (on its pad and ready: who leaves the pads first) and ``local_map``. Publishes ``cmd_vel``, ``flow_cmd``, ``local_map`` (its own
 scans only, merged every ``map_share_period_s``: one-hop sharing, SPEC §2.9) and
 ``diagnostics``.
 
@@ -57,7 +57,7 @@ from uav_density_controller import checkpoint
 from uav_density_controller.controllers import DecentralizedController, DroneState, StepResult, \
     hover
 from uav_density_controller.energy import straight_path
-from uav_density_controller.layers import climb_rate, in_transit, transit_clear
+from uav_density_controller.layers import climb_rate, in_transit, on_pad, transit_clear
 from uav_density_controller.local_map import LocalMap, merge_own_scans
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 from fire_env.ros_inputs import Inputs
@@ -154,6 +154,7 @@ class ControllerNode(FleetNode):
             inp.pose(f'pose{j}', f'/uav{j}/pose')
             inp.velocity(f'cmd{j}', f'/uav{j}/cmd_vel', max_speed_mps=self.p.max_speed_mps)
             inp.water(f'water{j}', f'/uav{j}/water')
+            inp.battery(f'battery{j}', f'/uav{j}/battery')
             inp.scans(f'map{j}', f'/uav{j}/local_map', self.grid,
                       self.sensing.certainty_decay_s)
         control = MutuallyExclusiveCallbackGroup()
@@ -228,7 +229,7 @@ class ControllerNode(FleetNode):
             return hover('stale input: ' + ', '.join(missing)), self.controller.returning
         energy, docked = battery.value
         own = DroneState(xy, water.value, energy, self.last_velocity, docked,
-                         self.controller.returning, in_transit=in_transit(z))
+                         self.controller.returning, in_transit=in_transit(z), number=self.drone)
         for scan in inp.drain('thermal'):
             self.map.measure(scan)
             self.to_share.append(scan)
@@ -279,12 +280,17 @@ class ControllerNode(FleetNode):
             cmd = None if lost else self.inputs.get(f'cmd{j}', now, self.neighbour_timeout)
             water = None if lost else self.inputs.get(f'water{j}', now,
                                                       self.neighbour_timeout)
+            battery = None if lost else self.inputs.get(f'battery{j}', now,
+                                                        self.neighbour_timeout)
             if cmd is None:
                 self.silent.append(j)
+            # Docked from its battery (the pad charging it or holding it full), else from
+            # its altitude; its energy only for who leaves the pads first (``pad_busy``).
+            energy, docked = battery.value if battery is not None else (math.nan, on_pad(zj))
             out[j] = DroneState(xj, water.value if water is not None and cmd is not None
-                                else 0.0,
+                                else 0.0, energy,
                                 velocity_mps=cmd.value if cmd is not None else np.zeros(2),
-                                returning=in_transit(zj))
+                                docked=bool(docked), returning=in_transit(zj), number=j)
         return out
 
     def share(self, now: float) -> None:

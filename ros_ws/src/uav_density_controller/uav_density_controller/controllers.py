@@ -32,8 +32,9 @@ from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collisi
                                                  spray_footprint_sigma,
                                                  worst_case_neighbour_term)
 from uav_density_controller.densities import Region
-from uav_density_controller.energy import PathError, energy_disc, path_energy, ready
-from uav_density_controller.layers import air_layers, share_layer
+from uav_density_controller.energy import (IDLE_SPEED_MPS, PathError, energy_disc, path_energy,
+                                           ready)
+from uav_density_controller.layers import air_layers, pad_clear, share_layer, transit_clear
 from uav_density_controller.local_map import LocalMap
 from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
                                            SensingParams)
@@ -49,6 +50,7 @@ FLOW_DEADBAND_PS = 1e-4
 # Where a drone with an unusable position is parked for the team's integrals: so far away that
 # its Gaussian is exactly 0 on the grid, yet finite.
 _FAR_AWAY = np.array([1e6, 1e6])
+_PAD_BUSY = 'docked: a teammate in the air over the pad'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +78,9 @@ class DroneState:
         Where its altitude is known (over DDS, and in the batch simulator's own state):
         whether it is in the transit layer now; None where a drone is taken to change layer
         the moment it commits (``layers.air_layers``).
+    number : int or None
+        Its number in the team (``uavN``), where known: of two drones ready on their pads side
+        by side the lower number leaves first (``_Program.pad_busy``).
     """
 
     position_m: np.ndarray
@@ -85,6 +90,7 @@ class DroneState:
     docked: bool = False
     returning: bool = False
     in_transit: bool | None = None
+    number: int | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,7 +187,7 @@ class _Program:
             *np.asarray(state.position_m, dtype=float).tolist()))
 
     def same_layer(self, a: DroneState, a_returning: bool, b: DroneState,
-                   b_returning: bool) -> bool:
+                   b_returning: bool, a_held: bool = False, b_held: bool = False) -> bool:
         """Whether two drones fly at the same altitude, so that they must avoid each other.
 
         Three layers: the working layer; the transit layer above it, where drones flying home
@@ -191,13 +197,48 @@ class _Program:
         holding still near C forming walls that returning drones could not pass until their
         batteries ran out, and, with a right of way instead, returning drones running down
         teammates that could not flee fast enough. With altitudes known (``in_transit``), a
-        drone climbing to the transit layer is in both layers (``layers.air_layers``). A
-        drone taking off from C (over C, not flying home: ``landing``) is in the traffic.
+        drone climbing to the transit layer is in both layers (``layers.air_layers``), unless
+        its climb is held (``a_held``, ``b_held``: ``climb_held``). A drone taking off from
+        C (over C, not flying home: ``landing``) is in the traffic.
         """
         if self.landing(a, a_returning) or self.landing(b, b_returning):
             return False
-        return share_layer(air_layers(a_returning, a.in_transit),
-                           air_layers(b_returning, b.in_transit))
+        return share_layer(air_layers(a_returning, a.in_transit, a_held),
+                           air_layers(b_returning, b.in_transit, b_held))
+
+    def climb_held(self, own: DroneState, returning: bool, positions: list[list[float]],
+                   layers: list[tuple[bool, bool]]) -> bool:
+        """Whether this drone, committed but below the transit layer, is held at the working
+        altitude by a teammate of the transit layer within d_c (``layers.transit_clear``, the
+        rule its vehicle climbs by); ``positions`` and ``layers`` are the teammates'."""
+        if not returning or own.in_transit is None or own.in_transit:   # may be numpy's bool
+            return False
+        return not transit_clear(own.position_m, [(xy, theirs == (False, True)) for xy, theirs
+                                                  in zip(positions, layers)],
+                                 self.p.collision_radius_m)
+
+    def pad_busy(self, own: DroneState, teammates: Sequence[DroneState]) -> bool:
+        """Whether this drone, on its pad, stays there although it may be ready: within d_c
+        a teammate is in the air below the transit layer, or is on its pad, ready, with a
+        lower ``number`` (``layers.pad_clear``). Drones parked ready side by side are sent
+        off by the same change of what they see, in the same step: of two, the lower number
+        leaves first and the other once it is clear. A teammate's readiness needs its
+        battery; where that is unknown (NaN) it does not hold this drone."""
+        if not own.docked:
+            return False
+        others = []
+        for other in teammates:
+            x, y = np.asarray(other.position_m, dtype=float).tolist()
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            if other.docked:
+                blocks = (own.number is not None and other.number is not None
+                          and other.number < own.number
+                          and ready(other.energy, other.water, self.energy))
+            else:
+                blocks = not (other.returning if other.in_transit is None else other.in_transit)
+            others.append(((x, y), blocks))
+        return not pad_clear(own.position_m, others, self.p.collision_radius_m)
 
     def position_problem(self, state: DroneState) -> str:
         """Why a drone's own state cannot be used ('' when it can)."""
@@ -404,6 +445,9 @@ class DecentralizedController(_Program):
         if own.docked and not ready(own.energy, own.water, self.energy):
             self.returning = False
             return hover('docked: charging', status='docked')
+        if self.pad_busy(own, neighbours):
+            self.returning = False
+            return hover(_PAD_BUSY, status='docked')
         x = np.asarray(own.position_m, dtype=float)
         water = min(max(float(own.water), 0.0), 1.0)
         try:
@@ -501,8 +545,9 @@ class DecentralizedController(_Program):
         climbing to the transit layer, in both layers, and the teammate is already there:
         ``counted_back``) takes no half, so this drone takes the whole barrier with the
         teammate's last command u_j as its motion, d·u_i ≥ −α_c h_ij + d·u_j, from where
-        h_ij ≥ 0: that is where it may climb (``layers.transit_clear``). Inside d_c it waits
-        below the teammate, a layer apart, and keeps the reciprocal row that moves it clear.
+        h_ij ≥ 0: that is where it may climb (``layers.transit_clear``). Inside d_c its climb
+        is held (``climb_held``): it waits at the working altitude, a layer below the
+        teammate, in the working layer only, and flies on home beneath it.
         The same for a drone taking off from C (``landing``): the teammates outside C do not
         count it. Two drones of the transit layer may queue instead (``transit_queue``).
         ``positions``: the neighbours' as an array, if at hand.
@@ -514,9 +559,10 @@ class DecentralizedController(_Program):
                if positions is None else positions)
         # Layers compared as Python tuples and the few neighbours' positions as floats: in
         # every step with neighbours, numpy's per-call cost would be most of this.
-        own_layers = air_layers(returning, own.in_transit)
         layers = [air_layers(other.returning, other.in_transit) for other in neighbours]
         xy = x_j.tolist()
+        own_layers = air_layers(returning, own.in_transit,
+                                held=self.climb_held(own, returning, xy, layers))
         queue = self.transit_queue(own, own_layers, xy, layers)
         avoided = [k for k, ((px, py), other) in enumerate(zip(xy, neighbours))
                    if not (other.docked or self.charger.contains(px, py))
@@ -686,8 +732,17 @@ class CentralizedController(_Program):
         p = self.p
         n = self.n
         reasons = [self.position_problem(d) for d in drones]
-        charging = [d.docked and not ready(d.energy, d.water, self.energy) for d in drones]
-        held = [bool(r) or c for r, c in zip(reasons, charging)]
+        # Docked drones staying on their pads: charging, or ready with a teammate in the air
+        # over the pad (``pad_busy``).
+        airborne = [d for d, r in zip(drones, reasons) if not (d.docked or r)]
+        charging = [''] * n
+        for i, d in enumerate(drones):
+            if d.docked and not reasons[i]:
+                if not ready(d.energy, d.water, self.energy):
+                    charging[i] = 'docked: charging'
+                elif self.pad_busy(d, airborne):
+                    charging[i] = _PAD_BUSY
+        held = [bool(r) or bool(c) for r, c in zip(reasons, charging)]
         positions = np.array([_FAR_AWAY if r else np.asarray(d.position_m, dtype=float)
                               for r, d in zip(reasons, drones)])
         waters = np.array([0.0 if r else min(max(float(d.water), 0.0), 1.0)
@@ -723,9 +778,13 @@ class CentralizedController(_Program):
                 preferred[i], homing[i] = home, why
         coll_d = np.zeros((len(self.pairs), 2))
         coll_rhs = np.full(len(self.pairs), math.inf)
+        layers = [air_layers(bool(h), d.in_transit) for h, d in zip(homing, drones)]
+        xy = positions.tolist()
+        below = [self.climb_held(d, bool(homing[i]), xy[:i] + xy[i + 1:],
+                                 layers[:i] + layers[i + 1:]) for i, d in enumerate(drones)]
         for k, (i, j) in enumerate(self.pairs):
             if reasons[i] or reasons[j] or not self.same_layer(
-                    drones[i], bool(homing[i]), drones[j], bool(homing[j])):
+                    drones[i], bool(homing[i]), drones[j], bool(homing[j]), below[i], below[j]):
                 continue
             coll_d[k] = collision_gradient(positions[i], positions[j])
             coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j],
@@ -750,11 +809,18 @@ class CentralizedController(_Program):
         relaxed = _relaxed(float(sol.energy_relaxation.max(initial=0.0)),
                            sol.safety_relaxation, sol.collision_relaxation, sol.clamped)
         results = []
+        leaving = []   # drones that leave their pads this step
         for i, d in enumerate(drones):
             if reasons[i]:
                 results.append(hover(reasons[i]))
             elif charging[i]:
-                results.append(hover('docked: charging', status='docked'))
+                results.append(hover(charging[i], status='docked'))
+            elif d.docked and float(np.hypot(*sol.velocity[i])) >= IDLE_SPEED_MPS and \
+                    self.pad_busy(d, leaving):
+                # Of two ready side by side, the first leaves now and the second when it is
+                # clear; on its pad the second is out of every collision pair, so holding it
+                # changes no other drone's constraints.
+                results.append(hover(_PAD_BUSY, status='docked'))
             elif sol.status.startswith('failed'):
                 results.append(hover(f'solver {sol.status}'))
             else:
@@ -763,6 +829,8 @@ class CentralizedController(_Program):
                                 sol.collision_relaxation, sol.clamped)
                 notes = ([homing[i]] if homing[i] else []) + \
                     (['gave way: ' + ', '.join(mine)] if mine else [])
+                if d.docked and float(np.hypot(*sol.velocity[i])) >= IDLE_SPEED_MPS:
+                    leaving.append(dataclasses.replace(d, docked=False))   # in the air now
                 results.append(StepResult(
                     velocity_mps=velocity, flow_ps=flow, status='relaxed' if mine else 'ok',
                     reason='; '.join(notes), relaxed=mine, active=sol.active,

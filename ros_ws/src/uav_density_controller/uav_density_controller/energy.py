@@ -30,7 +30,7 @@ from uav_density_controller.params import ChargerParams, EnergyParams
 # Below this distance to the first waypoint the path's own direction gives ∇P.
 _REACHED_M = 1e-6
 # A drone in C commanded slower than this is idle there, and lands.
-_IDLE_SPEED_MPS = 0.01
+IDLE_SPEED_MPS = 0.01
 
 
 class PathError(ValueError):
@@ -130,7 +130,7 @@ def docks(energy: float, water: float, velocity: np.ndarray, in_charger: bool,
     """Whether a drone in C lands on its pad: low on battery, out of water, or with nothing to
     do there (commanded to stand still). The built-in simulator docks it at once
     (``step_energy``); the MAVLink bridge lands it through the autopilot."""
-    idle = float(np.dot(velocity, velocity)) < _IDLE_SPEED_MPS ** 2
+    idle = float(np.dot(velocity, velocity)) < IDLE_SPEED_MPS ** 2
     return in_charger and (energy < params.dock_energy or water <= 0.0 or idle)
 
 
@@ -144,7 +144,7 @@ def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: flo
     of the drones coming to charge.
     """
     speed_sq = float(np.dot(velocity, velocity))
-    idle = speed_sq < _IDLE_SPEED_MPS ** 2
+    idle = speed_sq < IDLE_SPEED_MPS ** 2
     docked = state.docked or docks(state.energy, state.water, velocity, in_charger, params)
     if docked and not (ready(state.energy, state.water, params) and not idle):
         energy = min(1.0, state.energy + params.charge_rate_ps * dt)

@@ -87,7 +87,7 @@ class TeamControllerNode(FleetNode):
                 states.append(DroneState(pose.value[0], water.value, battery.value[0],
                                          self.velocity[k - 1], battery.value[1],
                                          self.controller.returning[k - 1],
-                                         in_transit=in_transit(pose.value[1])))
+                                         in_transit=in_transit(pose.value[1]), number=k))
                 altitudes.append(pose.value[1])
                 stamps.append(pose.stamp_s)
             paths.append(path.value if path is not None else straight_path(self.charger))
