@@ -144,6 +144,8 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
         def every_kind_refused() -> bool:
             # On a slow machine the one executor takes few messages of each stream in a few
             # seconds (the latched ones keep only the newest): wait for a bad one of each.
+            # 20 s was too short once, for the planner's unsafe region, with a study running
+            # beside the tests (a fresh-clone CI run); the wait ends as soon as all are seen.
             wanted = [(controller, ('pose', 'battery', 'water', 'thermal', 'unsafe', 'path',
                                     'pose2', 'cmd2', 'water2', 'map2')),
                       (planner, ('pose', 'unsafe')),
@@ -153,7 +155,7 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
                                                  for node, keys in wanted for key in keys)
 
         spin(executor, 4.0)
-        spin(executor, 20.0, until=every_kind_refused)
+        spin(executor, 40.0, until=every_kind_refused)
         rejected = dict(controller.inputs.rejected)
         planner_rejected = dict(planner.inputs.rejected)
         fire_rejected = dict(nodes['fire_env'].inputs.rejected)
