@@ -811,12 +811,12 @@ class CentralizedController(_Program):
         results = []
         leaving = []   # drones that leave their pads this step
         for i, d in enumerate(drones):
+            takes_off = d.docked and float(np.hypot(*sol.velocity[i])) >= IDLE_SPEED_MPS
             if reasons[i]:
                 results.append(hover(reasons[i]))
             elif charging[i]:
                 results.append(hover(charging[i], status='docked'))
-            elif d.docked and float(np.hypot(*sol.velocity[i])) >= IDLE_SPEED_MPS and \
-                    self.pad_busy(d, leaving):
+            elif takes_off and self.pad_busy(d, leaving):
                 # Of two ready side by side, the first leaves now and the second when it is
                 # clear; on its pad the second is out of every collision pair, so holding it
                 # changes no other drone's constraints.
@@ -829,7 +829,7 @@ class CentralizedController(_Program):
                                 sol.collision_relaxation, sol.clamped)
                 notes = ([homing[i]] if homing[i] else []) + \
                     (['gave way: ' + ', '.join(mine)] if mine else [])
-                if d.docked and float(np.hypot(*sol.velocity[i])) >= IDLE_SPEED_MPS:
+                if takes_off:
                     leaving.append(dataclasses.replace(d, docked=False))   # in the air now
                 results.append(StepResult(
                     velocity_mps=velocity, flow_ps=flow, status='relaxed' if mine else 'ok',
