@@ -2,9 +2,9 @@
 
 Subscribes (in its namespace ``uavI``): ``pose``, ``battery``, ``water``, ``thermal``,
 ``charge_path``; ``/fire/unsafe_region``; and every teammate's ``pose``, ``cmd_vel``,
-``water``, ``battery`` (on its pad and ready: who leaves the pads first) and ``local_map``. Publishes ``cmd_vel``, ``flow_cmd``, ``local_map`` (its own
-scans only, merged every ``map_share_period_s``: one-hop sharing, SPEC §2.9) and
-``diagnostics``.
+``water``, ``battery`` (docked, and ready: who leaves the pads first) and ``local_map``.
+Publishes ``cmd_vel``, ``flow_cmd``, ``local_map`` (its own scans only, merged every
+``map_share_period_s``: one-hop sharing, SPEC §2.9) and ``diagnostics``.
 
 A step runs when the drone's own pose arrives (so a command follows its pose by the compute
 time, not by a timer's phase), in the node's control callback group; every other input is
