@@ -202,3 +202,62 @@ def test_a_benchs_teardown_that_holds_the_interpreter_ends_the_process_with_its_
     assert proc.stdout.strip() == 'past the first bound'
     assert 'Timeout' in proc.stderr and 'destroy_the_tap' in proc.stderr, proc.stderr
 
+
+
+# A node that dies of SIGSEGV at its stop: in its teardown (after its records are closed,
+# as Fast DDS once crashed deleting a DataReader) or while closing its records.
+CRASHING_NODE = textwrap.dedent('''
+    import os, signal, sys
+    from rclpy.node import Node
+    from fire_env.ros_node import run_node
+
+    class Crashing(Node):
+        def close(self):
+            if sys.argv[1] == 'closing':
+                os.kill(os.getpid(), signal.SIGSEGV)
+
+        def destroy_node(self):
+            if sys.argv[1] == 'teardown':
+                os.kill(os.getpid(), signal.SIGSEGV)
+            super().destroy_node()
+
+    def make():
+        node = Crashing('crashing')
+        node.create_timer(0.05, lambda: print('up', flush=True))
+        return node
+
+    sys.exit(run_node(make, 'a node that crashes at its stop', [sys.argv[0]]))
+''')
+
+
+def stop_the_crashing_node(phase: str, tmp_path, domain_id: int):
+    """CRASHING_NODE started as the launcher starts a node (log file), stopped by the
+    launcher's ``stop`` once it is up; the launcher's record of it."""
+    from firefleet.mission import Process, stop
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'PYTHONUNBUFFERED': '1'}
+    log = tmp_path / f'{phase}.log'
+    with open(log, 'w') as out:
+        popen = subprocess.Popen([sys.executable, '-c', CRASHING_NODE, phase], stdout=out,
+                                 stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    process = Process(spec=None, popen=popen, log=log)
+    deadline = time.monotonic() + 30
+    while 'up' not in log.read_text() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    stop([process])
+    return process
+
+
+def test_a_crash_in_the_dds_teardown_after_the_records_closed_is_told_apart(tmp_path):
+    """Such a crash lost nothing, and the mission's summary says which it was; a crash
+    while the records were still being closed stays a failed stop."""
+    from firefleet.mission import stopped_cleanly
+    teardown = stop_the_crashing_node('teardown', tmp_path, 170)
+    assert teardown.popen.returncode == -signal.SIGSEGV, teardown.tail()
+    assert teardown.teardown_crash() == 'SIGSEGV'
+    closing = stop_the_crashing_node('closing', tmp_path, 170)
+    assert closing.popen.returncode == -signal.SIGSEGV, closing.tail()
+    assert closing.teardown_crash() is None
+    assert 'Segmentation fault' in closing.log.read_text()
+    assert stopped_cleanly({'exit_status': -11, 'teardown_crash': 'SIGSEGV'})
+    assert not stopped_cleanly({'exit_status': -11})

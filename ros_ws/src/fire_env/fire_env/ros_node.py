@@ -237,6 +237,9 @@ STOP_DUMP_S, TEARDOWN_EXIT_S = 2.5, 2.0
 # thread; faulthandler's C timer, which needs no lock, ends the process this much later
 # (status 1, every thread's stack first).
 TEARDOWN_BACKSTOP_S = 1.5
+# Written to the node's log (stderr) once its records are closed, just before the DDS
+# teardown: a launcher that finds it before a crash knows the crash lost nothing.
+RECORDS_CLOSED_LINE = 'stop: records closed; the DDS teardown follows'
 
 
 class StopWatch:
@@ -365,6 +368,7 @@ def run_node(make_node: Callable[[], Node], description: str,
         if close is not None:
             close()
         watch.closed()
+        print(RECORDS_CLOSED_LINE, file=sys.stderr, flush=True)
         faulthandler.dump_traceback_later(TEARDOWN_EXIT_S + TEARDOWN_BACKSTOP_S, exit=True,
                                           file=sys.stderr)
         executor.shutdown(timeout_sec=1.0)

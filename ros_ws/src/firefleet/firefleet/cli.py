@@ -310,7 +310,7 @@ def _report_run(args: argparse.Namespace, summary: dict[str, Any]) -> bool:
 
 
 def _cmd_mission(args: argparse.Namespace) -> int:
-    from firefleet.mission import MissionError, run_mission
+    from firefleet.mission import MissionError, run_mission, stopped_cleanly
 
     overrides = list(args.overrides)
     if args.rate is not None:
@@ -350,6 +350,13 @@ def _cmd_mission(args: argparse.Namespace) -> int:
               f'{dds["latency_ms_p95"]:.3g}' if dds['latency_ms_median'] is not None else '')
         for fault in summary.get('faults', []):
             print(f'  fault {fault["spec"]}: {fault_outcome_text(fault)}')
+        for node in summary['nodes']:
+            if node.get('teardown_crash'):
+                print(f'  note: {node["node"]} crashed ({node["teardown_crash"]}) in its DDS '
+                      'teardown, after its records were closed: nothing lost')
+            elif not stopped_cleanly(node) and not node.get('taken_down_by_fault'):
+                print(f'  warning: {node["node"]} exited with status {node["exit_status"]} '
+                      f'(sent {node["stopped_by"]}); see its log')
         print(f'  logs in {Path(args.out) / "logs"}, ROS_DOMAIN_ID {summary["domain_id"]}')
         if station is not None:
             snaps = written_since(Path(args.snapshots), started) if args.snapshots else []

@@ -58,11 +58,13 @@ def safe(summary: dict, case: Case) -> list[str]:
 
 def completed(summary: dict, case: Case) -> list[str]:
     """The mission ran to its end and every node that no fault took down exited cleanly."""
+    from firefleet.mission import stopped_cleanly
+
     failed = []
     if summary.get('interrupted') or summary.get('duration_s', 0.0) < case.duration_s - 1e-6:
         failed.append(f'ended at {summary.get("duration_s")} s of {case.duration_s:g}')
     for node in summary.get('nodes', []):
-        if not node.get('taken_down_by_fault') and node.get('exit_status') != 0:
+        if not node.get('taken_down_by_fault') and not stopped_cleanly(node):
             failed.append(f'{node["node"]} exited with {node.get("exit_status")}')
     return failed
 

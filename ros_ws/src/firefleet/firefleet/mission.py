@@ -28,7 +28,7 @@ from firefleet.fault_runner import FaultPlan
 from firefleet.mission_config import (GroundStationSpec, NodeSpec, mission_nodes,
                                       backend_scenario, write_params_file)
 from firefleet.scenario import Scenario
-from fire_env.ros_node import DIE_WITH_PARENT
+from fire_env.ros_node import DIE_WITH_PARENT, RECORDS_CLOSED_LINE
 
 # Seconds a node gets to stop after SIGINT, and after SIGTERM, before its group is killed.
 STOP_GRACE_S = 5.0
@@ -37,10 +37,21 @@ READY_TIMEOUT_S = 60.0
 # MAVLink backend: each mission's UDP ports start at base + per-domain block (20 drones),
 # so concurrent missions on their own domains do not share ports, and none is PX4's 14540.
 MAVLINK_PORT_BASE, MAVLINK_PORTS_PER_DOMAIN = 20000, 40
+# A node that dies of one of these after its records were closed, as the launcher stops it,
+# crashed in its DDS teardown and lost nothing: Fast DDS 2.14 can crash deleting a
+# DataReader while the departures of the mission's other nodes are being processed
+# (docs/reliability.md). The summary says so (``teardown_crash``); it is no failed stop.
+TEARDOWN_CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS)
 
 
 class MissionError(RuntimeError):
     """The mission could not run to its end; the message says which node and why."""
+
+
+def stopped_cleanly(node: dict) -> bool:
+    """Whether a node entry of the summary exited with status 0, or crashed only in its DDS
+    teardown once its records were closed (``teardown_crash``)."""
+    return node.get('exit_status') == 0 or bool(node.get('teardown_crash'))
 
 
 def pick_domain_id() -> int:
@@ -72,6 +83,18 @@ class Process:
         except (OSError, IndexError):
             return None
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+    def teardown_crash(self) -> str | None:
+        """The crash signal's name if the launcher stopped this node and it crashed after
+        writing that its records were closed (``fire_env.ros_node.run_node``); else None."""
+        code = self.popen.returncode
+        if self.stopped_by is None or code is None or -code not in TEARDOWN_CRASH_SIGNALS:
+            return None
+        try:
+            closed = RECORDS_CLOSED_LINE in self.log.read_text(errors='replace')
+        except OSError:
+            return None
+        return signal.Signals(-code).name if closed else None
 
     def tail(self, lines: int = 15) -> str:
         try:
@@ -241,6 +264,9 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     for k, p in enumerate(processes):
         entry = {'node': p.spec.label, 'pid': p.popen.pid, 'exit_status': p.popen.returncode,
                  'log': str(p.log), 'stopped_by': p.stopped_by, 'stop_s': p.stop_s}
+        crash = p.teardown_crash()
+        if crash:
+            entry['teardown_crash'] = crash
         if plan is not None and plan.expected_down(p.spec.label):
             entry['taken_down_by_fault'] = True
         before = cpu_at_start[k] if cpu_at_start else None
