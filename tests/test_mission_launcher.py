@@ -59,6 +59,7 @@ def test_a_four_drone_mission_runs_every_node_as_a_process_and_leaves_nothing_be
     # fire, 4 × (vehicle, controller, planner), ground station, monitor
     assert len(labels) == 1 + 4 * 3 + 1 + 1 and 'ground_station' in labels
     assert not unclean_stops(summary), unclean_stops(summary)
+    assert summary['shared_memory_cleaned'] is not None     # fastdds shm clean ran
     assert all(Path(n['log']).stat().st_size > 0 for n in summary['nodes'])
     # The same summary as `firefleet simulate`, for the same scenario.
     baseline = simulate(load_scenario('experiment'), 'none', duration_s=20.0)

@@ -261,3 +261,26 @@ def test_a_crash_in_the_dds_teardown_after_the_records_closed_is_told_apart(tmp_
     assert 'Segmentation fault' in closing.log.read_text()
     assert stopped_cleanly({'exit_status': -11, 'teardown_crash': 'SIGSEGV'})
     assert not stopped_cleanly({'exit_status': -11})
+
+
+def test_the_launcher_removes_shared_memory_no_live_process_holds():
+    """A crashed or killed node leaves its Fast DDS segment in /dev/shm: after a mission the
+    launcher removes the ones whose lock file no process holds, and only those."""
+    import fcntl
+    from pathlib import Path
+    from firefleet.mission import clean_shared_memory
+    shm = Path('/dev/shm')
+    zombie, live = shm / 'fastrtps_00000000dead0001', shm / 'fastrtps_00000000a11e0001'
+    for segment in (zombie, live):
+        segment.write_bytes(b'\0' * 64)
+        Path(f'{segment}_el').touch()
+    with open(f'{live}_el', 'rb') as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)     # its owner is alive
+        try:
+            counts = clean_shared_memory()
+            assert counts is not None and counts['segments'] >= 1
+            assert not zombie.exists() and not Path(f'{zombie}_el').exists()
+            assert live.exists() and Path(f'{live}_el').exists()
+        finally:
+            live.unlink(missing_ok=True)
+            Path(f'{live}_el').unlink(missing_ok=True)

@@ -15,6 +15,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -115,6 +116,28 @@ def _environment(domain_id: int) -> dict[str, str]:
     # no node outlives its mission, and each closes its records.
     env[DIE_WITH_PARENT] = '1'
     return env
+
+
+def clean_shared_memory() -> dict[str, int] | None:
+    """Remove the Fast DDS shared-memory files in /dev/shm that no live process holds.
+
+    A node that does not finish its DDS teardown (killed by a fault or by the launcher, cut
+    short by its stop-watch, crashed in the teardown) leaves its segment behind; Fast DDS's
+    own ``fastdds shm clean``, installed beside this interpreter, tells them apart by their
+    lock files, which the live owner of a segment or port holds. Returns how many segments
+    and ports it removed, or None where the tool is missing or failed.
+    """
+    tool = Path(sys.executable).parent / 'fastdds'
+    if not tool.exists():
+        return None
+    try:
+        done = subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, text=True,
+                              timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    counts = {kind: int(n) for n, kind in
+              re.findall(r'(\d+) zombie (segments|ports) cleaned', done.stdout)}
+    return counts if done.returncode == 0 and len(counts) == 2 else None
 
 
 def start(spec: NodeSpec, params_file: Path, log_dir: Path, env: dict[str, str],
@@ -257,6 +280,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
         cpu = [p.cpu_s() or latest_cpu.get(k) for k, p in enumerate(processes)]
         mission_wall = time.monotonic() - mission_started if mission_started else None
         stop(processes + retired)
+        shared_memory = clean_shared_memory()
         if plan is not None:
             plan.close()
     wall = time.monotonic() - started
@@ -287,6 +311,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
                       'taken_down_by_fault': True})
     summary.update({'domain_id': domain, 'launcher_wall_time_s': wall, 'nodes': nodes,
                     'params_file': str(params_file), 'vehicle_backend': backend,
+                    'shared_memory_cleaned': shared_memory,
                     'landing_reserve': scenario.energy.landing_reserve})
     if plan is not None:
         summary['faults'] = plan.outcomes(summary)
