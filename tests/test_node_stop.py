@@ -1,5 +1,7 @@
 """How a node stops: a hung teardown after its records are closed is cut short and says
-where it hung; a node still closing its records is never killed by its own watch."""
+where it hung; a node still closing its records is never killed by its own watch; a crash
+in the teardown after the records closed is told apart from a failed stop, and what it
+left in shared memory is removed."""
 
 import os
 import signal
@@ -133,32 +135,42 @@ def test_a_node_that_dies_of_a_fatal_signal_writes_every_threads_stack_to_its_lo
     assert 'Segmentation fault' in err and 'stuck_in_a_callback' in err, err
 
 
-# A node whose teardown holds the interpreter's lock and never lets go, as rclpy's destroy
-# call did while Fast DDS deadlocked underneath it: a regular expression that backtracks
-# for ever runs in C without releasing the lock, so no Python thread can run meanwhile.
-GREEDY_TEARDOWN_NODE = textwrap.dedent('''
-    import re, sys
+# A node that misbehaves at its stop, as argv[1] says. 'greedy': its teardown holds the
+# interpreter's lock and never lets go, as rclpy's destroy call did while Fast DDS
+# deadlocked underneath it (a regular expression that backtracks for ever runs in C without
+# releasing the lock, so no Python thread can run meanwhile). 'crash-teardown': it dies of
+# SIGSEGV in its teardown, after its records are closed, as Fast DDS once crashed deleting
+# a DataReader. 'crash-closing': it dies of SIGSEGV while closing its records.
+MISBEHAVING_NODE = textwrap.dedent('''
+    import os, re, signal, sys
     from rclpy.node import Node
     from fire_env.ros_node import run_node
 
-    class Greedy(Node):
+    class Misbehaving(Node):
+        def close(self):
+            if sys.argv[1] == 'crash-closing':
+                os.kill(os.getpid(), signal.SIGSEGV)
+
         def destroy_node(self):
-            re.match(r'(a+)+$', 'a' * 64 + 'b')     # exponential, in C, lock held
+            if sys.argv[1] == 'greedy':
+                re.match(r'(a+)+$', 'a' * 64 + 'b')     # exponential, in C, lock held
+            if sys.argv[1] == 'crash-teardown':
+                os.kill(os.getpid(), signal.SIGSEGV)
             super().destroy_node()
 
     def make():
-        node = Greedy('greedy')
+        node = Misbehaving('misbehaving')
         node.create_timer(0.05, lambda: print('up', flush=True))
         return node
 
-    sys.exit(run_node(make, 'a node whose teardown holds the interpreter', [sys.argv[0]]))
+    sys.exit(run_node(make, 'a node that misbehaves at its stop', [sys.argv[0]]))
 ''')
 
 
 def test_a_teardown_that_holds_the_interpreter_is_ended_from_c_with_its_stack():
     env = {**os.environ, 'ROS_DOMAIN_ID': '177',
            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    proc = subprocess.Popen([sys.executable, '-c', GREEDY_TEARDOWN_NODE],
+    proc = subprocess.Popen([sys.executable, '-c', MISBEHAVING_NODE, 'greedy'],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         assert proc.stdout.readline().strip() == 'up'
@@ -203,42 +215,15 @@ def test_a_benchs_teardown_that_holds_the_interpreter_ends_the_process_with_its_
     assert 'Timeout' in proc.stderr and 'destroy_the_tap' in proc.stderr, proc.stderr
 
 
-
-# A node that dies of SIGSEGV at its stop: in its teardown (after its records are closed,
-# as Fast DDS once crashed deleting a DataReader) or while closing its records.
-CRASHING_NODE = textwrap.dedent('''
-    import os, signal, sys
-    from rclpy.node import Node
-    from fire_env.ros_node import run_node
-
-    class Crashing(Node):
-        def close(self):
-            if sys.argv[1] == 'closing':
-                os.kill(os.getpid(), signal.SIGSEGV)
-
-        def destroy_node(self):
-            if sys.argv[1] == 'teardown':
-                os.kill(os.getpid(), signal.SIGSEGV)
-            super().destroy_node()
-
-    def make():
-        node = Crashing('crashing')
-        node.create_timer(0.05, lambda: print('up', flush=True))
-        return node
-
-    sys.exit(run_node(make, 'a node that crashes at its stop', [sys.argv[0]]))
-''')
-
-
-def stop_the_crashing_node(phase: str, tmp_path, domain_id: int):
-    """CRASHING_NODE started as the launcher starts a node (log file), stopped by the
+def stop_the_misbehaving_node(phase: str, tmp_path, domain_id: int):
+    """MISBEHAVING_NODE started as the launcher starts a node (log file), stopped by the
     launcher's ``stop`` once it is up; the launcher's record of it."""
     from firefleet.mission import Process, stop
     env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'PYTHONUNBUFFERED': '1'}
     log = tmp_path / f'{phase}.log'
     with open(log, 'w') as out:
-        popen = subprocess.Popen([sys.executable, '-c', CRASHING_NODE, phase], stdout=out,
+        popen = subprocess.Popen([sys.executable, '-c', MISBEHAVING_NODE, phase], stdout=out,
                                  stderr=subprocess.STDOUT, env=env, start_new_session=True)
     process = Process(spec=None, popen=popen, log=log)
     deadline = time.monotonic() + 30
@@ -252,10 +237,10 @@ def test_a_crash_in_the_dds_teardown_after_the_records_closed_is_told_apart(tmp_
     """Such a crash lost nothing, and the mission's summary says which it was; a crash
     while the records were still being closed stays a failed stop."""
     from firefleet.mission import stopped_cleanly
-    teardown = stop_the_crashing_node('teardown', tmp_path, 170)
+    teardown = stop_the_misbehaving_node('crash-teardown', tmp_path, 170)
     assert teardown.popen.returncode == -signal.SIGSEGV, teardown.tail()
     assert teardown.teardown_crash() == 'SIGSEGV'
-    closing = stop_the_crashing_node('closing', tmp_path, 170)
+    closing = stop_the_misbehaving_node('crash-closing', tmp_path, 170)
     assert closing.popen.returncode == -signal.SIGSEGV, closing.tail()
     assert closing.teardown_crash() is None
     assert 'Segmentation fault' in closing.log.read_text()
