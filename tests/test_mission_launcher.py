@@ -192,9 +192,15 @@ def test_the_px4_backend_puts_each_autopilot_where_the_scenario_says():
     fleet = load('experiment', ['px4.local_origin=shared', 'px4.origin_m=[1.0, -2.0]'])
     bridge = next(s for s in mission_nodes(fleet, 2, backend='px4') if s.label == 'uav2_bridge')
     assert (bridge.parameters['origin_x_m'], bridge.parameters['origin_y_m']) == (1.0, -2.0)
+    # The offboard timeout each bridge sets, on PX4 and on the PX4-like simulator alike.
+    for backend in ('px4', 'mavlink'):
+        quick = load('experiment', ['px4.offboard_loss_timeout_s=0.3'])
+        assert {s.parameters['offboard_loss_timeout_s'] for s in mission_nodes(
+            quick, 2, backend=backend) if s.executable == 'bridge_node'} == {0.3}
     for bad, name in (('px4.local_origin=gps', 'px4.local_origin'),
                       ('px4.base_port=80', 'px4.base_port'), ('px4.bind_host=drone', 'bind_host'),
-                      ('px4.tank=bucket', 'px4.tank')):
+                      ('px4.tank=bucket', 'px4.tank'),
+                      ('px4.offboard_loss_timeout_s=0.05', 'px4.offboard_loss_timeout_s')):
         try:
             load('experiment', [bad])
         except ValueError as exc:

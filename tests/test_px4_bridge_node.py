@@ -100,6 +100,10 @@ def test_mission_start_puts_px4_in_offboard_and_cmd_vel_east_flies_east(flight):
     assert sim.pump == pytest.approx(0.025 / 0.05)            # flow_cmd / f_max
     values = m.diagnostics_values(pilot.got['diagnostics'][-1])[1][0][3]
     assert values['mode'] == 'OFFBOARD' and values['phase'] == 'offboard'
+    # The offboard timeout the bridge set on the autopilot, and its failsafe (Hold).
+    assert m.diagnostic_number(values, 'offboard_loss_timeout_s') == pytest.approx(0.5)
+    assert m.diagnostic_number(values, 'offboard_loss_action') == 5
+    assert sim.offboard_loss_s == pytest.approx(0.5)
 
 
 def test_a_silent_controller_means_hover_and_the_hold_service_means_px4_hold(flight):
@@ -127,6 +131,8 @@ def test_a_bad_link_parameter_is_refused_by_name():
     with ros_domain(190):
         with pytest.raises(ParameterError, match='offboard.peer_port'):
             build(BRIDGE, experiment, peer_port=0)
+        with pytest.raises(ParameterError, match='offboard.offboard_loss_timeout_s'):
+            build(BRIDGE, experiment, offboard_loss_timeout_s=0.05)
 
 
 def test_a_bad_cmd_vel_is_refused_and_never_reaches_px4(flight):

@@ -187,3 +187,48 @@ def test_a_bad_signing_key_file_is_refused(tmp_path):
     with pytest.raises(ValueError, match='32 bytes or 64 hex digits'):
         OffboardClient(OffboardParams(bind_host='127.0.0.1', port=0,
                                       signing_key_file=str(bad)))
+
+
+def flown_blind(offboard_loss_timeout_s):
+    """How far a drone flying east at 0.5 m/s goes once its bridge falls silent, with the
+    bridge's COM_OF_LOSS_T; and the client's reports."""
+    sim_port, port = free_ports(2)
+    sim = Px4Sim(Px4SimParams(port=sim_port, client_port=port, seed=5))
+    client = OffboardClient(OffboardParams(bind_host='127.0.0.1', port=port,
+                                           peer_host='127.0.0.1', peer_port=sim_port,
+                                           offboard_loss_timeout_s=offboard_loss_timeout_s))
+    try:
+        start(sim, client)
+        run(sim, client, 1.0, command=([0.5, 0.0], 0.0))      # at speed
+        cut = sim.true_position_enu
+        run(sim, client, 2.5, client_on=False)                 # silent: Hold, and held
+        assert sim.in_mode(MainMode.AUTO, 3), sim.events
+        return float(np.hypot(*(sim.true_position_enu - cut)[:2])), client.reports
+    finally:
+        sim.close()
+        client.close()
+
+
+def test_the_bridge_sets_a_short_offboard_timeout_so_a_silent_bridge_costs_less_blind_flight():
+    short, reports = flown_blind(0.5)
+    assert 'COM_OF_LOSS_T = 0.5 (set)' in reports and 'COM_OBL_RC_ACT = 5 (Hold)' in reports
+    default, reports = flown_blind(0.0)                        # the autopilot's own: 1 s
+    assert 'COM_OF_LOSS_T = 1' in reports
+    # 0.5 m/s for the timeout, plus the tick's and the lag's share.
+    assert short < 0.5 * 0.5 + 0.12 and default > 0.5 * 1.0 - 0.05, (short, default)
+    assert default - short > 0.15
+
+
+def test_an_autopilot_that_keeps_its_timeout_is_reported_and_the_mission_still_starts(pair):
+    sim, client = pair
+    sim.params['COM_OF_LOSS_T'][3] = 0.2                       # it takes no more than 0.2 s
+    start(sim, client)
+    assert any('COM_OF_LOSS_T: the autopilot keeps 1, not 0.5' in r for r in client.reports), \
+        client.reports
+    assert sim.offboard_loss_s == 1.0 and client.in_offboard
+
+
+@pytest.mark.parametrize('value', [-0.1, 0.05, 61.0, math.nan])
+def test_an_offboard_timeout_out_of_range_is_refused_by_name(value):
+    with pytest.raises(ValueError, match='offboard_loss_timeout_s'):
+        OffboardParams(offboard_loss_timeout_s=value)

@@ -1,11 +1,13 @@
 """PX4 facts shared by the MAVLink bridge and the PX4-like simulator: frames, masks, modes."""
 
 import math
+import struct
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from px4_bridge.autopilot_params import decode, encode
 from px4_bridge.px4_protocol import (VELOCITY_MASK, VELOCITY_YAW_RATE_MASK, AutoMode, Geofence,
                                      MainMode, custom_mode, decode_custom_mode, enu_to_ned,
                                      is_armed, mode_name, ned_to_enu, setpoint_velocity,
@@ -82,3 +84,14 @@ def test_a_stale_or_bad_command_streams_as_hover():
     assert np.array_equal(setpoint_velocity(None, 0.0, 0.5), [0.0, 0.0])
     assert np.array_equal(setpoint_velocity(np.array([math.nan, 0.1]), 0.0, 0.5), [0.0, 0.0])
     assert np.array_equal(setpoint_velocity(np.array([0.2, 0.1]), math.nan, 0.5), [0.0, 0.0])
+
+
+def test_integer_parameters_travel_bytewise_and_floats_as_themselves():
+    integer, real = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
+    # PX4's bytewise encoding: the INT32 5 is the float whose bits are 5 ...
+    assert struct.pack('<f', encode(5, integer)) == struct.pack('<i', 5)
+    for value in (0, 5, -3, 2**31 - 1):
+        assert decode(encode(value, integer), integer) == value
+    assert decode(encode(0.5, real), real) == 0.5
+    # ... and 5 sent as a float would land as 1084227584: the mistake the codec prevents.
+    assert decode(5.0, integer) == 1084227584

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from px4_bridge.autopilot_params import decode, encode, read_id
 from px4_bridge.mavlink_link import UdpLink
 from px4_bridge.px4_protocol import (AutoMode, MainMode, is_armed, mode_name,
                                      ned_to_enu, velocity_setpoint)
@@ -201,3 +202,46 @@ def test_a_link_stamps_each_message_with_its_arrival_and_counts_garbage():
     finally:
         a.close()
         b.close()
+
+
+def test_the_parameter_protocol_answers_every_request_with_the_value_it_holds(vehicle):
+    sim, client = vehicle
+    real, integer = A.MAV_PARAM_TYPE_REAL32, A.MAV_PARAM_TYPE_INT32
+
+    def ask(message):
+        client.got.clear()
+        client.link.send(message)
+        run(sim, client, 0.1)
+        return {read_id(m.param_id): decode(m.param_value, m.param_type)
+                for m in client.heard('PARAM_VALUE')}
+
+    assert ask(A.MAVLink_param_request_list_message(1, 1)) == {
+        'COM_OF_LOSS_T': 1.0, 'COM_OBL_RC_ACT': 5.0}               # PX4's default, Hold
+    assert ask(A.MAVLink_param_set_message(1, 1, b'COM_OF_LOSS_T', 0.4, real)) == {
+        'COM_OF_LOSS_T': pytest.approx(0.4)}
+    assert sim.offboard_loss_s == pytest.approx(0.4)
+    # Refused sets are answered with the value kept: wrong type, out of range, NaN, and a
+    # failsafe this vehicle does not fly.
+    for message in (A.MAVLink_param_set_message(1, 1, b'COM_OF_LOSS_T', encode(3, integer),
+                                                integer),
+                    A.MAVLink_param_set_message(1, 1, b'COM_OF_LOSS_T', 61.0, real),
+                    A.MAVLink_param_set_message(1, 1, b'COM_OF_LOSS_T', math.nan, real)):
+        assert ask(message) == {'COM_OF_LOSS_T': pytest.approx(0.4)}
+    assert ask(A.MAVLink_param_set_message(1, 1, b'COM_OBL_RC_ACT', encode(3, integer),
+                                           integer)) == {'COM_OBL_RC_ACT': 5.0}
+    # By index, and an unknown name or another system: no answer, as from PX4.
+    assert ask(A.MAVLink_param_request_read_message(1, 1, b'', 1)) == {'COM_OBL_RC_ACT': 5.0}
+    assert ask(A.MAVLink_param_request_read_message(1, 1, b'NO_SUCH_PARAM', -1)) == {}
+    assert ask(A.MAVLink_param_request_read_message(7, 1, b'COM_OF_LOSS_T', -1)) == {}
+
+
+def test_it_holds_after_the_offboard_timeout_it_was_given(vehicle):
+    sim, client = vehicle
+    client.link.send(A.MAVLink_param_set_message(1, 1, b'COM_OF_LOSS_T', 0.6,
+                                                 A.MAV_PARAM_TYPE_REAL32))
+    offboard(sim, client)
+    client.velocity_enu = None                       # the stream stops
+    run(sim, client, 0.3)
+    assert sim.in_mode(MainMode.OFFBOARD)
+    run(sim, client, 0.6)                            # 0.9 s: past 0.6, short of PX4's 1 s
+    assert sim.in_mode(MainMode.AUTO, AutoMode.LOITER)

@@ -41,6 +41,7 @@ from firefleet.mission import _environment, start, stop
 from firefleet.mission_config import NodeSpec, write_params_file
 from firefleet.scenario import Scenario
 from px4_bridge.mavlink_link import free_udp_ports
+from px4_bridge.px4_params import OFFBOARD_LOSS_TIMEOUT_S
 from px4_bridge.px4_sim import Px4Sim, Px4SimParams
 
 # East velocity step that numbers the commands [m/s]: small, far inside every limit.
@@ -305,7 +306,8 @@ def format_bridge_table(r: dict[str, Any]) -> str:
             f'  setpoints per second per bridge     min {min(rates):.1f}  median '
             f'{statistics.median(rates):.1f}  max {max(rates):.1f}  (target >= 20)',
             f'  longest gap between setpoints [ms]  max {max(c["longest_gap_ms"]):.1f}  (PX4 '
-            'holds after COM_OF_LOSS_T, 1000)',
+            f'holds after COM_OF_LOSS_T, which the bridges set to '
+            f'{1e3 * OFFBOARD_LOSS_TIMEOUT_S:.0f})',
             f'  CPU per bridge [share of a core]    median {c["cpu_share_median"]:.3f}  max '
             f'{max(c["cpu_share_per_bridge"]):.3f}']
     return '\n'.join(lines)

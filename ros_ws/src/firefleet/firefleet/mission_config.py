@@ -137,7 +137,9 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                                                  'bind_host': px4.bind_host,
                                                  'target_system': px4.system_id_base + i,
                                                  'origin_x_m': ox, 'origin_y_m': oy,
-                                                 'world': True, 'tank': px4.tank}))
+                                                 'world': True, 'tank': px4.tank,
+                                                 'offboard_loss_timeout_s':
+                                                     px4.offboard_loss_timeout_s}))
         else:
             autopilot, bridge = port_base + 2 * i, port_base + 2 * i + 1
             nodes.append(NodeSpec('px4_bridge', 'px4_sim_node', 'px4_bridge.px4_sim_node',
@@ -147,7 +149,9 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                                   'bridge', ns, {**drone, 'port': bridge,
                                                  'bind_host': '127.0.0.1',
                                                  'peer_host': '127.0.0.1',
-                                                 'peer_port': autopilot}))
+                                                 'peer_port': autopilot,
+                                                 'offboard_loss_timeout_s':
+                                                     scenario.px4.offboard_loss_timeout_s}))
         if controller == 'decentralized':
             nodes.append(NodeSpec('uav_density_controller', 'controller_node',
                                   'uav_density_controller.controller_node', 'controller', ns,

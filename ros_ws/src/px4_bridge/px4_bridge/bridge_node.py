@@ -25,7 +25,8 @@ simulator, from the autopilot's estimate and the pump: a real flight has no othe
 Parameters: the scenario sections run, grid, controller, energy, charger; ``drone``; the link's
 ``port`` (default 14540 + drone − 1), ``peer_host`` ('' : wait to be spoken to),
 ``peer_port`` (14580 + drone − 1), ``target_system`` (drone), ``command_timeout_s``,
-``link_timeout_s``, ``geofence_margin_m``, ``autostart``, ``signing_key_file``,
+``link_timeout_s``, ``offboard_loss_timeout_s`` (COM_OF_LOSS_T it sets on the autopilot;
+0: leave it), ``geofence_margin_m``, ``autostart``, ``signing_key_file``,
 ``origin_x_m``, ``origin_y_m``, ``tank`` (telemetry | model), ``world``.
 """
 
@@ -47,6 +48,7 @@ from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
                                run_node, start_signal)
 from fire_env.run import RunParams
+from px4_bridge.autopilot_params import OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT
 from px4_bridge.offboard import OffboardClient, OffboardParams
 from px4_bridge.px4_protocol import Geofence, limit_speed, mode_name
 from uav_density_controller.energy import docks, ready
@@ -83,6 +85,8 @@ class BridgeNode(FleetNode):
                                              defaults.command_timeout_s, float),
                 link_timeout_s=read_param(self, 'link_timeout_s', defaults.link_timeout_s,
                                           float),
+                offboard_loss_timeout_s=read_param(self, 'offboard_loss_timeout_s',
+                                                   defaults.offboard_loss_timeout_s, float),
                 signing_key_file=read_param(self, 'signing_key_file', '', str))
             self.origin = np.array([read_param(self, 'origin_x_m', 0.0, float),
                                     read_param(self, 'origin_y_m', 0.0, float)])
@@ -258,10 +262,17 @@ class BridgeNode(FleetNode):
              'armed': t.armed, 'setpoints_sent': c.streamed,
              'setpoint_vx_mps': float(c.last_setpoint[0]),
              'setpoint_vy_mps': float(c.last_setpoint[1]),
-             'setpoint_vz_mps': float(c.last_setpoint[2])}))
+             'setpoint_vz_mps': float(c.last_setpoint[2]),
+             # What the autopilot holds (-1: it has not said).
+             'offboard_loss_timeout_s': _or_minus_one(c.params.value(OFFBOARD_LOSS_TIMEOUT)),
+             'offboard_loss_action': _or_minus_one(c.params.value(OFFBOARD_LOSS_ACTION))}))
 
     def close(self) -> None:
         self.client.close()
+
+
+def _or_minus_one(value: float | None) -> float:
+    return -1.0 if value is None else float(value)
 
 
 def main(args: list[str] | None = None) -> int:

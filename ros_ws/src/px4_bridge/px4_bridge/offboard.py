@@ -10,9 +10,14 @@ commands and publishes what it reads. Each ``tick(now)``:
 3. streams a velocity setpoint at ``setpoint_rate_hz``: the last command while it is younger
    than ``command_timeout_s``, else zero (hover); the geofence removes what would leave the
    domain; never NaN (``push`` sends one at once, for a command that just arrived);
-4. runs the start sequence when asked (``start``): stream for ``stream_before_offboard_s``,
-   then DO_SET_MODE OFFBOARD, then ARM, each retried until acknowledged, until the autopilot's
-   heartbeat reads OFFBOARD and armed; ``hold`` and ``land`` end it.
+4. at every link-up sets the autopilot's offboard timeout COM_OF_LOSS_T to
+   ``offboard_loss_timeout_s`` and reads its failsafe COM_OBL_RC_ACT (``autopilot_params``),
+   and reports both: how far a drone flies blind on its last setpoint when this stream stops
+   is that timeout times its speed;
+5. runs the start sequence when asked (``start``): stream for ``stream_before_offboard_s``
+   (and until the parameters are confirmed or given up on), then DO_SET_MODE OFFBOARD, then
+   ARM, each retried until acknowledged, until the autopilot's heartbeat reads OFFBOARD and
+   armed; ``hold`` and ``land`` end it.
 
 The link is lost when no heartbeat came for ``link_timeout_s``; the client reports it, keeps
 streaming (the autopilot's own failsafe decides), and, when heartbeats return while a mission
@@ -29,7 +34,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fire_env.params import param, require_positive, require_range
+from px4_bridge.autopilot_params import (OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT, Entry,
+                                         ParamSync)
 from px4_bridge.mavlink_link import UdpLink, load_signing_key
+from px4_bridge.px4_params import OFFBOARD_LOSS_TIMEOUT_S, require_offboard_loss_timeout
 from px4_bridge.px4_protocol import (AutoMode, Geofence, MainMode, custom_mode, is_armed,
                                      mode_name, ned_to_enu, setpoint_velocity,
                                      velocity_setpoint)
@@ -57,6 +65,10 @@ class OffboardParams:
     stream_before_offboard_s: float = param(1.2, 's', 'setpoints streamed before OFFBOARD '
                                                       '(PX4 wants > 1 s)')
     link_timeout_s: float = param(2.0, 's', 'no heartbeat for this long: link lost')
+    offboard_loss_timeout_s: float = param(
+        OFFBOARD_LOSS_TIMEOUT_S, 's', "COM_OF_LOSS_T set on the autopilot at each link-up: "
+        "how long it flies the last setpoint once this stream stops, before its failsafe "
+        "(PX4's default: 1 s; 0: leave the autopilot's value)")
     signing_key_file: str = param('', '', 'MAVLink 2 signing key shared with the autopilot '
                                           "(32 bytes or 64 hex digits); '' : unsigned")
 
@@ -69,6 +81,8 @@ class OffboardParams:
         for name in ('command_timeout_s', 'stream_before_offboard_s', 'link_timeout_s'):
             require_positive(f'offboard.{name}', getattr(self, name))
         require_range('offboard.setpoint_rate_hz', self.setpoint_rate_hz, 2.0, 1000.0)
+        require_offboard_loss_timeout('offboard.offboard_loss_timeout_s',
+                                      self.offboard_loss_timeout_s, self.setpoint_rate_hz)
 
 
 @dataclasses.dataclass
@@ -114,6 +128,10 @@ class OffboardClient:
         self.streamed = 0
         self.reports: list[str] = []               # what happened, for diagnostics/logs
         self.last_setpoint = np.zeros(3)
+        wanted = p.offboard_loss_timeout_s or None
+        self.params = ParamSync([Entry(OFFBOARD_LOSS_TIMEOUT, A.MAV_PARAM_TYPE_REAL32, wanted),
+                                 Entry(OFFBOARD_LOSS_ACTION, A.MAV_PARAM_TYPE_INT32)],
+                                p.target_system)
 
     # -- what the node feeds it ------------------------------------------------------------------
 
@@ -175,6 +193,10 @@ class OffboardClient:
             self._stream(now)
         if self.pump is not None and self.pump != self.pump_sent:
             self._send_command(A.MAV_CMD_DO_SET_ACTUATOR, now, self.pump)
+        if self.link_up:
+            self.params.tick(now, self.link.send)
+            self.reports += self.params.reports
+            self.params.reports.clear()
         self._sequence(now)
 
     @property
@@ -197,7 +219,7 @@ class OffboardClient:
 
     def _sequence(self, now: float) -> None:
         """The start sequence, one step at a time, retried until the autopilot agrees."""
-        if self.phase == 'streaming' and self.link_up \
+        if self.phase == 'streaming' and self.link_up and self.params.settled \
                 and now - self.phase_s >= self.p.stream_before_offboard_s:
             self._enter('mode', now)
         if self.phase == 'mode':
@@ -244,6 +266,7 @@ class OffboardClient:
                 self.link_up = True
                 self.report(f'link up: system {self.p.target_system} in '
                             f'{mode_name(m.custom_mode)}')
+                self.params.restart()
             t.mode, t.armed = m.custom_mode, is_armed(m.base_mode)
         elif kind == 'LOCAL_POSITION_NED':
             values = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
@@ -266,6 +289,8 @@ class OffboardClient:
                 self.pending.pop(m.command, None)
             else:
                 self.report(f'command {m.command} refused (result {m.result})')
+        elif kind == 'PARAM_VALUE':
+            self.params.take(m)
         elif kind == 'STATUSTEXT':
             self.report(f'autopilot: {m.text}')
 

@@ -17,6 +17,17 @@ from fire_env.params import ParameterError, param, require_length
 
 LOCAL_ORIGINS = ('spawn', 'shared')
 TANKS = ('telemetry', 'model')
+# COM_OF_LOSS_T each bridge sets [s]: half PX4's default, ten setpoint periods at 20 Hz.
+OFFBOARD_LOSS_TIMEOUT_S = 0.5
+
+
+def require_offboard_loss_timeout(name: str, value: float, setpoint_rate_hz: float) -> None:
+    """0 (leave the autopilot's), or from two setpoint periods (shorter, one late datagram
+    would set PX4's failsafe off) to PX4's largest, 60 s."""
+    if not (isinstance(value, (int, float)) and (value == 0.0 or
+                                                 2.0 / setpoint_rate_hz <= value <= 60.0)):
+        raise ParameterError(f'{name} must be 0 (leave the autopilot\'s) or in '
+                             f'[{2.0 / setpoint_rate_hz:g}, 60] s, got {value!r}')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,6 +46,10 @@ class Px4Params:
                               'the fleet)')
     origin_m: tuple[float, ...] = param((0.0, 0.0), 'm', 'the shared local origin in the '
                                         'map frame (local_origin: shared)')
+    offboard_loss_timeout_s: float = param(
+        OFFBOARD_LOSS_TIMEOUT_S, 's', 'COM_OF_LOSS_T each bridge sets on its autopilot at '
+        'every link-up: how long it flies its last setpoint once the stream stops, before '
+        "its failsafe (PX4's default: 1 s; 0: leave the autopilot's); backends px4, mavlink")
     tank: str = param('model', '', 'the tank level: model (the bridge integrates the pump '
                       'flow and refills on the pad; PX4 reports no tank) or telemetry (a '
                       'NAMED_VALUE_FLOAT "water" from the vehicle)')
@@ -55,6 +70,8 @@ class Px4Params:
             raise ParameterError(f'{s}local_origin must be one of {", ".join(LOCAL_ORIGINS)}, '
                                  f'got {self.local_origin!r}')
         require_length(s + 'origin_m', self.origin_m, 2)
+        require_offboard_loss_timeout(s + 'offboard_loss_timeout_s',
+                                      self.offboard_loss_timeout_s, 20.0)
         if self.tank not in TANKS:
             raise ParameterError(f'{s}tank must be one of {", ".join(TANKS)}, got '
                                  f'{self.tank!r}')

@@ -6,13 +6,18 @@ What a client sees, as from PX4 SITL on its offboard API port:
   (and 128 when armed), custom_mode AUTO.LOITER when idle;
 * LOCAL_POSITION_NED at 30 Hz, SYS_STATUS and BATTERY_STATUS (battery) and
   EXTENDED_SYS_STATE (landed state) at 1 Hz, NAMED_VALUE_FLOAT ``water`` (the tank) at 2 Hz;
+* PARAM_VALUE for every PARAM_SET, PARAM_REQUEST_READ and PARAM_REQUEST_LIST, of the two
+  parameters it has (bytewise-encoded, as PX4): ``COM_OF_LOSS_T`` (the offboard timeout,
+  0..60 s, settable) and ``COM_OBL_RC_ACT`` (5, Hold: the only failsafe it flies; a set to
+  another value is answered with 5);
 * COMMAND_ACK for every COMMAND_LONG: DO_SET_MODE (176), COMPONENT_ARM_DISARM (400),
   NAV_TAKEOFF (22), NAV_LAND (21), DO_SET_ACTUATOR (187: actuator 1 is the pump, 0..1), and
   SET_MESSAGE_INTERVAL / REQUEST_MESSAGE (accepted); anything else UNSUPPORTED;
 * OFFBOARD is refused (TEMPORARILY_REJECTED) unless setpoints are streaming; once in OFFBOARD,
   SET_POSITION_TARGET_LOCAL_NED velocity setpoints are tracked with a first-order lag and
-  motion noise; when they stop for ``offboard_loss_s`` (PX4's COM_OF_LOSS_T, 1 s) the vehicle
-  falls back to AUTO.LOITER (Hold: PX4's COM_OBL_RC_ACT = 5) and says so in a STATUSTEXT;
+  motion noise; when they stop for COM_OF_LOSS_T (``offboard_loss_s`` at start, 1 s as in
+  PX4) the vehicle falls back to AUTO.LOITER (Hold: PX4's COM_OBL_RC_ACT = 5) and says so
+  in a STATUSTEXT;
 * landed and disarmed on the charging pad (``pad_enu_m``, ``pad_radius_m``), it charges and
   refills;
 * with a signing key, MAVLink 2 signing: it signs what it sends and ignores anything unsigned
@@ -34,6 +39,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fire_env.params import param, require_positive, require_range
+from px4_bridge.autopilot_params import (OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT, decode,
+                                         encode, param_id, read_id)
 from px4_bridge.mavlink_link import UdpLink, load_signing_key
 from px4_bridge.px4_protocol import AutoMode, MainMode, custom_mode, enu_to_ned, ned_to_enu
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
@@ -44,6 +51,8 @@ BASE_MODE = 29
 LANDED_STATES = {True: A.MAV_LANDED_STATE_ON_GROUND, False: A.MAV_LANDED_STATE_IN_AIR}
 # Hold and the end of a takeoff steer back to their point at this rate [1/s].
 HOLD_GAIN_PS = 1.5
+# COM_OBL_RC_ACT: Hold, the one offboard-loss failsafe this vehicle flies.
+HOLD_ACTION = 5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +90,7 @@ class Px4SimParams:
                      'takeoff_speed_mps', 'land_speed_mps'):
             require_positive(f'px4_sim.{name}', getattr(self, name))
         require_range('px4_sim.start_battery', self.start_battery, 0.0, 1.0)
+        require_range('px4_sim.offboard_loss_s', self.offboard_loss_s, 0.0, 60.0)
 
 
 def scenario_physics(controller: ControllerParams, energy: EnergyParams,
@@ -122,6 +132,11 @@ class Px4Sim:
         self.started_s = time.monotonic()
         self.last_step_s: float | None = None
         self.next_s = {'heartbeat': 0.0, 'position': 0.0, 'status': 0.0, 'water': 0.0}
+        # name -> [MAV_PARAM_TYPE, value, low, high]: what PARAM_SET may change.
+        self.params: dict[str, list] = {
+            OFFBOARD_LOSS_TIMEOUT: [A.MAV_PARAM_TYPE_REAL32, float(p.offboard_loss_s), 0.0, 60.0],
+            OFFBOARD_LOSS_ACTION: [A.MAV_PARAM_TYPE_INT32, float(HOLD_ACTION), HOLD_ACTION,
+                                   HOLD_ACTION]}
         self.events: list[str] = []           # what it told the client, for tests and logs
 
     # -- the world's view ------------------------------------------------------------------------
@@ -144,6 +159,11 @@ class Px4Sim:
     def in_mode(self, main: MainMode, sub: int = 0) -> bool:
         return self.mode == custom_mode(main, sub)
 
+    @property
+    def offboard_loss_s(self) -> float:
+        """COM_OF_LOSS_T now [s]."""
+        return self.params[OFFBOARD_LOSS_TIMEOUT][1]
+
     def hold(self) -> None:
         """AUTO.LOITER at the present position (PX4's Hold)."""
         self.mode = custom_mode(MainMode.AUTO, AutoMode.LOITER)
@@ -157,7 +177,7 @@ class Px4Sim:
         self.last_step_s = now
         for message in self.link.receive():
             self.handle(message, now)
-        if self.in_mode(MainMode.OFFBOARD) and now - self.setpoint_s > self.p.offboard_loss_s:
+        if self.in_mode(MainMode.OFFBOARD) and now - self.setpoint_s > self.offboard_loss_s:
             self.hold()
             self.say(A.MAV_SEVERITY_WARNING, 'Failsafe: offboard signal lost, holding')
         if dt > 0.0 and not self.world_holds:
@@ -226,6 +246,32 @@ class Px4Sim:
                 self.setpoint_s = now
         elif kind == 'COMMAND_LONG' and m.target_system in (0, self.p.system_id):
             self.command(m)
+        elif kind in ('PARAM_SET', 'PARAM_REQUEST_READ', 'PARAM_REQUEST_LIST') \
+                and m.target_system in (0, self.p.system_id):
+            self.parameter(m)
+
+    def parameter(self, m) -> None:
+        """The parameter protocol: every request answered with PARAM_VALUE (the value held
+        after a set, taken or not); an unknown name gets no answer, as from PX4."""
+        names = list(self.params)
+        kind = m.get_type()
+        if kind == 'PARAM_REQUEST_LIST':
+            asked = names
+        elif kind == 'PARAM_REQUEST_READ' and m.param_index >= 0:
+            asked = names[m.param_index:m.param_index + 1]
+        else:
+            asked = [read_id(m.param_id)] if read_id(m.param_id) in self.params else []
+        if kind == 'PARAM_SET' and asked:
+            entry = self.params[asked[0]]
+            value = decode(m.param_value, m.param_type)
+            if m.param_type == entry[0] and math.isfinite(value) \
+                    and entry[2] <= value <= entry[3]:
+                entry[1] = value
+        for name in asked:
+            param_type, value = self.params[name][:2]
+            self.link.send(A.MAVLink_param_value_message(
+                param_id(name), encode(value, param_type), param_type, len(names),
+                names.index(name)))
 
     def command(self, m) -> None:
         result = A.MAV_RESULT_UNSUPPORTED
@@ -264,7 +310,7 @@ class Px4Sim:
         if not base & A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return A.MAV_RESULT_UNSUPPORTED
         if main == MainMode.OFFBOARD:
-            if (self.last_step_s or 0.0) - self.setpoint_s > self.p.offboard_loss_s:
+            if (self.last_step_s or 0.0) - self.setpoint_s > self.offboard_loss_s:
                 return A.MAV_RESULT_TEMPORARILY_REJECTED      # no setpoint stream: PX4 refuses
             self.mode = custom_mode(MainMode.OFFBOARD)
             return A.MAV_RESULT_ACCEPTED

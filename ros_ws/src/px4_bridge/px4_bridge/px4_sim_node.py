@@ -68,6 +68,7 @@ class Px4SimNode(FleetNode):
                 from exc
         # The world holds (no motion, no charging) until the mission starts, as sim_vehicle.
         self.sim.world_holds = True
+        self.logged = 0
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         self.pub_true = self.create_publisher(PoseStamped, 'true_pose', msg.STREAM_QOS)
         self.pub_spray = self.create_publisher(Float32, 'spray', msg.STREAM_QOS)
@@ -82,6 +83,11 @@ class Px4SimNode(FleetNode):
 
     def _step(self) -> None:
         self.sim.step()
+        # What it told its client (the failsafe's Hold), in the node's log too.
+        for text in self.sim.events[self.logged:]:
+            self.get_logger().warning(f'{text} (after {self.sim.offboard_loss_s:g} s without '
+                                      'a setpoint)' if 'offboard' in text else text)
+        self.logged = len(self.sim.events)
 
     def _publish(self) -> None:
         now = self.now_s()
