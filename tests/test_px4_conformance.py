@@ -2,7 +2,8 @@
 
 MAVSDK expects PX4's behaviour (SPEC §5); if it finds a PX4 autopilot, arms it, starts
 offboard and moves it with a velocity setpoint, the simulator behaves like PX4 to a client
-other than our bridge. MAVSDK listens on 127.0.0.1 only.
+other than our bridge; and if its parameter client reads and sets the autopilot's parameters,
+the simulator speaks the parameter protocol as PX4 does. MAVSDK listens on 127.0.0.1 only.
 """
 
 import threading
@@ -12,6 +13,7 @@ import pytest
 from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
+from mavsdk.plugins.param import Param
 
 from px4_bridge.mavlink_link import free_udp_ports
 from px4_bridge.px4_protocol import MainMode
@@ -54,3 +56,21 @@ def test_mavsdk_finds_a_px4_arms_it_starts_offboard_and_moves_it(px4):
     moved = sim.true_position_enu - start
     assert moved[1] > 0.5 and abs(moved[0]) < 0.2 and moved[2] > 0.5, moved   # ENU
     offboard.stop()
+
+
+def test_mavsdk_reads_and_sets_its_parameters_as_it_would_px4s(px4):
+    """MAVSDK's parameter client decodes a PX4 integer bytewise: if the simulator packed
+    COM_OBL_RC_ACT any other way, MAVSDK would read a number other than 5."""
+    sim, port = px4
+    drone = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+    assert drone.add_any_connection(f'udpin://127.0.0.1:{port}') == 0
+    system = drone.first_autopilot(timeout_s=10.0)
+    assert system is not None, 'MAVSDK found no autopilot'
+    param = Param(system)
+    assert param.get_param_int('COM_OBL_RC_ACT') == 5                 # Hold
+    assert param.get_param_float('COM_OF_LOSS_T') == pytest.approx(1.0)
+    param.set_param_float('COM_OF_LOSS_T', 0.5)       # raises ParamError if not confirmed
+    assert sim.offboard_loss_s == pytest.approx(0.5)
+    names = {p.name for p in param.get_all_params().float_params} | \
+        {p.name for p in param.get_all_params().int_params}
+    assert {'COM_OF_LOSS_T', 'COM_OBL_RC_ACT'} <= names
