@@ -63,12 +63,14 @@ def test_drones_in_reach_at_the_fire_share_one_program_and_a_lone_one_runs_its_o
 def test_a_group_with_no_fire_in_its_maps_stays_decentralized(paper):
     cold = np.full(paper.grid.shape, 300.0)
     ctl = clustered(paper, 2)
-    states = [state(0.9, 0.0), state(0.9, 0.7)]
+    # Neighbours (within d = 1.1 m), outside each other's collision barrier (d_c + δ_c).
+    states = [state(0.9, 0.0), state(0.9, 0.9)]
+    assert paper.controller.collision_barrier_m < 0.9
     maps = [known_map(paper, cold, 0.0) for _ in range(2)]
     results, calls = ctl.step(0.0, states, states, maps, np.zeros(paper.grid.shape, bool),
                               [np.array([[-1.2, -1.2]])] * 2)
     assert ctl.last_groups == [] and [g for g, _ in calls] == [[0], [1]]
-    # Nothing in view, no neighbour to avoid at 0.7 m: both stay where they are (R3).
+    # Nothing in view, no neighbour to avoid: both stay where they are (R3).
     assert all(np.allclose(r.velocity_mps, 0.0) for r in results)
 
 

@@ -263,22 +263,25 @@ def test_a_low_drone_commits_to_flying_home_and_keeps_going(paper):
     np.testing.assert_allclose(result.velocity_mps, towards * speed, atol=1e-3)
 
 
+@pytest.mark.parametrize('margin', [0.0, 0.15])
 @pytest.mark.parametrize('kind', ['decentralized', 'centralized'])
-def test_two_drones_sent_at_each_other_never_come_closer_than_the_radius(paper, kind):
+def test_two_drones_sent_at_each_other_never_come_closer_than_the_radius(paper, kind, margin):
     # A hot spot below T_high between them (no A): both are drawn to the same place.
     x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
     temperature = AMBIENT + 280.0 * np.exp(-(x ** 2 + y ** 2) / (2 * 0.3 ** 2))
     unsafe = unsafe_of(paper, temperature)
     assert not unsafe.any()
-    radius = paper.controller.collision_radius_m
+    # With the margin δ_c the barriers keep d_c + δ_c (controller.collision_margin_m).
+    radius = paper.controller.collision_radius_m + margin
     path = straight_path(paper.charger)
     a, b = np.array([-1.0, 0.05]), np.array([1.0, -0.05])
     closest = math.inf
     if kind == 'decentralized':
-        ca, cb = decentralized(paper), decentralized(paper)
+        ca = decentralized(paper, collision_margin_m=margin)
+        cb = decentralized(paper, collision_margin_m=margin)
         va, vb = np.zeros(2), np.zeros(2)
     else:
-        team = centralized(paper, 2)
+        team = centralized(paper, 2, collision_margin_m=margin)
     for k in range(400):
         t = k * DT
         m = known_map(paper, temperature, t)
@@ -671,7 +674,9 @@ def test_a_drone_taking_off_from_the_charger_avoids_the_drones_outside_it(paper)
     flying home is taking off into the traffic outside C, which takes it to be on the pads,
     so it takes the whole barrier; the centralized program pairs it as well."""
     ctl = decentralized(paper)
-    alpha, d_c = paper.controller.alpha_collision, paper.controller.collision_radius_m
+    # Both at work (neither flying home, the working layer): d_c + δ_c (paper.yaml's 0.1 m).
+    alpha, d_c = paper.controller.alpha_collision, paper.controller.collision_barrier_m
+    assert d_c == pytest.approx(paper.controller.collision_radius_m + 0.1)
     cx, cy = paper.charger.center_m
     over_c = state(cx + 0.3, cy)
     assert paper.charger.contains(*over_c.position_m)
@@ -689,3 +694,14 @@ def test_a_drone_taking_off_from_the_charger_avoids_the_drones_outside_it(paper)
     team = centralized(paper, 2)
     assert team.same_layer(over_c, False, outside, False)
     assert not team.same_layer(over_c, True, outside, False)
+
+
+def test_the_collision_margin_widens_only_the_pairs_of_drones_at_work(paper):
+    from uav_density_controller.controllers import pair_radius
+    from uav_density_controller.layers import air_layers, at_work
+    p = dataclasses.replace(paper.controller, collision_margin_m=0.15)
+    working, transit = air_layers(False, False), air_layers(True, True)
+    assert at_work(False, working) and not at_work(True, transit)
+    assert not at_work(True, air_layers(True, False, held=True))     # held, but flying home
+    assert pair_radius(p, True, True) == pytest.approx(0.85)
+    assert pair_radius(p, True, False) == pair_radius(p, False, False) == 0.7

@@ -66,6 +66,8 @@ BAD = [
     (('regions', 'unsafe_K', 320.0), r'regions\.deploy_low_K .* must be below regions\.unsafe_K'),
     (('regions', 'ignite_K', 250.0), r'regions\.ignite_K .* above fire\.ambient'),
     (('run', 'dt_s', 5.0), r'run\.dt_s must be in'),
+    (('controller', 'collision_margin_m', -0.1), r'controller\.collision_margin_m must be >= 0'),
+    (('px4', 'offboard_loss_timeout_s', 0.01), r'px4\.offboard_loss_timeout_s must be 0'),
     (('run', 'seed', 1.5), r'run\.seed must be an integer'),
     (('weather', 'rain', 1.0), r'weather is not a known scenario section'),
 ]

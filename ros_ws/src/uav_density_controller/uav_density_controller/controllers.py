@@ -34,7 +34,8 @@ from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collisi
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import (IDLE_SPEED_MPS, PathError, energy_disc, path_energy,
                                            ready)
-from uav_density_controller.layers import air_layers, pad_clear, share_layer, transit_clear
+from uav_density_controller.layers import (air_layers, at_work, pad_clear, share_layer,
+                                           transit_clear)
 from uav_density_controller.local_map import LocalMap
 from uav_density_controller.params import (ChargerParams, ControllerParams, EnergyParams,
                                            SensingParams)
@@ -130,6 +131,18 @@ class TeamResult:
     @property
     def flows(self) -> np.ndarray:
         return np.array([d.flow_ps for d in self.drones])
+
+
+def pair_radius(p: ControllerParams, a_at_work: bool, b_at_work: bool) -> float:
+    """The distance a pair's collision barrier keeps between the estimates: d_c + δ_c for two
+    drones at work in the working layer, d_c for any other pair.
+
+    The margin δ_c (``collision_margin_m``) is for the estimates' error where drones crowd
+    the fire's edge; drones flying home converge on C, where a wider barrier only deflects
+    them further from their paths (on tuning seeds, applied to every pair, it traded the
+    collisions for runs below E_min: docs/controller.md, Collision).
+    """
+    return p.collision_barrier_m if a_at_work and b_at_work else p.collision_radius_m
 
 
 def hover(reason: str, status: str = 'hover', **figures) -> StepResult:
@@ -571,7 +584,11 @@ class DecentralizedController(_Program):
         x = np.asarray(own.position_m, dtype=float)
         x_k = x_j if len(avoided) == len(x_j) else x_j[avoided]
         d = collision_gradient(x, x_k)
-        rhs = 0.5 * p.alpha_collision * collision_value(x, x_k, p.collision_radius_m)
+        own_at_work = at_work(returning, own_layers)
+        radius = (p.collision_radius_m if not (own_at_work and p.collision_margin_m) else
+                  np.array([pair_radius(p, True, at_work(neighbours[k].returning, layers[k]))
+                            for k in avoided]))
+        rhs = 0.5 * p.alpha_collision * collision_value(x, x_k, radius)
         seen = self.seen_layers(own, returning)
         for row, k in enumerate(avoided):
             if rhs[row] >= 0.0 and (queue[k] < 0 or not self.counts_back(seen, layers[k])):
@@ -787,8 +804,9 @@ class CentralizedController(_Program):
                     drones[i], bool(homing[i]), drones[j], bool(homing[j]), below[i], below[j]):
                 continue
             coll_d[k] = collision_gradient(positions[i], positions[j])
-            coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j],
-                                                              p.collision_radius_m)
+            radius = pair_radius(p, at_work(bool(homing[i]), layers[i]),
+                                 at_work(bool(homing[j]), layers[j]))
+            coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j], radius)
         max_flow = np.array([0.0 if h else self.max_flow(w) for h, w in zip(held, waters)])
         # A drone flying home does no work for the team's CLF.
         flying_home = np.array([bool(h) for h in homing])

@@ -24,6 +24,11 @@ ON_PAD_BELOW_M = 0.1
 ALTITUDE_GAIN_PS = 2.0
 
 
+def at_work(returning: bool, layers: tuple[bool, bool]) -> bool:
+    """A drone at work: not flying home, in the working layer only."""
+    return not returning and layers == (True, False)
+
+
 def air_layers(returning: bool, in_transit: bool | None = None,
                held: bool = False) -> tuple[bool, bool]:
     """The layers (working, transit) a drone in the air occupies.

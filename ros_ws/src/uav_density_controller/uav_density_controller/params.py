@@ -19,6 +19,7 @@ f_max          ``max_flow_ps``                  1/s
 α_E            ``alpha_energy``                 1/s
 α_c            ``alpha_collision``              1/s
 d_c            ``collision_radius_m``           m
+δ_c            ``collision_margin_m`` (not in the paper: drones at work keep d_c + δ_c between their estimates)   m
 κ, β           ``target_scale``, ``deploy_boost``   target ρ_d = κ·clip(..)·(1 + β 1_D)
 c_1, c_2       ``motion_cost``, ``hover_cost``  1/(m²/s), 1/s  (battery fraction)
 E_min          ``min_energy``                   1
@@ -70,6 +71,10 @@ class ControllerParams:
     alpha_energy: float = param(0.5, '1/s', 'α_E: energy CBF rate')
     alpha_collision: float = param(1.0, '1/s', 'α_c: collision CBF rate')
     collision_radius_m: float = param(0.7, 'm', 'd_c: smallest allowed distance between drones')
+    collision_margin_m: float = param(0.0, 'm', 'δ_c: two drones at work (working layer, '
+                                      'neither flying home) keep d_c + δ_c between their '
+                                      'position estimates, so that estimates that err by δ_c '
+                                      "together still keep d_c (0: the paper's barrier)")
     transit_queue_m: float = param(0.1, 'm', 'two drones of the transit layer whose '
                                    'distances to C differ by more than this queue: the '
                                    'nearer flies on, the farther yields (0: off, both '
@@ -96,7 +101,8 @@ class ControllerParams:
                      'window_sigmas', 'energy_slack_weight', 'safety_slack_weight'):
             require_positive(s + name, getattr(self, name))
         for name in ('motion_diffusion_m2ps', 'deploy_boost', 'collision_radius_m',
-                     'geofence_margin_m', 'safety_margin_m', 'transit_queue_m'):
+                     'collision_margin_m', 'geofence_margin_m', 'safety_margin_m',
+                     'transit_queue_m'):
             require_non_negative(s + name, getattr(self, name))
         if self.polygon_sides < 4:
             raise ParameterError(f'{s}polygon_sides must be >= 4, got {self.polygon_sides}')
@@ -111,6 +117,11 @@ class ControllerParams:
         if self.window_sigmas < 3.0:
             raise ParameterError(f'{s}window_sigmas must be >= 3 (the densities must be '
                                  f'negligible outside), got {self.window_sigmas}')
+
+    @property
+    def collision_barrier_m(self) -> float:
+        """d_c + δ_c: what the barrier of two drones at work keeps between their estimates."""
+        return self.collision_radius_m + self.collision_margin_m
 
 
 @dataclasses.dataclass(frozen=True)

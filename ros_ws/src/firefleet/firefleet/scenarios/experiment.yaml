@@ -65,6 +65,9 @@
       safety_epsilon: 0.01
       alpha_energy: 0.5
       collision_radius_m: 0.7
+      # Not the study's 0.1 m (paper.yaml): the margin was measured with ten drones on the
+      # 4 m field, not in the cage, whose missions over DDS the tests and the fault suite fly.
+      collision_margin_m: 0.0
     energy:
       # (E_full - E_min) / (c_2 + c_1 u_max^2) = 20 s of flight at full speed per charge: every
       # drone needs at least two charging visits in 50 s.

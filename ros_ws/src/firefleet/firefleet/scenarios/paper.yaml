@@ -61,6 +61,13 @@
       safety_epsilon: 0.01
       alpha_energy: 0.5
       collision_radius_m: 0.7
+      # delta_c (ours): drones at work keep d_c + 0.1 m between their estimates. The fixes'
+      # sigma_l is 0.15 m; in a traced collision (centralized, 10 drones) the filtered
+      # estimates of two drones erred by 0.21 m on their gap, the whole 0.2 m between d_c and
+      # the drones' size. On tuning seeds 1-50 with ten drones it took the runs with a
+      # collision from 2 to 0 (centralized) and 2 to 1 (decentralized) at no energy cost;
+      # applied to every pair it traded them for runs below E_min (docs/controller.md).
+      collision_margin_m: 0.1
     energy:
       # (E_full - E_min) / (c_2 + c_1 u_max^2) = 20 s of flight at full speed per charge: every
       # drone needs at least two charging visits in 50 s.
