@@ -584,10 +584,10 @@ class DecentralizedController(_Program):
         x = np.asarray(own.position_m, dtype=float)
         x_k = x_j if len(avoided) == len(x_j) else x_j[avoided]
         d = collision_gradient(x, x_k)
-        own_at_work = at_work(returning, own_layers)
-        radius = (p.collision_radius_m if not (own_at_work and p.collision_margin_m) else
-                  np.array([pair_radius(p, True, at_work(neighbours[k].returning, layers[k]))
-                            for k in avoided]))
+        radius = (np.array([pair_radius(p, True, at_work(neighbours[k].returning, layers[k]))
+                            for k in avoided])
+                  if p.collision_margin_m and at_work(returning, own_layers)
+                  else p.collision_radius_m)
         rhs = 0.5 * p.alpha_collision * collision_value(x, x_k, radius)
         seen = self.seen_layers(own, returning)
         for row, k in enumerate(avoided):
