@@ -95,3 +95,20 @@ def test_integer_parameters_travel_bytewise_and_floats_as_themselves():
     assert decode(encode(0.5, real), real) == 0.5
     # ... and 5 sent as a float would land as 1084227584: the mistake the codec prevents.
     assert decode(5.0, integer) == 1084227584
+
+
+def test_a_parameter_the_autopilot_never_answers_is_given_up_and_said_so():
+    from px4_bridge.autopilot_params import MAX_TRIES, RETRY_S, Entry, ParamSync
+    sent = []
+    sync = ParamSync([Entry('COM_OF_LOSS_T', mavlink.MAV_PARAM_TYPE_REAL32, 0.5)], 1)
+    t = 0.0
+    while not sync.settled and t < 10.0:
+        sync.tick(t, sent.append)
+        t += 0.02
+    assert sync.settled and len(sent) == MAX_TRIES
+    assert t == pytest.approx(MAX_TRIES * RETRY_S, abs=0.05)
+    assert sent[0].get_type() == 'PARAM_SET' and sent[0].param_value == 0.5
+    assert sync.reports == ['COM_OF_LOSS_T: no answer from the autopilot (6 tries)']
+    assert sync.value('COM_OF_LOSS_T') is None
+    sync.restart()                                   # a new link-up asks again
+    assert not sync.settled
