@@ -221,7 +221,7 @@ def test_the_bridge_sets_a_short_offboard_timeout_so_a_silent_bridge_costs_less_
 
 def test_an_autopilot_that_keeps_its_timeout_is_reported_and_the_mission_still_starts(pair):
     sim, client = pair
-    sim.params['COM_OF_LOSS_T'][3] = 0.2                       # it takes no more than 0.2 s
+    sim.params['COM_OF_LOSS_T'].high = 0.2                     # it takes no more than 0.2 s
     start(sim, client)
     assert any('COM_OF_LOSS_T: the autopilot keeps 1, not 0.5' in r for r in client.reports), \
         client.reports

@@ -19,15 +19,17 @@ LOCAL_ORIGINS = ('spawn', 'shared')
 TANKS = ('telemetry', 'model')
 # COM_OF_LOSS_T each bridge sets [s]: half PX4's default, ten setpoint periods at 20 Hz.
 OFFBOARD_LOSS_TIMEOUT_S = 0.5
+# The largest COM_OF_LOSS_T PX4 takes [s] (commander_params.yaml).
+OFFBOARD_LOSS_TIMEOUT_MAX_S = 60.0
 
 
 def require_offboard_loss_timeout(name: str, value: float, setpoint_rate_hz: float) -> None:
     """0 (leave the autopilot's), or from two setpoint periods (shorter, one late datagram
-    would set PX4's failsafe off) to PX4's largest, 60 s."""
-    if not (isinstance(value, (int, float)) and (value == 0.0 or
-                                                 2.0 / setpoint_rate_hz <= value <= 60.0)):
+    would set PX4's failsafe off) to PX4's largest."""
+    low, high = 2.0 / setpoint_rate_hz, OFFBOARD_LOSS_TIMEOUT_MAX_S
+    if not (isinstance(value, (int, float)) and (value == 0.0 or low <= value <= high)):
         raise ParameterError(f'{name} must be 0 (leave the autopilot\'s) or in '
-                             f'[{2.0 / setpoint_rate_hz:g}, 60] s, got {value!r}')
+                             f'[{low:g}, {high:g}] s, got {value!r}')
 
 
 @dataclasses.dataclass(frozen=True)

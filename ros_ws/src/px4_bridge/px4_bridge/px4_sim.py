@@ -42,6 +42,7 @@ from fire_env.params import param, require_positive, require_range
 from px4_bridge.autopilot_params import (OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT, decode,
                                          encode, param_id, read_id)
 from px4_bridge.mavlink_link import UdpLink, load_signing_key
+from px4_bridge.px4_params import OFFBOARD_LOSS_TIMEOUT_MAX_S
 from px4_bridge.px4_protocol import AutoMode, MainMode, custom_mode, enu_to_ned, ned_to_enu
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
@@ -53,6 +54,17 @@ LANDED_STATES = {True: A.MAV_LANDED_STATE_ON_GROUND, False: A.MAV_LANDED_STATE_I
 HOLD_GAIN_PS = 1.5
 # COM_OBL_RC_ACT: Hold, the one offboard-loss failsafe this vehicle flies.
 HOLD_ACTION = 5
+
+
+@dataclasses.dataclass
+class SimParameter:
+    """One of the vehicle's parameters: its MAV_PARAM_TYPE, value, and the range a
+    PARAM_SET may move it in."""
+
+    param_type: int
+    value: float
+    low: float
+    high: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,7 +102,8 @@ class Px4SimParams:
                      'takeoff_speed_mps', 'land_speed_mps'):
             require_positive(f'px4_sim.{name}', getattr(self, name))
         require_range('px4_sim.start_battery', self.start_battery, 0.0, 1.0)
-        require_range('px4_sim.offboard_loss_s', self.offboard_loss_s, 0.0, 60.0)
+        require_range('px4_sim.offboard_loss_s', self.offboard_loss_s, 0.0,
+                      OFFBOARD_LOSS_TIMEOUT_MAX_S)
 
 
 def scenario_physics(controller: ControllerParams, energy: EnergyParams,
@@ -132,11 +145,11 @@ class Px4Sim:
         self.started_s = time.monotonic()
         self.last_step_s: float | None = None
         self.next_s = {'heartbeat': 0.0, 'position': 0.0, 'status': 0.0, 'water': 0.0}
-        # name -> [MAV_PARAM_TYPE, value, low, high]: what PARAM_SET may change.
-        self.params: dict[str, list] = {
-            OFFBOARD_LOSS_TIMEOUT: [A.MAV_PARAM_TYPE_REAL32, float(p.offboard_loss_s), 0.0, 60.0],
-            OFFBOARD_LOSS_ACTION: [A.MAV_PARAM_TYPE_INT32, float(HOLD_ACTION), HOLD_ACTION,
-                                   HOLD_ACTION]}
+        self.params = {
+            OFFBOARD_LOSS_TIMEOUT: SimParameter(A.MAV_PARAM_TYPE_REAL32, float(p.offboard_loss_s),
+                                                0.0, OFFBOARD_LOSS_TIMEOUT_MAX_S),
+            OFFBOARD_LOSS_ACTION: SimParameter(A.MAV_PARAM_TYPE_INT32, float(HOLD_ACTION),
+                                               HOLD_ACTION, HOLD_ACTION)}
         self.events: list[str] = []           # what it told the client, for tests and logs
 
     # -- the world's view ------------------------------------------------------------------------
@@ -162,7 +175,7 @@ class Px4Sim:
     @property
     def offboard_loss_s(self) -> float:
         """COM_OF_LOSS_T now [s]."""
-        return self.params[OFFBOARD_LOSS_TIMEOUT][1]
+        return self.params[OFFBOARD_LOSS_TIMEOUT].value
 
     def hold(self) -> None:
         """AUTO.LOITER at the present position (PX4's Hold)."""
@@ -260,18 +273,19 @@ class Px4Sim:
         elif kind == 'PARAM_REQUEST_READ' and m.param_index >= 0:
             asked = names[m.param_index:m.param_index + 1]
         else:
-            asked = [read_id(m.param_id)] if read_id(m.param_id) in self.params else []
+            name = read_id(m.param_id)
+            asked = [name] if name in self.params else []
         if kind == 'PARAM_SET' and asked:
             entry = self.params[asked[0]]
             value = decode(m.param_value, m.param_type)
-            if m.param_type == entry[0] and math.isfinite(value) \
-                    and entry[2] <= value <= entry[3]:
-                entry[1] = value
+            if m.param_type == entry.param_type and math.isfinite(value) \
+                    and entry.low <= value <= entry.high:
+                entry.value = value
         for name in asked:
-            param_type, value = self.params[name][:2]
+            entry = self.params[name]
             self.link.send(A.MAVLink_param_value_message(
-                param_id(name), encode(value, param_type), param_type, len(names),
-                names.index(name)))
+                param_id(name), encode(entry.value, entry.param_type), entry.param_type,
+                len(names), names.index(name)))
 
     def command(self, m) -> None:
         result = A.MAV_RESULT_UNSUPPORTED
