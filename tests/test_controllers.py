@@ -613,6 +613,16 @@ def test_two_drones_of_the_transit_layer_queue_by_distance_to_the_charger(paper)
         b = DroneState(np.array([cx + 1.0 + gap, cy + 0.75]), 1.0, 0.3, u_far,
                        returning=True, in_transit=True)
         assert share(near, b) + share(b, near) >= 1.0, gap
+    # Within d_c of each other the pair does not queue: the one ahead takes its half again,
+    # as the one behind does (it keeps only the reciprocal row where h_ij < 0).
+    inside = DroneState(np.array([cx + 1.3, cy + 0.5]), 1.0, 0.3, u_far, returning=True,
+                        in_transit=True)
+    gap_sq = float((inside.position_m - near.position_m) @ (inside.position_m - near.position_m))
+    assert gap_sq < d_c ** 2
+    for a, b in ((near, inside), (inside, near)):
+        d, rhs = ctl.collision_rows(a, [b], returning=True)
+        np.testing.assert_allclose(d[0], 2.0 * (a.position_m - b.position_m))
+        assert rhs[0] == pytest.approx(0.5 * alpha * (gap_sq - d_c ** 2))
     # Off: reciprocal halves.
     off = decentralized(paper, transit_queue_m=0.0)
     _, rhs = off.collision_rows(near, [far], returning=True)

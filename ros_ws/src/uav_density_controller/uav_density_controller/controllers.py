@@ -609,6 +609,13 @@ class DecentralizedController(_Program):
         barrier with the other's last command (as for a teammate that does not count it
         back). The bands overlap so that two estimates of the same gap that differ by less
         than q/2 never leave the pair with less than the whole barrier between them.
+
+        A pair already within d_c of each other does not queue: both take half again. The
+        one behind then keeps only the reciprocal row that moves it clear (it drops the
+        other's command where h_ij < 0, ``collision_rows``), so a leader flying on without
+        its row and pushed back by its other rows closed on it unopposed: in a traced run
+        (decentralized, 10 drones) two drones flying home converged that way from an
+        estimated gap of 0.65 m to 0.52 m, 0.48 m true, in under a second.
         """
         q = self.p.transit_queue_m
         if q <= 0.0 or own_layers != (False, True):
@@ -616,11 +623,12 @@ class DecentralizedController(_Program):
         cx, cy = self.charger.center_m
         ox, oy = (float(v) for v in own.position_m)
         mine = math.hypot(ox - cx, oy - cy)
+        d_c = self.p.collision_radius_m
         out = []
         for (px, py), theirs in zip(positions, layers):
             lead = math.hypot(px - cx, py - cy) - mine       # > 0: this drone is nearer
-            out.append(0 if theirs != (False, True) else
-                       1 if lead > q else -1 if lead < -0.5 * q else 0)
+            out.append(0 if theirs != (False, True) or math.hypot(px - ox, py - oy) < d_c
+                       else 1 if lead > q else -1 if lead < -0.5 * q else 0)
         return out
 
     def seen_layers(self, own: DroneState, returning: bool) -> tuple[bool, bool] | None:
