@@ -584,7 +584,8 @@ def test_a_climbing_drone_takes_the_whole_barrier_with_a_teammate_that_does_not_
 def test_two_drones_of_the_transit_layer_queue_by_distance_to_the_charger(paper):
     """With ``transit_queue_m`` q: the drone nearer C by more than q has no row for the
     other; the farther (by more than q/2) takes the whole barrier with the other's last
-    command; nearer ties, a drone at work or one climbing: both take half."""
+    command; nearer ties, a pair within d_c, a drone at work or one climbing: both take
+    half."""
     q = 0.2
     ctl = decentralized(paper, transit_queue_m=q)
     alpha, d_c = paper.controller.alpha_collision, paper.controller.collision_radius_m
