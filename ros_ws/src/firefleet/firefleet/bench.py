@@ -179,9 +179,15 @@ def format_fire_table(result: dict[str, Any]) -> str:
 
 CONTROLLER_GRIDS = (40, 101, 1000)
 CENTRALIZED_SIZES = (2, 4, 6, 8, 10, 20, 50)
-# Five drones in a plus: the centre one has four neighbours within d = 1.1 m.
-PLUS_OFFSETS = np.array([(0.0, 0.0), (0.8, 0.0), (-0.8, 0.0), (0.0, 0.8), (0.0, -0.8)])
 PLUS_CENTRE = (-1.0, -0.9)   # by the charger, clear of the ignitions
+
+
+def plus_offsets(scenario: Scenario) -> np.ndarray:
+    """Five drones in a plus, the centre one first: its four neighbours sit halfway between
+    the collision barrier's distance (d_c + δ_c) and the detection radius, so every step of the
+    centre drone has four neighbours and none of the collision rows has to give way."""
+    arm = 0.5 * (scenario.controller.collision_barrier_m + scenario.sensing.detection_radius_m)
+    return arm * np.array([(0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)])
 
 
 def same_cells_bigger_domain(base: Scenario, cells_per_side: int) -> Scenario:
@@ -221,15 +227,15 @@ def bench_decentralized(base: Scenario, cells: int, steps: int, seed: int = 0) -
     """One drone's full step (map update, coefficients, solve) in a 5-drone closed loop."""
     from firefleet.team import TeamRun
     sc = same_cells_bigger_domain(base, cells)
-    run = TeamRun(sc, len(PLUS_OFFSETS), 'decentralized', seed=seed,
-                  start=np.array(PLUS_CENTRE) + PLUS_OFFSETS)
+    plus = plus_offsets(sc)
+    run = TeamRun(sc, len(plus), 'decentralized', seed=seed, start=np.array(PLUS_CENTRE) + plus)
     times, results, battery = [], [], []
     for _ in range(steps):
         times.extend(run.step())
         results.extend(run.last)
         battery.append(min(v.energy for v in run.vehicles))
     return {'program': 'decentralized', 'solver': sc.controller.qp_solver,
-            'grid': f'{cells}x{cells}', 'drones': len(PLUS_OFFSETS),
+            'grid': f'{cells}x{cells}', 'drones': len(plus),
             **_summarise(times, results), 'min_battery': min(battery),
             'mean_neighbours': float(np.mean([r.neighbours for r in results]))}
 
@@ -248,7 +254,8 @@ def bench_four_neighbours(base: Scenario, cells: int, steps: int, seed: int = 0,
     """
     from firefleet.team import TeamRun
     sc = same_cells_bigger_domain(base, cells)
-    offsets = PLUS_OFFSETS if centre_first else np.roll(PLUS_OFFSETS, -1, axis=0)
+    plus = plus_offsets(sc)
+    offsets = plus if centre_first else np.roll(plus, -1, axis=0)
     centre = 0 if centre_first else len(offsets) - 1
     others = [k for k in range(len(offsets)) if k != centre]
     run = TeamRun(sc, len(offsets), 'decentralized', seed=seed,
