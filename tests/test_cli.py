@@ -88,16 +88,28 @@ def test_a_bad_scenario_file_is_reported_by_parameter_name(tmp_path):
 
 
 def test_bench_controller_prints_and_writes_both_solvers(tmp_path):
+    # 15 steps: the formation's centre drone has its four neighbours once it has taken off.
     out = tmp_path / 'controller.json'
-    printed = firefleet('bench', 'controller', '--steps', '5', '--grids', '40',
+    printed = firefleet('bench', 'controller', '--steps', '15', '--grids', '40',
                         '--team-sizes', '2', '--json', str(out)).stdout
     rows = json.loads(out.read_text())['rows']
     assert {(r['program'], r['solver']) for r in rows} == {
         ('decentralized', 'clarabel'), ('centralized', 'clarabel'),
         ('decentralized', 'osqp'), ('centralized', 'osqp')}
+    assert sum(bool(r.get('formation')) for r in rows) == 2
     for r in rows:
+        assert r['steps_timed'] > 0
         assert r['ms_median'] > 0 and 0.0 <= r['infeasible_share'] <= 1.0
         assert f'{r["ms_median"]:.3f}' in printed
+
+
+def test_a_controller_row_with_no_step_timed_says_so_instead_of_failing():
+    from firefleet.bench import _summarise, format_controller_table
+    row = {'program': 'decentralized', 'solver': 'clarabel', 'grid': '40x40', 'drones': 5,
+           'formation': 'centre last', 'min_battery': 0.5, **_summarise([], [])}
+    assert row['steps_timed'] == 0 and row['ms_median'] is None and row['ms_p95'] is None
+    printed = format_controller_table({'dt_s': 0.05, 'steps_per_row': 5, 'rows': [row]})
+    assert ' 4 fm         -        - ' in printed
 
 
 def test_bench_planner_prints_and_writes_the_stages(tmp_path):

@@ -208,8 +208,9 @@ def _summarise(times_s: list[float], results: list) -> dict[str, Any]:
     answered = [r for r in results if r.solver]
     # Steps the nominal pass-through answered (no solver call) are counted apart.
     solved = [r for r in answered if r.solver != 'nominal']
-    return {'steps_timed': len(ms), 'ms_median': statistics.median(ms),
-            'ms_p95': percentile(ms, 95), 'infeasible_share': relaxed / count,
+    # None where no step was timed (a formation whose filters have not settled yet).
+    return {'steps_timed': len(ms), 'ms_median': statistics.median(ms) if ms else None,
+            'ms_p95': percentile(ms, 95) if ms else None, 'infeasible_share': relaxed / count,
             'hover_share': failed / count,
             'nominal_share': (len(answered) - len(solved)) / count,
             'osqp_share': sum(r.solver == 'osqp' for r in solved) / max(len(solved), 1),
@@ -331,12 +332,16 @@ def format_controller_table(result: dict[str, Any]) -> str:
                       f'{r["drones"] - 1}')
         lines.append(f'{r["program"]:>13} {r["solver"]:>8} {r["grid"]:>9} {r["drones"]:>6d} '
                      f'{neighbours:>5} '
-                     f'{r["ms_median"]:>9.3f} {r["ms_p95"]:>8.3f} {r["iterations_median"]:>5.0f} '
+                     f'{_ms(r["ms_median"]):>9} {_ms(r["ms_p95"]):>8} {r["iterations_median"]:>5.0f} '
                      f'{100 * r["nominal_share"]:>6.1f}% '
                      f'{100 * r["infeasible_share"]:>9.1f}% {_gave_way(r):>9} '
                      f'{100 * r["hover_share"]:>5.1f}% '
                      f'{100 * r["osqp_share"]:>6.1f}% {r["min_battery"]:>6.3f}')
     return '\n'.join(lines)
+
+
+def _ms(value: float | None) -> str:
+    return '-' if value is None else f'{value:.3f}'
 
 
 def _gave_way(row: dict[str, Any]) -> str:
