@@ -96,7 +96,12 @@ def test_bench_controller_prints_and_writes_both_solvers(tmp_path):
     assert {(r['program'], r['solver']) for r in rows} == {
         ('decentralized', 'clarabel'), ('centralized', 'clarabel'),
         ('decentralized', 'osqp'), ('centralized', 'osqp')}
-    assert sum(bool(r.get('formation')) for r in rows) == 2
+    formation = [r for r in rows if r.get('formation')]
+    assert len(formation) == 2
+    # The formation times the paper's step, not a relaxed one: its neighbours sit outside
+    # the collision barrier (with the 0.8 m arm of before, d_c + δ_c itself, one step of
+    # these 15 had its collision row give way).
+    assert all(r['gave_way_share']['collision'] == 0.0 for r in formation)
     for r in rows:
         assert r['steps_timed'] > 0
         assert r['ms_median'] > 0 and 0.0 <= r['infeasible_share'] <= 1.0

@@ -184,8 +184,9 @@ PLUS_CENTRE = (-1.0, -0.9)   # by the charger, clear of the ignitions
 
 def plus_offsets(scenario: Scenario) -> np.ndarray:
     """Five drones in a plus, the centre one first: its four neighbours sit halfway between
-    the collision barrier's distance (d_c + δ_c) and the detection radius, so every step of the
-    centre drone has four neighbours and none of the collision rows has to give way."""
+    the collision barrier's distance (d_c + δ_c) and the detection radius, so that once the
+    centre drone is in the air it has four neighbours and none of its collision rows has to
+    give way for the estimates' error."""
     arm = 0.5 * (scenario.controller.collision_barrier_m + scenario.sensing.detection_radius_m)
     return arm * np.array([(0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)])
 
@@ -208,7 +209,7 @@ def _summarise(times_s: list[float], results: list) -> dict[str, Any]:
     answered = [r for r in results if r.solver]
     # Steps the nominal pass-through answered (no solver call) are counted apart.
     solved = [r for r in answered if r.solver != 'nominal']
-    # None where no step was timed (a formation whose filters have not settled yet).
+    # None where no step was timed (a formation whose centre drone has not taken off yet).
     return {'steps_timed': len(ms), 'ms_median': statistics.median(ms) if ms else None,
             'ms_p95': percentile(ms, 95) if ms else None, 'infeasible_share': relaxed / count,
             'hover_share': failed / count,
