@@ -108,6 +108,17 @@ def test_bench_controller_prints_and_writes_both_solvers(tmp_path):
         assert f'{r["ms_median"]:.3f}' in printed
 
 
+def test_the_formation_benchmark_refuses_a_collision_barrier_beyond_the_detection_radius():
+    # No arm puts four neighbours in range and outside the barrier: refused by name, not
+    # benchmarked as a formation that never forms.
+    from fire_env.params import ParameterError
+    from firefleet.bench import bench_controller
+    from firefleet.scenario import load_scenario
+    scenario = load_scenario('paper', ['controller.collision_radius_m=1.2'])
+    with pytest.raises(ParameterError, match='sensing.detection_radius_m'):
+        bench_controller(scenario, steps=2, sizes=(2,), grids=(40,), solvers=('clarabel',))
+
+
 def test_a_controller_row_with_no_step_timed_says_so_instead_of_failing():
     from firefleet.bench import _summarise, format_controller_table
     row = {'program': 'decentralized', 'solver': 'clarabel', 'grid': '40x40', 'drones': 5,

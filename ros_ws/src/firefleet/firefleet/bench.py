@@ -26,6 +26,7 @@ import numpy as np
 
 from fire_env.fire_model import FireField
 from fire_env.grid import GridParams
+from fire_env.params import ParameterError
 from firefleet.scenario import Scenario
 
 FIRE_GRID_SIZES = (40, 400, 1000)
@@ -187,7 +188,12 @@ def plus_offsets(scenario: Scenario) -> np.ndarray:
     the collision barrier's distance (d_c + δ_c) and the detection radius, so that once the
     centre drone is in the air it has four neighbours and none of its collision rows has to
     give way for the estimates' error."""
-    arm = 0.5 * (scenario.controller.collision_barrier_m + scenario.sensing.detection_radius_m)
+    barrier, radius = scenario.controller.collision_barrier_m, scenario.sensing.detection_radius_m
+    if barrier >= radius:
+        raise ParameterError(f'the four-neighbour formation needs controller.collision_radius_m + '
+                             f'controller.collision_margin_m ({barrier:g} m) below '
+                             f'sensing.detection_radius_m ({radius:g} m)')
+    arm = 0.5 * (barrier + radius)
     return arm * np.array([(0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)])
 
 
