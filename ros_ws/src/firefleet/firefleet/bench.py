@@ -250,12 +250,12 @@ def bench_decentralized(base: Scenario, cells: int, steps: int, seed: int = 0) -
 
 def bench_four_neighbours(base: Scenario, cells: int, steps: int, seed: int = 0,
                           centre_first: bool = False) -> dict[str, Any]:
-    """The centre drone's full step with exactly 4 neighbours at every step.
+    """The centre drone's full step, timed on the steps it has exactly 4 neighbours.
 
     The same closed loop of five, but after each step the four others are put back on the
     plus around the centre drone's true position, flying its velocity: a formation, so that
-    every step of the centre drone is one with 4 neighbours (in the free closed loop the
-    team spreads out within a second or two). The centre drone is stepped last of the five,
+    once the centre drone has taken off every step of it is one with 4 neighbours (in the
+    free closed loop the team spreads out within a second or two). The centre drone is stepped last of the five,
     as four of every five calls of the free loop follow another controller's call; stepped
     first (``centre_first``), it runs straight after the simulator's fire step, whose sweep
     over a 1000×1000 grid leaves every cache cold (``docs/benchmarks.md`` has both).
