@@ -138,6 +138,17 @@ def test_bench_planner_prints_and_writes_the_stages(tmp_path):
     assert f'{early["ms_median"]:.2f}' in printed
 
 
+def test_bench_messages_prints_and_writes_both_readings(tmp_path):
+    out = tmp_path / 'messages.json'
+    printed = firefleet('bench', 'messages', '--json', str(out)).stdout
+    rows = json.loads(out.read_text())['rows']
+    assert [r['message'] for r in rows] == ['PoseStamped', 'TwistStamped', 'BatteryState',
+                                            'Float32']
+    for row in rows:
+        assert row['rclpy_us'] > 0 and row['wire_us'] > 0
+        assert f'{row["wire_us"]:.2f}' in printed and row['message'] in printed
+
+
 def test_a_mission_lists_only_the_maps_it_wrote(tmp_path):
     """An earlier run's maps in the same folder are not listed as this run's."""
     import os

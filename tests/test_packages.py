@@ -93,13 +93,15 @@ def test_colcon_builds_the_workspace_and_installs_runnable_executables(tmp_path)
 
 # The ROS adapters; every other module is plain Python (numpy, scipy, osqp, ompl) without ROS.
 ROS_MODULES = {'fire_env/messages.py', 'fire_env/ros_node.py', 'fire_env/fire_node.py',
-               'fire_env/ros_inputs.py', 'uav_density_controller/controller_node.py',
+               'fire_env/ros_inputs.py', 'fire_env/wire.py',
+               'uav_density_controller/controller_node.py',
                'uav_density_controller/team_controller_node.py',
                'charger_planner/planner_node.py', 'px4_bridge/sim_vehicle.py',
                'px4_bridge/bridge_node.py', 'px4_bridge/px4_sim_node.py',
                'firefleet/mission_monitor.py', 'firefleet/bench_mission.py',
                'ground_station/node.py', 'firefleet/bench_bridge.py',
-               'firefleet/fault_injector.py', 'firefleet/corruption.py'}
+               'firefleet/fault_injector.py', 'firefleet/corruption.py',
+               'firefleet/bench_messages.py'}
 
 
 def test_the_maths_imports_no_ros():

@@ -8,6 +8,10 @@ hears ~4 messages per teammate per step, so dispatching them made the message ha
 the control, what a team of 10 on one 2-core machine could not afford (docs/ros.md). The
 control loop itself never waits on a message callback: there are none left to wait on.
 
+Streams of the messages ``fire_env.wire`` reads (poses, velocities, tank levels, batteries)
+are taken as serialized bytes and read there, ten times cheaper than rclpy's building of
+the message (docs/ros.md).
+
 Each input keeps the last good value with the time it was first taken (at most one loop
 period after it arrived) and its header stamp. A message that fails its check is logged
 (throttled), counted and dropped: the last good value stands and ages, and the step treats an
@@ -28,6 +32,7 @@ from sensor_msgs.msg import BatteryState, PointCloud2
 from std_msgs.msg import Float32
 
 from fire_env import messages as msg
+from fire_env import wire
 from fire_env.grid import Grid
 from fire_env.ros_node import FleetNode
 from fire_env.sensing import ThermalScan
@@ -57,7 +62,8 @@ class Inputs:
         self.node = node
         self.source: Node = node.companion('inputs')
         self.latest: dict[str, Stamped] = {}
-        self.streams: dict[str, tuple[Any, Callable]] = {}
+        # key -> (subscription, decode, raw: taken as serialized bytes for fire_env.wire)
+        self.streams: dict[str, tuple[Any, Callable, bool]] = {}
         self.queues: dict[str, tuple[Any, Callable]] = {}
         self.rejected = collections.Counter()
 
@@ -79,8 +85,8 @@ class Inputs:
 
     def get(self, key: str, now_s: float, timeout_s: float | None = None) -> Stamped | None:
         """The newest good value of a stream, or None (never seen, or older than timeout)."""
-        subscription, decode = self.streams[key]
-        for message in reversed(self._take_all(subscription)):
+        subscription, decode, raw = self.streams[key]
+        for message in reversed(self._take_all(subscription, raw)):
             try:
                 stamp, value = decode(message)
             except msg.MessageError as exc:
@@ -126,7 +132,13 @@ class Inputs:
         return self.source.create_subscription(kind, topic, _unused, qos)
 
     def subscribe(self, key: str, kind: type, topic: str, decode: Callable, qos) -> None:
-        self.streams[key] = (self._subscribe(kind, topic, qos), decode)
+        """A stream ``key`` on ``topic``; ``decode`` turns a message into (stamp, value)
+        and raises ``MessageError`` for a bad one."""
+        if wire.readable(kind):
+            self.streams[key] = (self._subscribe(kind, topic, qos),
+                                 lambda raw: decode(wire.decode(raw, kind)), True)
+        else:
+            self.streams[key] = (self._subscribe(kind, topic, qos), decode, False)
 
     # -- the topics of SPEC §4 -----------------------------------------------------------------
 

@@ -491,6 +491,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                            duration_s=args.duration,
                                            controller=args.controller, repeats=args.repeats)
         table = bench_viewer.format_viewer_table(result)
+    elif args.target == 'messages':
+        from firefleet import bench_messages
+        result = bench_messages.bench_messages()
+        table = bench_messages.format_messages_table(result)
     elif args.target == 'planner':
         result = bench.bench_planner(load_scenario(args.scenario, args.overrides))
         table = bench.format_planner_table(result)
@@ -621,7 +625,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser('bench', help='print performance figures')
     p.add_argument('target', choices=('fire', 'controller', 'planner', 'study', 'mission',
-                                      'viewer', 'bridge'),
+                                      'viewer', 'bridge', 'messages'),
                    help='what to benchmark')
     _add_scenario(p)
     p.add_argument('--sizes', type=_size_list, default=bench.FIRE_GRID_SIZES, metavar='N,N,...',

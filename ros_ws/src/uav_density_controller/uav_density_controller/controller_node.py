@@ -45,6 +45,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32
 
 from fire_env import messages as msg
+from fire_env import wire
 from fire_env.fire_model import FireParams
 from fire_env.grid import GridParams
 from fire_env.params import ParameterError
@@ -158,9 +159,10 @@ class ControllerNode(FleetNode):
             inp.scans(f'map{j}', f'/uav{j}/local_map', self.grid,
                       self.sensing.certainty_decay_s)
         control = MutuallyExclusiveCallbackGroup()
-        # The own pose triggers the step: its callback is in the control group.
+        # The own pose triggers the step: its callback is in the control group. It comes as
+        # bytes, read by fire_env.wire (as the inputs are).
         self.create_subscription(msg.PoseStamped, 'pose', self._on_pose, msg.STREAM_QOS,
-                                 callback_group=control)
+                                 callback_group=control, raw=True)
         self.pub_cmd = self.create_publisher(TwistStamped, 'cmd_vel', msg.STREAM_QOS)
         self.pub_flow = self.create_publisher(Float32, 'flow_cmd', msg.STREAM_QOS)
         self.pub_map = self.create_publisher(PointCloud2, 'local_map', msg.STREAM_QOS)
@@ -194,10 +196,10 @@ class ControllerNode(FleetNode):
             self.get_logger().warning(f'checkpoint not written: {exc}',
                                       throttle_duration_sec=10.0)
 
-    def _on_pose(self, m) -> None:
+    def _on_pose(self, raw: bytes) -> None:
         started = time.perf_counter()
         try:
-            stamp, xy, z = msg.pose_position(m)
+            stamp, xy, z = msg.pose_position(wire.decode(raw, msg.PoseStamped))
         except msg.MessageError as exc:
             self.inputs.reject('pose', exc)
             return

@@ -1,0 +1,136 @@
+"""Reading stream messages from their serialized bytes: the same fields rclpy reads, refusal of
+bytes that do not decode, rclpy's own deserializer for any other representation."""
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import BatteryState
+from std_msgs.msg import Float32
+
+from fire_env import messages as m
+from fire_env import wire
+
+FRAMES = ['', 'm', 'map', 'odom', 'base_link', 'a' * 7, 'a' * 8, 'kärta', 'uav10/base_link_ned']
+SPECIALS = [math.nan, math.inf, -math.inf, -0.0, 1e-300, -1.5e300]
+SPECIALS_32 = [math.nan, math.inf, -math.inf, -0.0, 1e-40, -3e38]
+
+
+def _value(rng):
+    return float(rng.choice(SPECIALS)) if rng.random() < 0.2 else float(rng.normal(0.0, 50.0))
+
+
+def _value_32(rng):
+    """A value a float32 field holds exactly."""
+    special = rng.random() < 0.2
+    return float(np.float32(rng.choice(SPECIALS_32) if special else rng.normal(0.0, 50.0)))
+
+
+def _header(message, rng, frame):
+    message.header.frame_id = frame
+    message.header.stamp.sec = int(rng.integers(-2**31, 2**31))
+    message.header.stamp.nanosec = int(rng.integers(0, 2**32))
+
+
+def _random(kind, rng, frame):
+    message = kind()
+    if kind is Float32:
+        message.data = _value_32(rng)
+        return message
+    _header(message, rng, frame)
+    if kind is PoseStamped:
+        for part, names in ((message.pose.position, 'xyz'), (message.pose.orientation, 'xyzw')):
+            for name in names:
+                setattr(part, name, _value(rng))
+    elif kind is TwistStamped:
+        for part in (message.twist.linear, message.twist.angular):
+            for name in 'xyz':
+                setattr(part, name, _value(rng))
+    else:
+        for name in ('voltage', 'temperature', 'current', 'charge', 'capacity',
+                     'design_capacity', 'percentage'):
+            setattr(message, name, _value_32(rng))
+        message.power_supply_status = int(rng.integers(0, 256))
+        message.power_supply_health = int(rng.integers(0, 256))
+        message.power_supply_technology = int(rng.integers(0, 256))
+        message.present = bool(rng.integers(0, 2))
+        message.cell_voltage = [float(v) for v in rng.normal(size=int(rng.integers(0, 4)))]
+        message.location = frame[::-1]
+    return message
+
+
+def _same(view, message, path=''):
+    """Every attribute of the view equals the message's (NaN equal to NaN)."""
+    for name, got in vars(view).items():
+        want = getattr(message, name)
+        if isinstance(got, wire.View):
+            _same(got, want, f'{path}.{name}')
+        elif isinstance(got, float) and math.isnan(got):
+            assert math.isnan(want), f'{path}.{name}'
+        else:
+            assert got == want and type(got) is type(want), f'{path}.{name}'
+            if isinstance(got, float):
+                assert math.copysign(1.0, got) == math.copysign(1.0, want), f'{path}.{name}'
+
+
+@pytest.mark.parametrize('kind', [PoseStamped, TwistStamped, Float32, BatteryState])
+def test_a_reading_has_every_field_rclpy_reads(kind):
+    rng = np.random.default_rng(7)
+    for k in range(200):
+        message = _random(kind, rng, FRAMES[k % len(FRAMES)])
+        view = wire.decode(serialize_message(message), kind)
+        _same(view, message)
+
+
+def test_the_checks_of_the_codec_read_a_view_as_the_message():
+    message = m.pose_message(12.5, 1.0, -2.0, 3.0)
+    view = wire.decode(serialize_message(message), PoseStamped)
+    got, want = m.pose_position(view), m.pose_position(message)
+    assert got[0] == want[0] and got[2] == want[2] and (got[1] == want[1]).all()
+    battery = serialize_message(m.battery_message(3.0, 0.4, True, False))
+    assert m.battery_state(wire.decode(battery, BatteryState)) == \
+        m.battery_state(deserialize_message(battery, BatteryState))
+    twist = m.twist_message(2.0, np.array([0.5, -0.25]), 0.1)
+    view = wire.decode(serialize_message(twist), TwistStamped)
+    assert m.twist_velocity(view)[2] == m.twist_velocity(twist)[2] == pytest.approx(0.1)
+    nan_pose = m.pose_message(1.0, math.nan, 0.0, 2.0)
+    with pytest.raises(m.MessageError, match='not finite'):
+        m.pose_position(wire.decode(serialize_message(nan_pose), PoseStamped))
+
+
+def test_big_endian_bytes_go_to_rclpys_deserializer():
+    assert wire.decode(b'\x00\x00\x00\x00' + struct.pack('>f', 0.5), Float32).data == 0.5
+    frame = b'odom\x00'           # ends at 17: the doubles start at 24
+    body = struct.pack('>iII', 7, 250, len(frame)) + frame + bytes(7)
+    body += struct.pack('>7d', 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0)
+    pose = wire.decode(b'\x00\x00\x00\x00' + body, PoseStamped)
+    assert isinstance(pose, PoseStamped)
+    assert (pose.header.frame_id, pose.header.stamp.sec, pose.pose.position.y) == ('odom', 7, 2.0)
+
+
+@pytest.mark.parametrize('kind', [PoseStamped, TwistStamped, Float32, BatteryState])
+def test_bytes_that_do_not_decode_are_refused_by_type_name(kind):
+    raw = serialize_message(_random(kind, np.random.default_rng(1), 'map'))
+    # BatteryState's tail (cell lists, strings) is not read: its fixed part ends at byte 52
+    # (encapsulation 4, header 16, seven float32 and four bytes).
+    read = 52 if kind is BatteryState else len(raw)
+    for cut in range(read):
+        with pytest.raises(m.MessageError, match=kind.__name__):
+            wire.decode(raw[:cut], kind)
+    wire.decode(raw[:read], kind)
+
+
+def test_a_frame_id_that_overruns_or_is_not_text_is_refused():
+    good = serialize_message(m.pose_message(1.0, 0.0, 0.0, 2.0))
+    overrun = good[:12] + struct.pack('<I', 10**6) + good[16:]
+    with pytest.raises(m.MessageError, match='PoseStamped.*does not fit'):
+        wire.decode(overrun, PoseStamped)
+    unterminated = good[:19] + b'x' + good[20:]        # 'map' + NUL: the NUL replaced
+    with pytest.raises(m.MessageError, match='does not fit'):
+        wire.decode(unterminated, PoseStamped)
+    not_text = good[:16] + b'\xff\xfe\xfd\x00' + good[20:]
+    with pytest.raises(m.MessageError, match='PoseStamped'):
+        wire.decode(not_text, PoseStamped)
