@@ -88,6 +88,13 @@ def test_a_two_drone_mission_over_dds_flies_to_the_fire_sprays_and_stays_out_of_
     assert summary['a_entries'] == 0 and summary['collisions'] == 0
     assert summary['energy_violations'] == 0
     assert summary['controller_ms_median'] is not None
+    # A step's latency runs from its pose's stamp to its command handed to DDS: it spans the
+    # step's own compute time (one clock here: the ROS clock is the system's).
+    steps = [values for _, _, _, values in
+             (s for d in got['/uav2/diagnostics'] for s in m.diagnostics_values(d)[1])
+             if 'latency_ms' in values]
+    assert steps
+    assert all(float(v['latency_ms']) >= float(v['step_ms']) for v in steps)
 
 
 def test_a_local_map_reaches_a_neighbour_and_never_a_drone_out_of_range(experiment):

@@ -205,7 +205,7 @@ class ControllerNode(FleetNode):
             return
         now = self.now_s()
         result, returning = self.step(now, xy, z)
-        self.send(now, result, z, returning, latency_ms=(now - stamp) * 1e3,
+        self.send(now, result, z, returning, pose_stamp=stamp,
                   step_ms=(time.perf_counter() - started) * 1e3)
 
     def _watchdog(self) -> None:
@@ -306,8 +306,10 @@ class ControllerNode(FleetNode):
             'temperature': temperature, 'certainty': certainty}))
 
     def send(self, now: float, result: StepResult, z: float | None, returning: bool,
-             command: bool = True, **extra) -> None:
-        """Publish the step's command (unless not ``command``), map share and diagnostics."""
+             command: bool = True, pose_stamp: float | None = None, **extra) -> None:
+        """Publish the step's command (unless not ``command``), map share and diagnostics;
+        with the ``pose_stamp`` the step was computed from, its latency: from that stamp to
+        the command handed to DDS."""
         velocity = np.asarray(result.velocity_mps, dtype=float)
         if not np.isfinite(velocity).all():          # never: the controllers guarantee it
             result = hover('non-finite command replaced by hover')
@@ -315,6 +317,8 @@ class ControllerNode(FleetNode):
         vz = 0.0 if z is None else climb_rate(z, returning, self.transit_clear)
         if command:
             self.pub_cmd.publish(msg.twist_message(now, velocity, vz))
+            if pose_stamp is not None:
+                extra['latency_ms'] = (self.now_s() - pose_stamp) * 1e3
             self.pub_flow.publish(Float32(data=float(result.flow_ps)))
         self.last_velocity = velocity
         if self.to_share and now - self.shared_at >= self.share_period:

@@ -113,12 +113,14 @@ class TeamControllerNode(FleetNode):
                 transit_clear(states[k].position_m, others,
                               self.controller.p.collision_radius_m))
             self.pub_cmd[k].publish(msg.twist_message(now, velocity, vz))
+            # From the pose's stamp to this drone's command handed to DDS.
+            handed = self.now_s()
             self.pub_flow[k].publish(Float32(data=float(result.flow_ps)))
             self.velocity[k] = velocity
             extra = {'returning': self.controller.returning[k], 'step': self.steps,
                      'step_ms': step_ms}
             if stamps[k] is not None:
-                extra['latency_ms'] = (now - stamps[k]) * 1e3
+                extra['latency_ms'] = (handed - stamps[k]) * 1e3
             self.pub_diag[k].publish(msg.diagnostics_message(
                 now, f'uav{k + 1}/controller', level_of(result),
                 result.reason or result.status, step_figures(result, **extra)))
