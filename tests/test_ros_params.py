@@ -7,6 +7,7 @@ import rclpy
 from rclpy.parameter import Parameter
 
 from fire_env.params import ParameterError
+from fire_env.ros_node import AlignedTimer, delay_to_tick_s, vehicle_phase_s
 from firefleet.scenario import SCENARIO_DIR
 from px4_bridge.sim_vehicle import SimVehicle
 from uav_density_controller.controller_node import ControllerNode
@@ -36,8 +37,33 @@ def test_a_vehicle_started_with_the_shipped_scenario_takes_its_drone_s_start(con
         # experiment.yaml: team.start_x_m[2] = 1.3, start_y_m[2] = 1.3, start_energy 0.65.
         assert tuple(vehicle.position) == (1.3, 1.3) and vehicle.state.energy == 0.65
         assert vehicle.get_namespace() == '/uav3' and vehicle.run.dt_s == 0.05
+        # Drone 3 of the experiment's 4 ticks 3/5 into each 50 ms period, the fire at 0.
+        assert vehicle.timer.phase_s == pytest.approx(0.03)
     finally:
         vehicle.destroy_node()
+
+
+def test_a_vehicle_numbered_beyond_its_team_is_refused_by_name(context_with):
+    context = context_with(SCENARIO_DIR / 'experiment.yaml', 175)
+    with pytest.raises(ParameterError, match=r'drone \(5\) must not exceed team_size \(4\)'):
+        SimVehicle(context=context, namespace='uav5',
+                   parameter_overrides=[Parameter('drone', value=5),
+                                        Parameter('team_size', value=4)])
+
+
+def test_the_world_ticks_on_a_fixed_schedule_with_each_vehicle_at_its_own_phase():
+    period = 0.05
+    phases = [vehicle_phase_s(i, 10, period) for i in range(1, 11)]
+    # Ten vehicles and the fire (phase 0): eleven distinct phases, evenly spread.
+    gaps = [b - a for a, b in zip([0.0] + phases, phases + [period])]
+    assert gaps == pytest.approx([period / 11] * 11)
+    # The next tick k · period + phase, from any instant.
+    assert delay_to_tick_s(1_000_000_000, period, 0.02) == pytest.approx(0.02)
+    assert delay_to_tick_s(1_020_000_000, period, 0.02) == 0.0
+    assert delay_to_tick_s(1_030_000_000, period, 0.02) == pytest.approx(0.04)
+    for phase in (-0.01, period):
+        with pytest.raises(ValueError, match='phase_s'):
+            AlignedTimer(None, period, lambda: None, phase_s=phase)
 
 
 @pytest.mark.parametrize('edit, domain_id, why', [

@@ -87,23 +87,26 @@ class FleetNode(Node):
 
 
 class AlignedTimer:
-    """A periodic timer whose ticks fall on whole multiples of the period of the ROS clock.
+    """A periodic timer whose ticks fall on whole multiples of the period of the ROS clock,
+    plus ``phase_s``: the world's nodes tick on a schedule known in advance, the same in
+    every run, whenever each process started.
 
-    Every world node (the fire, each simulated vehicle) ticks on the same instants, so the
-    messages of one step reach each subscriber in a burst that one executor wake-up takes
-    in (measured: ~85 µs of CPU per message in bursts against ~450 µs when the same messages
-    arrive spread over the period, which is what timers started at random phases give).
+    The fire ticks at phase 0 and each simulated vehicle at a phase of its own, spread over
+    the period (``vehicle_phase_s``), as the autopilots of a real team run on clocks of
+    their own. All on the same instants, every drone's pose came at once and so every
+    controller woke at once: on a shared machine the last of them waited for the others'
+    steps (docs/benchmarks.md: the pose-to-command latency, vehicles aligned and spread).
     """
 
     def __init__(self, node: Node, period_s: float, callback: Callable[[], None],
-                 callback_group=None) -> None:
-        self.node, self.period_s, self.callback = node, period_s, callback
+                 callback_group=None, phase_s: float = 0.0) -> None:
+        if not 0.0 <= phase_s < period_s:
+            raise ValueError(f'phase_s ({phase_s:g}) must be in [0, period_s = {period_s:g})')
+        self.node, self.period_s, self.phase_s, self.callback = node, period_s, phase_s, callback
         self.group = callback_group
         self.timer = None
         self._last_step_s: float | None = None
-        period_ns = int(round(period_s * 1e9))
-        now_ns = node.get_clock().now().nanoseconds
-        delay_s = ((period_ns - now_ns % period_ns) % period_ns) / 1e9
+        delay_s = delay_to_tick_s(node.get_clock().now().nanoseconds, period_s, phase_s)
         self._first = node.create_timer(max(delay_s, 1e-4), self._start,
                                         callback_group=callback_group)
 
@@ -122,6 +125,19 @@ class AlignedTimer:
             self.timer = self.node.create_timer(self.period_s, self.callback,
                                                 callback_group=self.group)
             self.callback()
+
+
+def delay_to_tick_s(now_ns: int, period_s: float, phase_s: float) -> float:
+    """Seconds from ``now_ns`` (ROS clock) to the next instant k · period + phase (0 if now
+    is one)."""
+    period_ns, phase_ns = int(round(period_s * 1e9)), int(round(phase_s * 1e9))
+    return ((phase_ns - now_ns) % period_ns) / 1e9
+
+
+def vehicle_phase_s(drone: int, team_size: int, period_s: float) -> float:
+    """Drone ``drone``'s (1-based) tick phase: the team and the fire (phase 0) spread evenly
+    over one period."""
+    return drone / (team_size + 1) * period_s
 
 
 def _plain(value: Any) -> Any:

@@ -10,10 +10,12 @@ Publishes (in its namespace): ``pose``, ``battery``, ``water``; and for the worl
 ``true_pose`` and ``spray`` (the flow really released: no more than the tank holds, none on a
 pad). Takes ``cmd_vel`` and ``flow_cmd``; a command older than ``cmd_timeout_s`` is replaced
 by hover (zero velocity, no spray), as PX4 does with a lost offboard stream. Holds still,
-battery untouched, until ``/mission/start``.
+battery untouched, until ``/mission/start``. Ticks at a phase of its own within the period
+(``ros_node.vehicle_phase_s``: drone i of N at i / (N + 1) of it, the fire at 0).
 
 Parameters: scenario sections ``run``, ``grid``, ``controller``, ``energy``, ``charger``,
-``sensing``; ``drone`` (1-based, matches the namespace), ``start_x_m``, ``start_y_m``,
+``sensing``; ``drone`` (1-based, matches the namespace), ``team_size`` (default: the scenario's
+``team.size``), ``start_x_m``, ``start_y_m``,
 ``start_energy`` (default: the drone's entry of the scenario's ``team`` lists, else the
 charger's centre and ``energy.initial_energy``), ``seed``, ``cmd_timeout_s``.
 """
@@ -32,7 +34,8 @@ from fire_env.grid import GridParams
 from fire_env.params import ParameterError
 from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, AlignedTimer, FleetNode, read_drone, read_param,
-                             read_sections, read_seed, run_node, team_entry, start_signal)
+                             read_sections, read_seed, read_team_size, run_node, team_entry,
+                             start_signal, vehicle_phase_s)
 from fire_env.run import RunParams
 from fire_env.sensing import SensingParams
 from uav_density_controller.energy import VehicleEnergy, ready, step_energy
@@ -74,6 +77,11 @@ class SimVehicle(FleetNode):
         self.charger, self.sensing = s['charger'], s['sensing']
         self.grid = s['grid'].grid()
         self.drone = read_drone(self)
+        self.team_size = read_team_size(self, int(self.get_parameter('team.size').value)
+                                        if self.has_parameter('team.size') else self.drone)
+        if self.drone > self.team_size:
+            raise ParameterError(f'drone ({self.drone}) must not exceed team_size '
+                                 f'({self.team_size})')
         x0, y0, e0 = read_start(self, self.drone, self.grid, self.charger, self.energy)
         seed = read_seed(self, self.run.seed)
         self.cmd_timeout = read_param(self, 'cmd_timeout_s', DEFAULT_CMD_TIMEOUT_S, float,
@@ -98,7 +106,9 @@ class SimVehicle(FleetNode):
         self.inputs.velocity('fallback', 'fallback_cmd_vel', True, self.p.max_speed_mps)
         self.inputs.rate('flow_cmd', 'flow_cmd')
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
-        self.timer = AlignedTimer(self, self.run.dt_s, self._tick)
+        # Each vehicle ticks at a phase of its own (AlignedTimer): so do a real team's.
+        self.timer = AlignedTimer(self, self.run.dt_s, self._tick, phase_s=vehicle_phase_s(
+            self.drone, self.team_size, self.run.dt_s))
 
     def _on_start(self, m: Header) -> None:
         if start_signal(self, m):
