@@ -9,7 +9,7 @@ the control, what a team of 10 on one 2-core machine could not afford (docs/ros.
 control loop itself never waits on a message callback: there are none left to wait on.
 
 Streams of the messages ``fire_env.wire`` reads (poses, velocities, tank levels, batteries)
-are taken as serialized bytes and read there, ten times cheaper than rclpy's building of
+are taken as serialized bytes and read there, 7–10 times cheaper than rclpy's building of
 the message (docs/ros.md).
 
 Each input keeps the last good value with the time it was first taken (at most one loop

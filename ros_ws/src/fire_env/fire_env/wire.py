@@ -1,8 +1,8 @@
 """The stream messages every loop takes, read from their serialized (CDR) bytes.
 
 Why: rclpy builds a taken message as its generated Python class, one checked property
-setter per field: about 25 µs for a PoseStamped here, ten times what reading the same bytes
-with ``struct`` costs (``firefleet bench messages``). A drone's controller takes some 25
+setter per field: about 25 µs for a PoseStamped here, eight to ten times what reading the
+same bytes with ``struct`` costs (``firefleet bench messages``). A drone's controller takes some 25
 poses, velocities, tank levels and batteries a step; with ten drones on one 2-core machine
 that building was a large part of every controller's step (docs/ros.md).
 
