@@ -51,6 +51,16 @@ def test_a_vehicle_numbered_beyond_its_team_is_refused_by_name(context_with):
                                         Parameter('team_size', value=4)])
 
 
+def test_a_vehicle_refuses_a_team_size_that_is_no_count_by_name(context_with, tmp_path):
+    text = (SCENARIO_DIR / 'experiment.yaml').read_text().replace('size: 4', 'size: four')
+    bad = tmp_path / 'bad_team.yaml'
+    bad.write_text(text)
+    context = context_with(bad, 174)
+    with pytest.raises(ParameterError, match="team.size must be an int >= 1, got 'four'"):
+        SimVehicle(context=context, namespace='uav1',
+                   parameter_overrides=[Parameter('drone', value=1)])
+
+
 def test_the_world_ticks_on_a_fixed_schedule_with_each_vehicle_at_its_own_phase():
     period = 0.05
     phases = [vehicle_phase_s(i, 10, period) for i in range(1, 11)]

@@ -77,8 +77,8 @@ class SimVehicle(FleetNode):
         self.charger, self.sensing = s['charger'], s['sensing']
         self.grid = s['grid'].grid()
         self.drone = read_drone(self)
-        self.team_size = read_team_size(self, int(self.get_parameter('team.size').value)
-                                        if self.has_parameter('team.size') else self.drone)
+        self.team_size = read_team_size(self, read_param(self, 'team.size', self.drone, int,
+                                                         lambda v: v >= 1, 'an int >= 1'))
         if self.drone > self.team_size:
             raise ParameterError(f'drone ({self.drone}) must not exceed team_size '
                                  f'({self.team_size})')
