@@ -43,12 +43,12 @@ def test_a_vehicle_started_with_the_shipped_scenario_takes_its_drone_s_start(con
         vehicle.destroy_node()
 
 
-def test_a_vehicle_numbered_beyond_its_team_is_refused_by_name(context_with):
+@pytest.mark.parametrize('node', [SimVehicle, ControllerNode])
+def test_a_drone_numbered_beyond_its_team_is_refused_by_name(context_with, node):
     context = context_with(SCENARIO_DIR / 'experiment.yaml', 175)
     with pytest.raises(ParameterError, match=r'drone \(5\) must not exceed team_size \(4\)'):
-        SimVehicle(context=context, namespace='uav5',
-                   parameter_overrides=[Parameter('drone', value=5),
-                                        Parameter('team_size', value=4)])
+        node(context=context, namespace='uav5',
+             parameter_overrides=[Parameter('drone', value=5), Parameter('team_size', value=4)])
 
 
 def test_a_vehicle_refuses_a_team_size_that_is_no_count_by_name(context_with, tmp_path):

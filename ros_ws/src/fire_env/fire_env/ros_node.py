@@ -177,9 +177,13 @@ def read_drone(node: Node) -> int:
     return read_param(node, 'drone', 1, int, lambda v: v >= 1, 'an int >= 1')
 
 
-def read_team_size(node: Node, default: int = 1) -> int:
-    """``team_size``: how many drones fly (uav1 … uavN)."""
-    return read_param(node, 'team_size', default, int, lambda v: v >= 1, 'an int >= 1')
+def read_team_size(node: Node, default: int = 1, drone: int | None = None) -> int:
+    """``team_size``: how many drones fly (uav1 … uavN); with ``drone``, a team that has no
+    drone of that number is refused."""
+    size = read_param(node, 'team_size', default, int, lambda v: v >= 1, 'an int >= 1')
+    if drone is not None and drone > size:
+        raise ParameterError(f'drone ({drone}) must not exceed team_size ({size})')
+    return size
 
 
 def team_entry(node: Node, drone: int, name: str, default: float) -> float:

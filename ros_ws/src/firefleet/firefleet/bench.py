@@ -255,8 +255,9 @@ def bench_four_neighbours(base: Scenario, cells: int, steps: int, seed: int = 0,
     The same closed loop of five, but after each step the four others are put back on the
     plus around the centre drone's true position, flying its velocity: a formation, so that
     once the centre drone has taken off every step of it is one with 4 neighbours (in the
-    free closed loop the team spreads out within a second or two). The centre drone is stepped last of the five,
-    as four of every five calls of the free loop follow another controller's call; stepped
+    free closed loop the team spreads out within a second or two). The centre drone is
+    stepped last of the five, as four of every five calls of the free loop follow another
+    controller's call; stepped
     first (``centre_first``), it runs straight after the simulator's fire step, whose sweep
     over a 1000×1000 grid leaves every cache cold (``docs/benchmarks.md`` has both).
     """
@@ -339,7 +340,8 @@ def format_controller_table(result: dict[str, Any]) -> str:
                       f'{r["drones"] - 1}')
         lines.append(f'{r["program"]:>13} {r["solver"]:>8} {r["grid"]:>9} {r["drones"]:>6d} '
                      f'{neighbours:>5} '
-                     f'{_ms(r["ms_median"]):>9} {_ms(r["ms_p95"]):>8} {r["iterations_median"]:>5.0f} '
+                     f'{_ms(r["ms_median"]):>9} {_ms(r["ms_p95"]):>8} '
+                     f'{r["iterations_median"]:>5.0f} '
                      f'{100 * r["nominal_share"]:>6.1f}% '
                      f'{100 * r["infeasible_share"]:>9.1f}% {_gave_way(r):>9} '
                      f'{100 * r["hover_share"]:>5.1f}% '

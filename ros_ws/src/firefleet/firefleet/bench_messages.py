@@ -20,12 +20,12 @@ from fire_env import messages as msg
 from fire_env import wire
 from firefleet.bench import machine, machine_line
 
-SAMPLES: dict[str, Callable[[], Any]] = {
-    'PoseStamped': lambda: msg.pose_message(12.35, 1.25, -0.5, 2.0),
-    'TwistStamped': lambda: msg.twist_message(12.35, np.array([0.3, -0.1]), 0.0),
-    'BatteryState': lambda: msg.battery_message(12.35, 0.62, False, False),
-    'Float32': lambda: Float32(data=0.8),
-}
+SAMPLES: tuple[Callable[[], Any], ...] = (
+    lambda: msg.pose_message(12.35, 1.25, -0.5, 2.0),
+    lambda: msg.twist_message(12.35, np.array([0.3, -0.1]), 0.0),
+    lambda: msg.battery_message(12.35, 0.62, False, False),
+    lambda: Float32(data=0.8),
+)
 
 
 def _best_us(read: Callable[[], Any], count: int, repeats: int) -> float:
@@ -40,9 +40,10 @@ def _best_us(read: Callable[[], Any], count: int, repeats: int) -> float:
 
 def bench_messages(count: int = 10_000, repeats: int = 3) -> dict[str, Any]:
     rows = []
-    for name, make in SAMPLES.items():
+    for make in SAMPLES:
         message = make()
         kind, raw = type(message), serialize_message(message)
+        name = kind.__name__
         rclpy_us = _best_us(lambda: deserialize_message(raw, kind), count, repeats)
         wire_us = _best_us(lambda: wire.decode(raw, kind), count, repeats)
         rows.append({'message': name, 'bytes': len(raw), 'rclpy_us': rclpy_us,

@@ -78,10 +78,8 @@ class SimVehicle(FleetNode):
         self.grid = s['grid'].grid()
         self.drone = read_drone(self)
         self.team_size = read_team_size(self, read_param(self, 'team.size', self.drone, int,
-                                                         lambda v: v >= 1, 'an int >= 1'))
-        if self.drone > self.team_size:
-            raise ParameterError(f'drone ({self.drone}) must not exceed team_size '
-                                 f'({self.team_size})')
+                                                         lambda v: v >= 1, 'an int >= 1'),
+                                        drone=self.drone)
         x0, y0, e0 = read_start(self, self.drone, self.grid, self.charger, self.energy)
         seed = read_seed(self, self.run.seed)
         self.cmd_timeout = read_param(self, 'cmd_timeout_s', DEFAULT_CMD_TIMEOUT_S, float,

@@ -48,7 +48,6 @@ from fire_env import messages as msg
 from fire_env import wire
 from fire_env.fire_model import FireParams
 from fire_env.grid import GridParams
-from fire_env.params import ParameterError
 from fire_env.regions import RegionThresholds
 from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
                              read_team_size, run_node)
@@ -107,10 +106,7 @@ class ControllerNode(FleetNode):
         self.dt = s['run'].dt_s
         self.grid = s['grid'].grid()
         self.drone = read_drone(self)
-        self.team_size = read_team_size(self)
-        if self.drone > self.team_size:
-            raise ParameterError(f'drone ({self.drone}) must not exceed team_size '
-                                 f'({self.team_size})')
+        self.team_size = read_team_size(self, drone=self.drone)
         self.input_timeout = read_param(self, 'input_timeout_s', DEFAULT_INPUT_TIMEOUT_S, float,
                                         lambda v: v > 0, 'a number > 0')
         self.neighbour_timeout = read_param(self, 'neighbour_timeout_s',
