@@ -141,12 +141,15 @@ def test_bench_planner_prints_and_writes_the_stages(tmp_path):
 def test_bench_messages_prints_and_writes_both_readings(tmp_path):
     out = tmp_path / 'messages.json'
     printed = firefleet('bench', 'messages', '--json', str(out)).stdout
-    rows = json.loads(out.read_text())['rows']
+    result = json.loads(out.read_text())
+    rows, scans = result['rows'], result['scans']
     assert [r['message'] for r in rows] == ['PoseStamped', 'TwistStamped', 'BatteryState',
-                                            'Float32']
-    for row in rows:
+                                            'Float32', 'thermal image', 'local_map']
+    assert [r['cloud'] for r in scans] == ['thermal image', 'local_map']
+    assert scans[0]['scans'] == 1 and scans[1]['scans'] > 1     # a map: one scan per age
+    for row in rows + scans:
         assert row['rclpy_us'] > 0 and row['wire_us'] > 0
-        assert f'{row["wire_us"]:.2f}' in printed and row['message'] in printed
+        assert f'{row["wire_us"]:.2f}' in printed
 
 
 def test_a_mission_lists_only_the_maps_it_wrote(tmp_path):

@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import BatteryState
+from sensor_msgs.msg import BatteryState, PointCloud2, PointField
 from std_msgs.msg import Float32
 
 from fire_env import messages as m
 from fire_env import wire
+from fire_env.grid import Grid
+
+KINDS = [PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2]
 
 FRAMES = ['', 'm', 'map', 'odom', 'base_link', 'a' * 7, 'a' * 8, 'kärta', 'uav10/base_link_ned']
 SPECIALS = [math.nan, math.inf, -math.inf, -0.0, 1e-300, -1.5e300]
@@ -49,6 +52,19 @@ def _random(kind, rng, frame):
         for part in (message.twist.linear, message.twist.angular):
             for name in 'xyz':
                 setattr(part, name, _value(rng))
+    elif kind is PointCloud2:
+        # Any layout CDR can carry, not only the clouds this stack makes: field names of 0–19
+        # bytes, every datatype, any sizes, and data of every length mod 4.
+        message.height, message.width = (int(v) for v in rng.integers(0, 2**32, 2))
+        message.fields = [
+            PointField(name=FRAMES[int(rng.integers(len(FRAMES)))][::-1],
+                       offset=int(rng.integers(0, 2**32)),
+                       datatype=int(rng.integers(0, 256)), count=int(rng.integers(0, 2**32)))
+            for _ in range(int(rng.integers(0, 5)))]
+        message.is_bigendian = bool(rng.integers(0, 2))
+        message.point_step, message.row_step = (int(v) for v in rng.integers(0, 2**32, 2))
+        message.data = rng.integers(0, 256, int(rng.integers(0, 50)), dtype=np.uint8).tobytes()
+        message.is_dense = bool(rng.integers(0, 2))
     else:
         for name in ('voltage', 'temperature', 'current', 'charge', 'capacity',
                      'design_capacity', 'percentage'):
@@ -68,6 +84,12 @@ def _same(view, message, path=''):
         want = getattr(message, name)
         if isinstance(got, wire.View):
             _same(got, want, f'{path}.{name}')
+        elif isinstance(got, list):
+            assert len(got) == len(want), f'{path}.{name}'
+            for k, (item, wanted) in enumerate(zip(got, want)):
+                _same(item, wanted, f'{path}.{name}[{k}]')
+        elif isinstance(got, memoryview):       # a cloud's data: rclpy's is an array.array
+            assert bytes(got) == bytes(want), f'{path}.{name}'
         elif isinstance(got, float) and math.isnan(got):
             assert math.isnan(want), f'{path}.{name}'
         else:
@@ -76,7 +98,7 @@ def _same(view, message, path=''):
                 assert math.copysign(1.0, got) == math.copysign(1.0, want), f'{path}.{name}'
 
 
-@pytest.mark.parametrize('kind', [PoseStamped, TwistStamped, Float32, BatteryState])
+@pytest.mark.parametrize('kind', KINDS)
 def test_a_reading_has_every_field_rclpy_reads(kind):
     rng = np.random.default_rng(7)
     for k in range(200):
@@ -111,7 +133,7 @@ def test_big_endian_bytes_go_to_rclpys_deserializer():
     assert (pose.header.frame_id, pose.header.stamp.sec, pose.pose.position.y) == ('odom', 7, 2.0)
 
 
-@pytest.mark.parametrize('kind', [PoseStamped, TwistStamped, Float32, BatteryState])
+@pytest.mark.parametrize('kind', KINDS)
 def test_bytes_that_do_not_decode_are_refused_by_type_name(kind):
     raw = serialize_message(_random(kind, np.random.default_rng(1), 'map'))
     # BatteryState's tail (cell lists, strings) is not read: its fixed part ends at byte 52
@@ -134,3 +156,62 @@ def test_a_frame_id_that_overruns_or_is_not_text_is_refused():
     not_text = good[:16] + b'\xff\xfe\xfd\x00' + good[20:]
     with pytest.raises(m.MessageError, match='PoseStamped'):
         wire.decode(not_text, PoseStamped)
+
+
+def test_a_field_count_the_bytes_cannot_hold_is_refused_before_reading_fields():
+    raw = serialize_message(m.make_cloud(1.0, {'x': [0.05], 'y': [0.05]}))
+    at = 4 + 16 + 8                       # encapsulation, header ('map'), height, width
+    assert struct.unpack_from('<I', raw, at)[0] == 2
+    with pytest.raises(m.MessageError, match='PointCloud2.*fields do not fit'):
+        wire.decode(raw[:at] + struct.pack('<I', 2**31) + raw[at + 4:], PointCloud2)
+
+
+def _reference_scans(cloud, grid, tau):
+    """cloud_scans as its docstring says it, the plain way: keep the finite points inside the
+    domain with 0 < T and 0 < c <= 1, one scan per distinct age (1 - c) tau, youngest first."""
+    n = cloud.width
+    points = np.frombuffer(bytes(cloud.data), dtype='<f4').reshape(n, 4).astype(float)
+    x, y, t, c = points.T
+    x_min, x_max, y_min, y_max = grid.bounds
+    with np.errstate(invalid='ignore'):
+        ok = (np.isfinite(points).all(axis=1) & (x >= x_min) & (x <= x_max) & (y >= y_min)
+              & (y <= y_max) & (t > 0) & (c > 0) & (c <= 1))
+    cols = np.minimum(((x[ok] - grid.origin_x_m) / grid.cell_m).astype(int), grid.nx - 1)
+    rows = np.minimum(((y[ok] - grid.origin_y_m) / grid.cell_m).astype(int), grid.ny - 1)
+    ages = (1.0 - c[ok]) * tau
+    stamp = m.seconds(cloud.header.stamp)
+    return [(stamp - age, rows[ages == age], cols[ages == age], t[ok][ages == age])
+            for age in np.unique(ages)]
+
+
+def test_a_cloud_read_from_its_bytes_gives_the_scans_of_the_message():
+    """Thermal images and shared maps, with the points cloud_scans must drop (NaN, ±inf,
+    outside the domain, T <= 0, certainty outside (0, 1]) and ages repeated out of order:
+    the scans from the bytes, from rclpy's message and from the plain reference agree."""
+    grid = Grid.square(4.0, 0.1)
+    rng = np.random.default_rng(3)
+    for k in range(100):
+        n = int(rng.integers(0, 60))
+        columns = {'x': rng.uniform(-2.2, 2.2, n), 'y': rng.uniform(-2.2, 2.2, n),
+                   'temperature': rng.uniform(-50.0, 900.0, n),
+                   'certainty': rng.choice([1.0, 0.95, 0.9, 0.5, 0.0, 1.2, np.nan], n)}
+        for name in ('x', 'y', 'temperature'):
+            bad = rng.random(n) < 0.05
+            columns[name][bad] = rng.choice([np.nan, np.inf, -np.inf], int(bad.sum()))
+        cloud = m.make_cloud(20.0 + k / 8, columns)
+        raw = serialize_message(cloud)
+        want = _reference_scans(cloud, grid, 5.0)
+        for source in (wire.decode(raw, PointCloud2), deserialize_message(raw, PointCloud2)):
+            got = m.cloud_scans(source, grid, 5.0, 'local_map')
+            if not want:                 # nothing kept: one empty scan at the stamp
+                assert len(got) == 1 and len(got[0]) == 0
+                continue
+            assert len(got) == len(want)
+            for scan, (stamp, rows, cols, t) in zip(got, want):
+                assert scan.stamp_s == stamp
+                np.testing.assert_array_equal(scan.rows, rows)
+                np.testing.assert_array_equal(scan.cols, cols)
+                np.testing.assert_array_equal(scan.temperature_K, t)
+        (image,) = m.cloud_scans(wire.decode(raw, PointCloud2), grid)     # no certainty read
+        assert len(image) == sum(len(s[1]) for s in _reference_scans(
+            m.make_cloud(0.0, {**columns, 'certainty': np.ones(n)}), grid, 5.0))

@@ -21,6 +21,7 @@ Path                         waypoints to the charger, the last one inside C
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Mapping
 
@@ -167,7 +168,8 @@ def make_cloud(stamp_s: float, columns: dict[str, np.ndarray]) -> PointCloud2:
 
 def read_cloud(msg: PointCloud2, names: tuple[str, ...], what: str
                ) -> tuple[float, dict[str, np.ndarray]]:
-    """(stamp, {field: float array}) for the float32 ``names`` of a cloud."""
+    """(stamp, {field: float array}) for the float32 ``names`` of a cloud (a message, or
+    its ``fire_env.wire`` view)."""
     stamp = _check_frame(msg.header, what)
     if msg.is_bigendian:
         raise MessageError(f'{what}: big-endian clouds are not supported')
@@ -181,13 +183,17 @@ def read_cloud(msg: PointCloud2, names: tuple[str, ...], what: str
     if len(msg.data) != n * msg.point_step:
         raise MessageError(f'{what}: {len(msg.data)} bytes for {n} points of '
                            f'{msg.point_step} bytes')
-    raw = np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(n, msg.point_step) \
-        if n else np.zeros((0, max(msg.point_step, 4)), dtype=np.uint8)
-    out = {}
-    for name in names:
-        o = offsets[name].offset
-        out[name] = np.ascontiguousarray(raw[:, o:o + 4]).view('<f4').ravel().astype(float)
-    return stamp, out
+    # Every point read in place as one record of the named fields (no copy of the data).
+    points = np.frombuffer(msg.data, count=n, dtype=_records(
+        names, tuple(offsets[name].offset for name in names), msg.point_step))
+    return stamp, {name: points[name].astype(float) for name in names}
+
+
+@functools.lru_cache(maxsize=32)
+def _records(names: tuple[str, ...], offsets: tuple[int, ...], point_step: int) -> np.dtype:
+    """The record of a cloud's point with the float32 ``names`` at ``offsets``."""
+    return np.dtype({'names': list(names), 'formats': ['<f4'] * len(names),
+                     'offsets': list(offsets), 'itemsize': point_step})
 
 
 def scan_cloud(grid: Grid, scan: ThermalScan, certainty: bool = False) -> PointCloud2:
@@ -212,20 +218,25 @@ def cloud_scans(msg: PointCloud2, grid: Grid, certainty_decay_s: float | None = 
     stamp, f = read_cloud(msg, names, what)
     x, y, t = f['x'], f['y'], f['temperature']
     x_min, x_max, y_min, y_max = grid.bounds
-    ok = (np.isfinite(x) & np.isfinite(y) & np.isfinite(t) & (t > 0)
-          & (x >= x_min) & (x <= x_max) & (y >= y_min) & (y <= y_max))
-    ages = np.zeros(len(x))
+    # A NaN fails every comparison: the bounds keep finite x and y only, 0 < t < ∞ finite t.
+    ok = ((x >= x_min) & (x <= x_max) & (y >= y_min) & (y <= y_max)
+          & (t > 0) & (t < math.inf))
     if certainty_decay_s:
         c = f['certainty']
-        ok &= np.isfinite(c) & (c > 0) & (c <= 1)
-        ages = np.where(ok, (1.0 - np.nan_to_num(c)) * certainty_decay_s, 0.0)
+        ok &= (c > 0) & (c <= 1)
     cols = np.minimum(((x[ok] - grid.origin_x_m) / grid.cell_m).astype(int), grid.nx - 1)
     rows = np.minimum(((y[ok] - grid.origin_y_m) / grid.cell_m).astype(int), grid.ny - 1)
-    t, ages = t[ok], ages[ok]
-    if not ages.size:
+    t = t[ok]
+    if not certainty_decay_s or not t.size:
         return [ThermalScan(stamp, rows, cols, t)]
-    return [ThermalScan(stamp - float(age), rows[ages == age], cols[ages == age],
-                        t[ages == age]) for age in np.unique(ages)]
+    # One scan per distinct age, youngest first: the points sorted by age (stable: in the
+    # cloud's order within an age), then cut where the age changes.
+    ages = (1.0 - c[ok]) * certainty_decay_s
+    order = np.argsort(ages, kind='stable')
+    ages, rows, cols, t = ages[order], rows[order], cols[order], t[order]
+    cuts = [0, *(np.flatnonzero(ages[1:] != ages[:-1]) + 1).tolist(), len(ages)]
+    return [ThermalScan(stamp - float(ages[a]), rows[a:b], cols[a:b], t[a:b])
+            for a, b in zip(cuts, cuts[1:])]
 
 
 # --- vehicle state --------------------------------------------------------------------------

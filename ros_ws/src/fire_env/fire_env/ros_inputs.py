@@ -64,7 +64,8 @@ class Inputs:
         self.latest: dict[str, Stamped] = {}
         # key -> (subscription, decode, raw: taken as serialized bytes for fire_env.wire)
         self.streams: dict[str, tuple[Any, Callable, bool]] = {}
-        self.queues: dict[str, tuple[Any, Callable]] = {}
+        # key -> (subscription, decode or None, raw), for topics whose every message counts
+        self.queues: dict[str, tuple[Any, Callable | None, bool]] = {}
         self.rejected = collections.Counter()
 
     def now_s(self) -> float:
@@ -106,7 +107,7 @@ class Inputs:
 
     def records(self, key: str, kind: type, topic: str, qos) -> None:
         """A topic whose every message matters (diagnostics), taken undecoded."""
-        self.queues[key] = (self._subscribe(kind, topic, qos), None)
+        self.queues[key] = (self._subscribe(kind, topic, qos), None, False)
 
     def take(self, key: str) -> list[Any]:
         """Every message of a ``records`` topic since the last take, oldest first."""
@@ -114,9 +115,9 @@ class Inputs:
 
     def drain(self, key: str) -> list[ThermalScan]:
         """Every good scan that arrived on a cloud topic since the last drain."""
-        subscription, decode = self.queues[key]
+        subscription, decode, raw = self.queues[key]
         scans = []
-        for message in self._take_all(subscription):
+        for message in self._take_all(subscription, raw):
             try:
                 scans.extend(decode(message))
             except msg.MessageError as exc:
@@ -204,9 +205,11 @@ class Inputs:
                        lambda m: msg.image_temperature(m, grid), msg.STREAM_QOS)
 
     def scans(self, key: str, topic: str, grid: Grid, certainty_decay_s: float | None) -> None:
-        """A cloud topic whose every scan is kept (thermal, or a teammate's local_map)."""
+        """A cloud topic whose every scan is kept (thermal, or a teammate's local_map), taken
+        as bytes and read by ``fire_env.wire``."""
         self.queues[key] = (self._subscribe(PointCloud2, topic, SCAN_QOS),
-                            lambda m: msg.cloud_scans(m, grid, certainty_decay_s, key))
+                            lambda raw: msg.cloud_scans(wire.decode(raw, PointCloud2), grid,
+                                                        certainty_decay_s, key), True)
 
 
 def _unused(_message) -> None:

@@ -6,7 +6,8 @@ same bytes with ``struct`` costs (``firefleet bench messages``). A drone's contr
 poses, velocities, tank levels and batteries a step; with ten drones on one 2-core machine
 that building was a large part of every controller's step (docs/ros.md).
 
-Read here: PoseStamped, TwistStamped, Float32 and BatteryState in plain little-endian CDR
+Read here: PoseStamped, TwistStamped, Float32, BatteryState and PointCloud2 in plain
+little-endian CDR
 (encapsulation 0x0001: XCDR1, as Fast DDS writes them on x86 and ARM), where a primitive is
 aligned to its own size counted from the end of the 4-byte encapsulation header. Any other
 representation (big-endian, XCDR2) goes to rclpy's own deserializer, so a peer that writes
@@ -14,7 +15,10 @@ one is still understood. A reading is a view with the message's attribute paths
 (``m.header.stamp.sec``, ``m.pose.position.x``), so the checks of ``fire_env.messages`` read
 either; a buffer too short or malformed raises ``MessageError`` with the type's name.
 BatteryState's view has its fixed fields only (its cell lists, location and serial number
-come after them and are not read: nothing here uses them).
+come after them and are not read: nothing here uses them). PointCloud2's ``data`` is a
+``memoryview`` of the bytes taken, not a copy (rclpy's is an ``array.array``): the scans a
+controller fuses, its own thermal image and its neighbours' maps, are its largest messages,
+and ``messages.read_cloud`` reads their points with one ``numpy.frombuffer``.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from typing import Any, Callable
 
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import BatteryState
+from sensor_msgs.msg import BatteryState, PointCloud2
 from std_msgs.msg import Float32
 
 from fire_env.messages import MessageError
@@ -33,27 +37,39 @@ from fire_env.messages import MessageError
 # Encapsulation header of plain little-endian CDR (XCDR1), then the two option bytes.
 CDR_LE = b'\x00\x01'
 BODY = 4                                   # offsets of the body count from here
-_STAMP_AND_LENGTH = struct.Struct('<iII')  # header.stamp.sec, .nanosec, frame_id's length
+_STAMP = struct.Struct('<iI')               # header.stamp.sec, .nanosec
 _SEVEN_DOUBLES = struct.Struct('<7d')
 _SIX_DOUBLES = struct.Struct('<6d')
 _FLOAT = struct.Struct('<f')
 # BatteryState's fixed part after its header: 7 float32, 3 uint8, 1 bool.
 _BATTERY = struct.Struct('<7f3B?')
+_UINT32 = struct.Struct('<I')
+# PointCloud2 after its header: height, width, the fields' count; a PointField after its
+# name: offset, datatype (then 3 bytes of padding), count.
+_CLOUD_SIZES = struct.Struct('<3I')
+_POINT_FIELD = struct.Struct('<IB3xI')
 
 
 def _aligned(offset: int, size: int) -> int:
     return (offset + size - 1) & -size
 
 
-def _header(raw: bytes) -> tuple[View, int]:
-    """The std_msgs/Header at the body's start, and the body offset after it."""
-    sec, nanosec, length = _STAMP_AND_LENGTH.unpack_from(raw, BODY)
-    start = BODY + 12
+def _string(raw: bytes, offset: int, what: str) -> tuple[str, int]:
+    """The CDR string at body ``offset`` (its length aligned to 4), and the offset after it."""
+    offset = _aligned(offset, 4)
+    (length,) = _UINT32.unpack_from(raw, BODY + offset)
+    start = BODY + offset + 4
     # A CDR string's length counts its terminating NUL.
     if length < 1 or start + length > len(raw) or raw[start + length - 1] != 0:
-        raise ValueError(f'frame_id of {length} bytes does not fit')
-    frame_id = raw[start:start + length - 1].decode('utf-8')
-    return View(stamp=View(sec=sec, nanosec=nanosec), frame_id=frame_id), 12 + length
+        raise ValueError(f'{what} of {length} bytes does not fit')
+    return raw[start:start + length - 1].decode('utf-8'), offset + 4 + length
+
+
+def _header(raw: bytes) -> tuple[View, int]:
+    """The std_msgs/Header at the body's start, and the body offset after it."""
+    sec, nanosec = _STAMP.unpack_from(raw, BODY)
+    frame_id, offset = _string(raw, 8, 'frame_id')
+    return View(stamp=View(sec=sec, nanosec=nanosec), frame_id=frame_id), offset
 
 
 def _pose(raw: bytes) -> View:
@@ -85,8 +101,36 @@ def _battery(raw: bytes) -> View:
                 present=present)
 
 
+def _cloud(raw: bytes) -> View:
+    header, offset = _header(raw)
+    offset = _aligned(offset, 4)
+    height, width, count = _CLOUD_SIZES.unpack_from(raw, BODY + offset)
+    offset += 12
+    # Each field takes at least 16 bytes (an empty name, offset, datatype, count): a count
+    # the buffer cannot hold is refused before a loop over it.
+    if 16 * count > len(raw) - BODY - offset:
+        raise ValueError(f'{count} fields do not fit')
+    fields = []
+    for _ in range(count):
+        name, offset = _string(raw, offset, 'a field name')
+        offset = _aligned(offset, 4)
+        at, datatype, n = _POINT_FIELD.unpack_from(raw, BODY + offset)
+        offset += 12
+        fields.append(View(name=name, offset=at, datatype=datatype, count=n))
+    is_bigendian = bool(raw[BODY + offset])
+    offset = _aligned(offset + 1, 4)
+    point_step, row_step, length = _CLOUD_SIZES.unpack_from(raw, BODY + offset)
+    start = BODY + offset + 12
+    if start + length >= len(raw):          # the data, then is_dense's byte
+        raise ValueError(f'data of {length} bytes does not fit')
+    return View(header=header, height=height, width=width, fields=fields,
+                is_bigendian=is_bigendian, point_step=point_step, row_step=row_step,
+                data=memoryview(raw)[start:start + length], is_dense=bool(raw[start + length]))
+
+
 READERS: dict[type, Callable[[bytes], View]] = {
-    PoseStamped: _pose, TwistStamped: _twist, Float32: _float32, BatteryState: _battery}
+    PoseStamped: _pose, TwistStamped: _twist, Float32: _float32, BatteryState: _battery,
+    PointCloud2: _cloud}
 
 
 def readable(kind: type) -> bool:

@@ -123,16 +123,21 @@ def merge_own_scans(scans: list[ThermalScan], now_s: float, certainty_decay_s: f
     scan, while a drone shares a few times a second instead of at every step. Cells whose
     certainty has reached 0 are left out. Returns (rows, cols, temperature_K, certainty).
     """
-    newest: dict[tuple[int, int], tuple[float, float]] = {}
-    for scan in sorted(scans, key=lambda s: s.stamp_s):
-        for r, c, t in zip(np.asarray(scan.rows).tolist(), np.asarray(scan.cols).tolist(),
-                           np.asarray(scan.temperature_K, dtype=float).tolist()):
-            newest[(r, c)] = (t, scan.stamp_s)
-    if not newest:
+    ordered = sorted(scans, key=lambda s: s.stamp_s)
+    rows = np.concatenate([np.zeros(0, dtype=int)] + [np.asarray(s.rows) for s in ordered])
+    if not rows.size:
         empty = np.zeros(0)
         return empty.astype(int), empty.astype(int), empty, empty
-    cells = np.array(list(newest.keys()), dtype=int)
-    values = np.array(list(newest.values()), dtype=float)
-    certainty = np.clip(1.0 - (now_s - values[:, 1]) / certainty_decay_s, 0.0, 1.0)
+    cols = np.concatenate([np.asarray(s.cols) for s in ordered])
+    temperature = np.concatenate([np.asarray(s.temperature_K, dtype=float) for s in ordered])
+    stamps = np.repeat([s.stamp_s for s in ordered], [len(s.rows) for s in ordered])
+    # Per cell the last of the measurements in time order: the first of them reversed. The
+    # cell's key is exact for any integer indices (shifted to start at 0).
+    width = int(cols.max()) - int(cols.min()) + 1
+    key = (rows - rows.min()) * width + (cols - cols.min())
+    _, last = np.unique(key[::-1], return_index=True)
+    last = len(key) - 1 - last
+    certainty = np.clip(1.0 - (now_s - stamps[last]) / certainty_decay_s, 0.0, 1.0)
     keep = certainty > 0.0
-    return cells[keep, 0], cells[keep, 1], values[keep, 0], certainty[keep]
+    last = last[keep]
+    return rows[last], cols[last], temperature[last], certainty[keep]
