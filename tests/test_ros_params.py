@@ -10,6 +10,7 @@ from fire_env.params import ParameterError
 from fire_env.ros_node import AlignedTimer, delay_to_tick_s, vehicle_phase_s
 from firefleet.scenario import SCENARIO_DIR
 from px4_bridge.sim_vehicle import SimVehicle
+from charger_planner.planner_node import PlannerNode
 from uav_density_controller.controller_node import ControllerNode
 
 
@@ -43,7 +44,7 @@ def test_a_vehicle_started_with_the_shipped_scenario_takes_its_drone_s_start(con
         vehicle.destroy_node()
 
 
-@pytest.mark.parametrize('node', [SimVehicle, ControllerNode])
+@pytest.mark.parametrize('node', [SimVehicle, ControllerNode, PlannerNode])
 def test_a_drone_numbered_beyond_its_team_is_refused_by_name(context_with, node):
     context = context_with(SCENARIO_DIR / 'experiment.yaml', 175)
     with pytest.raises(ParameterError, match=r'drone \(5\) must not exceed team_size \(4\)'):

@@ -58,7 +58,7 @@ class PlannerNode(FleetNode):
         self.grid = s['grid'].grid()
         self.sensing = s['sensing']
         self.drone = read_drone(self)
-        self.team_size = read_team_size(self)
+        self.team_size = read_team_size(self, drone=self.drone)
         seed = read_seed(self, s['run'].seed)
         centralized = read_param(self, 'centralized', False, bool)
         c = s['controller']
