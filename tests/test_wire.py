@@ -7,15 +7,16 @@ import struct
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import OccupancyGrid
 from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import BatteryState, PointCloud2, PointField
+from sensor_msgs.msg import BatteryState, Image, PointCloud2, PointField
 from std_msgs.msg import Float32
 
 from fire_env import messages as m
 from fire_env import wire
 from fire_env.grid import Grid
 
-KINDS = [PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2]
+KINDS = [PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2, OccupancyGrid, Image]
 
 FRAMES = ['', 'm', 'map', 'odom', 'base_link', 'a' * 7, 'a' * 8, 'kärta', 'uav10/base_link_ned']
 SPECIALS = [math.nan, math.inf, -math.inf, -0.0, 1e-300, -1.5e300]
@@ -65,6 +66,22 @@ def _random(kind, rng, frame):
         message.point_step, message.row_step = (int(v) for v in rng.integers(0, 2**32, 2))
         message.data = rng.integers(0, 256, int(rng.integers(0, 50)), dtype=np.uint8).tobytes()
         message.is_dense = bool(rng.integers(0, 2))
+    elif kind is OccupancyGrid:
+        info = message.info
+        info.map_load_time.sec = int(rng.integers(-2**31, 2**31))
+        info.map_load_time.nanosec = int(rng.integers(0, 2**32))
+        info.resolution = _value_32(rng)
+        info.width, info.height = (int(v) for v in rng.integers(0, 2**32, 2))
+        for part, names in ((info.origin.position, 'xyz'), (info.origin.orientation, 'xyzw')):
+            for name in names:
+                setattr(part, name, _value(rng))
+        message.data = [int(v) for v in rng.integers(-128, 128, int(rng.integers(0, 50)))]
+    elif kind is Image:
+        message.height, message.width = (int(v) for v in rng.integers(0, 2**32, 2))
+        message.encoding = FRAMES[int(rng.integers(len(FRAMES)))][::-1]
+        message.is_bigendian = int(rng.integers(0, 256))
+        message.step = int(rng.integers(0, 2**32))
+        message.data = rng.integers(0, 256, int(rng.integers(0, 50)), dtype=np.uint8).tobytes()
     else:
         for name in ('voltage', 'temperature', 'current', 'charge', 'capacity',
                      'design_capacity', 'percentage'):
@@ -88,8 +105,9 @@ def _same(view, message, path=''):
             assert len(got) == len(want), f'{path}.{name}'
             for k, (item, wanted) in enumerate(zip(got, want)):
                 _same(item, wanted, f'{path}.{name}[{k}]')
-        elif isinstance(got, memoryview):       # a cloud's data: rclpy's is an array.array
-            assert bytes(got) == bytes(want), f'{path}.{name}'
+        elif isinstance(got, memoryview):       # a sequence's data: rclpy's is an array.array
+            assert got.format == want.typecode and got.tolist() == want.tolist(), \
+                f'{path}.{name}'
         elif isinstance(got, float) and math.isnan(got):
             assert math.isnan(want), f'{path}.{name}'
         else:
@@ -215,3 +233,42 @@ def test_a_cloud_read_from_its_bytes_gives_the_scans_of_the_message():
         (image,) = m.cloud_scans(wire.decode(raw, PointCloud2), grid)     # no certainty read
         assert len(image) == sum(len(s[1]) for s in _reference_scans(
             m.make_cloud(0.0, {**columns, 'certainty': np.ones(n)}), grid, 5.0))
+
+
+def _outcome(read, message):
+    try:
+        stamp, array = read(message)
+        return stamp, array.tolist()
+    except m.MessageError as exc:
+        return str(exc)
+
+
+def test_the_grids_read_from_their_bytes_decode_as_the_messages():
+    """The unsafe region and the temperature field, good and malformed: the decoders of
+    fire_env.messages give the same arrays, or refuse with the same reason, either way."""
+    grid = Grid.square(4.0, 0.1)
+    weight = np.zeros(grid.shape)
+    weight[5:9, 3:30] = 1.0
+    weight[20, 20] = 0.37
+    field = 300.0 + np.arange(grid.nx * grid.ny, dtype=float).reshape(grid.shape)
+    unsafe, image = m.unsafe_grid(grid, weight, 4.5), m.temperature_image(grid, field, 4.5)
+    unknown = m.unsafe_grid(grid, weight, 4.5)
+    unknown.data[7] = -1                            # unknown: unsafe
+    below = m.unsafe_grid(grid, weight, 4.5)
+    below.data[3] = -2
+    small = m.unsafe_grid(Grid.square(2.0, 0.1), np.zeros((20, 20)), 1.0)
+    frame = m.temperature_image(grid, field, 4.5)
+    frame.header.frame_id = 'odom'
+    cold = m.temperature_image(grid, np.where(field > 900.0, -5.0, field), 4.5)
+    cases = [(unsafe, m.grid_unsafe), (unknown, m.grid_unsafe), (below, m.grid_unsafe),
+             (small, m.grid_unsafe), (image, m.image_temperature),
+             (frame, m.image_temperature), (cold, m.image_temperature)]
+    outcomes = []
+    for message, read in cases:
+        view = wire.decode(serialize_message(message), type(message))
+        assert isinstance(view, wire.View)
+        outcomes.append(_outcome(lambda x: read(x, grid), view))
+        assert outcomes[-1] == _outcome(lambda x: read(x, grid), message)
+    assert outcomes[1][1][0][7] == 1.0 and isinstance(outcomes[2], str)
+    assert isinstance(outcomes[3], str) and outcomes[4][1] == field.tolist()
+    assert 'frame' in outcomes[5] and '> 0 K' in outcomes[6]

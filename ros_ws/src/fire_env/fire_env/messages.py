@@ -106,7 +106,7 @@ def image_temperature(msg: Image, grid: Grid) -> tuple[float, np.ndarray]:
             or len(msg.data) != 4 * msg.width * msg.height:
         raise MessageError(f'temperature: {msg.height}x{msg.width} image (step {msg.step}, '
                            f'{len(msg.data)} bytes), expected {grid.ny}x{grid.nx}')
-    field = np.frombuffer(bytes(msg.data), dtype='<f4').reshape(grid.shape).astype(float)
+    field = np.frombuffer(msg.data, dtype='<f4').reshape(grid.shape).astype(float)
     if not np.isfinite(field).all() or field.min() <= 0.0:
         raise MessageError('temperature: values must be finite and > 0 K')
     return stamp, field
@@ -141,7 +141,8 @@ def grid_unsafe(msg: OccupancyGrid, grid: Grid) -> tuple[float, np.ndarray]:
             and abs(info.origin.position.x - grid.origin_x_m) <= 1e-4
             and abs(info.origin.position.y - grid.origin_y_m) <= 1e-4):
         raise MessageError('unsafe_region: resolution or origin differs from the scenario grid')
-    cells = np.asarray(msg.data, dtype=float).reshape(grid.shape)
+    # The int8 cells read in place (a message's array.array or a wire view's memoryview).
+    cells = np.frombuffer(msg.data, dtype=np.int8).reshape(grid.shape)
     if cells.min(initial=0) < -1 or cells.max(initial=0) > 100:
         raise MessageError('unsafe_region: occupancy outside -1..100')
     return stamp, np.where(cells < 0, 1.0, cells / 100.0)

@@ -6,8 +6,8 @@ same bytes with ``struct`` costs (``firefleet bench messages``). A drone's contr
 poses, velocities, tank levels and batteries a step; with ten drones on one 2-core machine
 that building was a large part of every controller's step (docs/ros.md).
 
-Read here: PoseStamped, TwistStamped, Float32, BatteryState and PointCloud2 in plain
-little-endian CDR
+Read here: PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2, OccupancyGrid and
+Image in plain little-endian CDR
 (encapsulation 0x0001: XCDR1, as Fast DDS writes them on x86 and ARM), where a primitive is
 aligned to its own size counted from the end of the 4-byte encapsulation header. Any other
 representation (big-endian, XCDR2) goes to rclpy's own deserializer, so a peer that writes
@@ -15,10 +15,11 @@ one is still understood. A reading is a view with the message's attribute paths
 (``m.header.stamp.sec``, ``m.pose.position.x``), so the checks of ``fire_env.messages`` read
 either; a buffer too short or malformed raises ``MessageError`` with the type's name.
 BatteryState's view has its fixed fields only (its cell lists, location and serial number
-come after them and are not read: nothing here uses them). PointCloud2's ``data`` is a
-``memoryview`` of the bytes taken, not a copy (rclpy's is an ``array.array``): the scans a
-controller fuses, its own thermal image and its neighbours' maps, are its largest messages,
-and ``messages.read_cloud`` reads their points with one ``numpy.frombuffer``.
+come after them and are not read: nothing here uses them). The ``data`` of a
+PointCloud2, an OccupancyGrid or an Image is a ``memoryview`` of the bytes taken (of signed
+bytes for the grid's int8 cells), not a copy (rclpy's is an ``array.array``): the scans, the
+unsafe region and the temperature field are a drone's largest messages, and their readers
+in ``fire_env.messages`` take them with one ``numpy`` call.
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ from types import SimpleNamespace as View
 from typing import Any, Callable
 
 from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import OccupancyGrid
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import BatteryState, PointCloud2
+from sensor_msgs.msg import BatteryState, Image, PointCloud2
 from std_msgs.msg import Float32
 
 from fire_env.messages import MessageError
@@ -48,6 +50,10 @@ _UINT32 = struct.Struct('<I')
 # name: offset, datatype (then 3 bytes of padding), count.
 _CLOUD_SIZES = struct.Struct('<3I')
 _POINT_FIELD = struct.Struct('<IB3xI')
+# OccupancyGrid's MapMetaData: map_load_time (sec, nanosec), resolution, width, height; then
+# its origin, a Pose, at the next multiple of 8.
+_MAP_META = struct.Struct('<iIfII')
+_TWO_UINT32 = struct.Struct('<2I')       # Image: height, width; step, data's length
 
 
 def _aligned(offset: int, size: int) -> int:
@@ -128,9 +134,44 @@ def _cloud(raw: bytes) -> View:
                 data=memoryview(raw)[start:start + length], is_dense=bool(raw[start + length]))
 
 
+def _sequence(raw: bytes, start: int, length: int, what: str) -> memoryview:
+    """``length`` bytes of a sequence's data from absolute offset ``start``, not copied."""
+    if start + length > len(raw):
+        raise ValueError(f'{what} of {length} bytes does not fit')
+    return memoryview(raw)[start:start + length]
+
+
+def _occupancy(raw: bytes) -> View:
+    header, offset = _header(raw)
+    offset = _aligned(offset, 4)
+    sec, nanosec, resolution, width, height = _MAP_META.unpack_from(raw, BODY + offset)
+    offset = _aligned(offset + 20, 8)
+    px, py, pz, ox, oy, oz, ow = _SEVEN_DOUBLES.unpack_from(raw, BODY + offset)
+    offset += 56
+    (length,) = _UINT32.unpack_from(raw, BODY + offset)
+    data = _sequence(raw, BODY + offset + 4, length, 'data').cast('b')     # int8 cells
+    origin = View(position=View(x=px, y=py, z=pz), orientation=View(x=ox, y=oy, z=oz, w=ow))
+    return View(header=header, data=data, info=View(
+        map_load_time=View(sec=sec, nanosec=nanosec), resolution=resolution, width=width,
+        height=height, origin=origin))
+
+
+def _image(raw: bytes) -> View:
+    header, offset = _header(raw)
+    offset = _aligned(offset, 4)
+    height, width = _TWO_UINT32.unpack_from(raw, BODY + offset)
+    encoding, offset = _string(raw, offset + 8, 'encoding')
+    is_bigendian = raw[BODY + offset]                   # uint8, straight after the string
+    offset = _aligned(offset + 1, 4)
+    step, length = _TWO_UINT32.unpack_from(raw, BODY + offset)
+    return View(header=header, height=height, width=width, encoding=encoding,
+                is_bigendian=is_bigendian, step=step,
+                data=_sequence(raw, BODY + offset + 8, length, 'data'))
+
+
 READERS: dict[type, Callable[[bytes], View]] = {
     PoseStamped: _pose, TwistStamped: _twist, Float32: _float32, BatteryState: _battery,
-    PointCloud2: _cloud}
+    PointCloud2: _cloud, OccupancyGrid: _occupancy, Image: _image}
 
 
 def readable(kind: type) -> bool:

@@ -4,7 +4,8 @@ For each message type that ``fire_env.wire`` reads, the serialized bytes of a ty
 message (built by ``fire_env.messages``, as the nodes publish it) are read ``count`` times by
 rclpy's deserializer (the Python message a typed take builds: ``deserialize_message``) and by
 ``wire.decode``; the best of ``repeats`` rounds, per read. One process, no DDS: the bytes
-are the same that a raw take hands over. The clouds are a thermal image of the paper's
+are the same that a raw take hands over. The grids are the paper's 40 × 40 (the unsafe
+region, the temperature field). The clouds are a thermal image of the paper's
 detection radius and a local map shared after four such images (the controller's default
 share period at 20 Hz), each also read to the end, to the scans a map fuses
 (``messages.cloud_scans``).
@@ -31,9 +32,18 @@ GRID = Grid.square(4.0, 0.1)
 DETECTION_M, DECAY_S, SHARE_EVERY = 1.1, 10.0, 4
 
 
+def _field():
+    return 300.0 + np.arange(GRID.nx * GRID.ny, dtype=float).reshape(GRID.shape) % 500.0
+
+
+def _unsafe():
+    weight = np.zeros(GRID.shape)
+    weight[10:20, 12:25] = 1.0
+    return weight
+
+
 def _images(count: int) -> list:
-    field = 300.0 + np.arange(GRID.nx * GRID.ny, dtype=float).reshape(GRID.shape) % 500.0
-    return [scan_disc(GRID, field, 0.5 + 0.025 * k, -0.4, DETECTION_M, 10.0 + 0.05 * k)
+    return [scan_disc(GRID, _field(), 0.5 + 0.025 * k, -0.4, DETECTION_M, 10.0 + 0.05 * k)
             for k in range(count)]
 
 
@@ -52,6 +62,8 @@ SAMPLES: tuple[tuple[str, Callable[[], Any], float | None], ...] = (
     ('TwistStamped', lambda: msg.twist_message(12.35, np.array([0.3, -0.1]), 0.0), None),
     ('BatteryState', lambda: msg.battery_message(12.35, 0.62, False, False), None),
     ('Float32', lambda: Float32(data=0.8), None),
+    ('OccupancyGrid', lambda: msg.unsafe_grid(GRID, _unsafe(), 12.35), None),
+    ('Image', lambda: msg.temperature_image(GRID, _field(), 12.35), None),
     ('thermal image', lambda: msg.scan_cloud(GRID, _images(1)[0]), 0.0),
     ('local_map', _local_map, DECAY_S),
 )
