@@ -93,7 +93,7 @@ def test_colcon_builds_the_workspace_and_installs_runnable_executables(tmp_path)
 
 # The ROS adapters; every other module is plain Python (numpy, scipy, osqp, ompl) without ROS.
 ROS_MODULES = {'fire_env/messages.py', 'fire_env/ros_node.py', 'fire_env/fire_node.py',
-               'fire_env/ros_inputs.py', 'fire_env/wire.py',
+               'fire_env/ros_inputs.py', 'fire_env/wire.py', 'fire_env/lean_executor.py',
                'uav_density_controller/controller_node.py',
                'uav_density_controller/team_controller_node.py',
                'charger_planner/planner_node.py', 'px4_bridge/sim_vehicle.py',

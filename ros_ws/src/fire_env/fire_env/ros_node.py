@@ -28,12 +28,14 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from fire_env.lean_executor import LeanExecutor
 from fire_env.params import ParameterError, section_from_mapping
 
-# Executors a node may spin (parameter ``executor``, docs/ros.md). rclpy's experimental
-# EventsExecutor is not offered: in one 10-drone mission here a controller under it never
-# ran a callback, and its spin() ignores SIGINT.
-EXECUTORS = ('single', 'multi')
+# Executors a node may spin (parameter ``executor``, docs/ros.md), the default first:
+# ``fire_env.lean_executor`` (one wait per wake-up), rclpy's SingleThreadedExecutor and its
+# MultiThreadedExecutor. rclpy's experimental EventsExecutor is not offered: in one 10-drone
+# mission here a controller under it never ran a callback, and its spin() ignores SIGINT.
+EXECUTORS = ('lean', 'single', 'multi')
 # A world tick advances at most this many periods (AlignedTimer.step_length).
 MAX_STEPS_PER_TICK = 4
 # Node keyword arguments: every override is a parameter, so scenario files need no schema.
@@ -335,8 +337,10 @@ def run_node(make_node: Callable[[], Node], description: str,
              argv: list[str] | None = None) -> int:
     """Main of an executable: ``--help``, start-up checks, spin until SIGINT/SIGTERM.
 
-    The parameter ``executor`` (single | multi) picks the executor; single by default, as
-    no node dispatches messages to callbacks that could hold up its loop (``ros_inputs``).
+    The parameter ``executor`` (lean | single | multi) picks the executor; lean by default:
+    one thread is enough, as no node dispatches messages to callbacks that could hold up its
+    loop (``ros_inputs``), and rclpy's own single-threaded executor costs several times the
+    CPU per wake-up (``fire_env.lean_executor``).
     """
     argv = list(sys.argv if argv is None else argv)
     if os.environ.get(DIE_WITH_PARENT) == '1':
@@ -359,7 +363,7 @@ def run_node(make_node: Callable[[], Node], description: str,
     node = None
     try:
         node = make_node()
-        kind = read_param(node, 'executor', 'single', str, lambda v: v in EXECUTORS,
+        kind = read_param(node, 'executor', EXECUTORS[0], str, lambda v: v in EXECUTORS,
                           ' or '.join(EXECUTORS))
     except ParameterError as exc:
         print(f'{prog}: error: {exc}', file=sys.stderr)
@@ -367,7 +371,8 @@ def run_node(make_node: Callable[[], Node], description: str,
             node.destroy_node()
         rclpy.try_shutdown()
         return 2
-    executor = MultiThreadedExecutor(2) if kind == 'multi' else SingleThreadedExecutor()
+    executor = {'lean': LeanExecutor, 'single': SingleThreadedExecutor,
+                'multi': lambda: MultiThreadedExecutor(2)}[kind]()
     executor.add_node(node)
     watch = StopWatch(node.context)
     try:

@@ -27,7 +27,7 @@ BACKENDS = ('sim', 'mavlink', 'px4')
 # The ground station records and never commands: it yields the CPU to every other node.
 GROUND_STATION_NICE = 10
 # The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
-EXECUTORS = ('single', 'multi')
+EXECUTORS = ('lean', 'single', 'multi')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,7 +101,7 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                   port_base: int = 24540, state_dir: str = '') -> list[NodeSpec]:
     """Every node of an ``n``-drone mission under ``controller``, the monitor last.
 
-    ``executor`` (single | multi) sets every node's executor; None leaves each
+    ``executor`` (lean | single | multi) sets every node's executor; None leaves each
     node's own default. With ``ground_station``, a ground-station node records the mission
     and the monitor waits for it before the start. ``backend`` mavlink: each drone's vehicle
     is a PX4-like simulator (UDP ``port_base + 2 (i − 1)``) and its bridge node
