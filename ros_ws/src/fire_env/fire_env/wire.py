@@ -7,9 +7,9 @@ poses, velocities, tank levels and batteries a step; with ten drones on one 2-co
 that building was a large part of every controller's step (docs/ros.md).
 
 Read here: PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2, OccupancyGrid and
-Image in plain little-endian CDR
-(encapsulation 0x0001: XCDR1, as Fast DDS writes them on x86 and ARM), where a primitive is
-aligned to its own size counted from the end of the 4-byte encapsulation header. Any other
+Image in plain little-endian CDR (encapsulation 0x0001: XCDR1, as Fast DDS writes them on x86
+and ARM), where a primitive is aligned to its own size counted from the end of the 4-byte
+encapsulation header. Any other
 representation (big-endian, XCDR2) goes to rclpy's own deserializer, so a peer that writes
 one is still understood. A reading is a view with the message's attribute paths
 (``m.header.stamp.sec``, ``m.pose.position.x``), so the checks of ``fire_env.messages`` read
@@ -107,6 +107,13 @@ def _battery(raw: bytes) -> View:
                 present=present)
 
 
+def _sequence(raw: bytes, start: int, length: int, what: str) -> memoryview:
+    """``length`` bytes of a sequence's data from absolute offset ``start``, not copied."""
+    if start + length > len(raw):
+        raise ValueError(f'{what} of {length} bytes does not fit')
+    return memoryview(raw)[start:start + length]
+
+
 def _cloud(raw: bytes) -> View:
     header, offset = _header(raw)
     offset = _aligned(offset, 4)
@@ -127,18 +134,10 @@ def _cloud(raw: bytes) -> View:
     offset = _aligned(offset + 1, 4)
     point_step, row_step, length = _CLOUD_SIZES.unpack_from(raw, BODY + offset)
     start = BODY + offset + 12
-    if start + length >= len(raw):          # the data, then is_dense's byte
-        raise ValueError(f'data of {length} bytes does not fit')
+    data = _sequence(raw, start, length, 'data')
     return View(header=header, height=height, width=width, fields=fields,
                 is_bigendian=is_bigendian, point_step=point_step, row_step=row_step,
-                data=memoryview(raw)[start:start + length], is_dense=bool(raw[start + length]))
-
-
-def _sequence(raw: bytes, start: int, length: int, what: str) -> memoryview:
-    """``length`` bytes of a sequence's data from absolute offset ``start``, not copied."""
-    if start + length > len(raw):
-        raise ValueError(f'{what} of {length} bytes does not fit')
-    return memoryview(raw)[start:start + length]
+                data=data, is_dense=bool(raw[start + length]))     # IndexError: cut short
 
 
 def _occupancy(raw: bytes) -> View:
