@@ -143,9 +143,9 @@ def test_bench_messages_prints_and_writes_both_readings(tmp_path):
     printed = firefleet('bench', 'messages', '--json', str(out)).stdout
     result = json.loads(out.read_text())
     rows, scans = result['rows'], result['scans']
-    assert [r['message'] for r in rows] == ['PoseStamped', 'TwistStamped', 'BatteryState',
-                                            'Float32', 'OccupancyGrid', 'Image',
-                                            'thermal image', 'local_map']
+    assert [r['message'] for r in rows] == [
+        'PoseStamped', 'TwistStamped', 'BatteryState', 'Float32', 'OccupancyGrid', 'Image',
+        'DiagnosticArray', 'thermal image', 'local_map']
     assert [r['cloud'] for r in scans] == ['thermal image', 'local_map']
     assert scans[0]['scans'] == 1 and scans[1]['scans'] > 1     # a map: one scan per age
     for row in rows + scans:

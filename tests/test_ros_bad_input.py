@@ -8,9 +8,11 @@ import math
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import BatteryState, PointCloud2
 from std_msgs.msg import Float32
 
@@ -37,7 +39,15 @@ def garbage(now, grid):
     small = m.unsafe_grid(Grid.square(2.0, 0.1), np.zeros((20, 20)), now)
     empty_path = Path(header=m.header(now))
     stream, latched = m.STREAM_QOS, m.LATCHED_QOS
+    # Bytes that are no message of the topic's type (a writer's bug): read from the bytes
+    # (fire_env.wire), they are refused as any bad message.
+    cut_status = serialize_message(m.diagnostics_message(now, 'uav1/controller', 0, 'ok',
+                                                         {'step': 3}))[:-9]
+    cut_scan = serialize_message(m.make_cloud(now, {'x': [0.0], 'y': [0.0],
+                                                    'temperature': [400.0]}))[:40]
     return [
+        ('/uav1/diagnostics', DiagnosticArray, m.RECORD_QOS, cut_status),   # to the planner
+        ('/uav1/thermal', PointCloud2, stream, cut_scan),
         ('/uav1/pose', PoseStamped, stream, nan_pose),
         ('/uav1/pose', PoseStamped, stream, odom_pose),
         ('/uav1/battery', BatteryState, stream, bad_battery),
@@ -148,7 +158,7 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
             # beside the tests (a fresh-clone CI run); the wait ends as soon as all are seen.
             wanted = [(controller, ('pose', 'battery', 'water', 'thermal', 'unsafe', 'path',
                                     'pose2', 'cmd2', 'water2', 'map2')),
-                      (planner, ('pose', 'unsafe')),
+                      (planner, ('pose', 'unsafe', 'diagnostics')),
                       (nodes['fire_env'], ('true_pose0', 'spray0')),
                       (nodes['uav2_vehicle'], ('cmd_vel', 'flow_cmd'))]
             return controller.steps > 20 and all(node.inputs.rejected.get(key, 0) > 0
@@ -169,6 +179,7 @@ def test_every_node_survives_garbage_on_every_topic_and_never_commands_nan(exper
                 'water2', 'map2'):
         assert rejected.get(key, 0) > 0, f'no bad {key} message was refused: {rejected}'
     assert planner_rejected.get('pose', 0) > 0 and planner_rejected.get('unsafe', 0) > 0
+    assert planner_rejected.get('diagnostics', 0) > 0      # bytes that decode to nothing
     assert fire_rejected.get('true_pose0', 0) > 0 and fire_rejected.get('spray0', 0) > 0
     assert vehicle_rejected.get('cmd_vel', 0) > 0 and vehicle_rejected.get('flow_cmd', 0) > 0
     assert steps > 20                     # the controller kept computing from good inputs

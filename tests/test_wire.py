@@ -6,6 +6,7 @@ import struct
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import OccupancyGrid
 from rclpy.serialization import deserialize_message, serialize_message
@@ -16,7 +17,8 @@ from fire_env import messages as m
 from fire_env import wire
 from fire_env.grid import Grid
 
-KINDS = [PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2, OccupancyGrid, Image]
+KINDS = [PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2, OccupancyGrid, Image,
+         DiagnosticArray]
 
 FRAMES = ['', 'm', 'map', 'odom', 'base_link', 'a' * 7, 'a' * 8, 'kärta', 'uav10/base_link_ned']
 SPECIALS = [math.nan, math.inf, -math.inf, -0.0, 1e-300, -1.5e300]
@@ -76,6 +78,15 @@ def _random(kind, rng, frame):
             for name in names:
                 setattr(part, name, _value(rng))
         message.data = [int(v) for v in rng.integers(-128, 128, int(rng.integers(0, 50)))]
+    elif kind is DiagnosticArray:
+        def text():
+            return FRAMES[int(rng.integers(len(FRAMES)))][::-1] * int(rng.integers(1, 3))
+        message.status = [
+            DiagnosticStatus(level=bytes([int(rng.integers(0, 256))]), name=text(),
+                             message=text(), hardware_id=text(),
+                             values=[KeyValue(key=text(), value=text())
+                                     for _ in range(int(rng.integers(0, 4)))])
+            for _ in range(int(rng.integers(0, 4)))]
     elif kind is Image:
         message.height, message.width = (int(v) for v in rng.integers(0, 2**32, 2))
         message.encoding = FRAMES[int(rng.integers(len(FRAMES)))][::-1]
@@ -176,12 +187,17 @@ def test_a_frame_id_that_overruns_or_is_not_text_is_refused():
         wire.decode(not_text, PoseStamped)
 
 
-def test_a_field_count_the_bytes_cannot_hold_is_refused_before_reading_fields():
+def test_a_count_the_bytes_cannot_hold_is_refused_before_reading_its_elements():
     raw = serialize_message(m.make_cloud(1.0, {'x': [0.05], 'y': [0.05]}))
     at = 4 + 16 + 8                       # encapsulation, header ('map'), height, width
     assert struct.unpack_from('<I', raw, at)[0] == 2
     with pytest.raises(m.MessageError, match='PointCloud2.*fields do not fit'):
         wire.decode(raw[:at] + struct.pack('<I', 2**31) + raw[at + 4:], PointCloud2)
+    raw = serialize_message(m.diagnostics_message(1.0, 'uav1/controller', 0, 'ok', {'a': 1}))
+    at = 4 + 16                           # encapsulation, header ('map')
+    assert struct.unpack_from('<I', raw, at)[0] == 1
+    with pytest.raises(m.MessageError, match='DiagnosticArray.*statuses do not fit'):
+        wire.decode(raw[:at] + struct.pack('<I', 2**31) + raw[at + 4:], DiagnosticArray)
 
 
 def _reference_scans(cloud, grid, tau):

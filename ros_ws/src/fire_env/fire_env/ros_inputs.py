@@ -106,12 +106,25 @@ class Inputs:
         return len(self._take_all(self.queues[key][0], raw=True))
 
     def records(self, key: str, kind: type, topic: str, qos) -> None:
-        """A topic whose every message matters (diagnostics), taken undecoded."""
-        self.queues[key] = (self._subscribe(kind, topic, qos), None, False)
+        """A topic whose every message matters (diagnostics): taken as bytes and read by
+        ``fire_env.wire`` where it reads the type, else as rclpy builds it."""
+        raw = wire.readable(kind)
+        decode = (lambda b: wire.decode(b, kind)) if raw else None
+        self.queues[key] = (self._subscribe(kind, topic, qos), decode, raw)
 
     def take(self, key: str) -> list[Any]:
-        """Every message of a ``records`` topic since the last take, oldest first."""
-        return self._take_all(self.queues[key][0])
+        """Every message of a ``records`` topic since the last take, oldest first (bytes that
+        do not decode are counted and logged as rejected, and left out)."""
+        subscription, decode, raw = self.queues[key]
+        if decode is None:
+            return self._take_all(subscription)
+        out = []
+        for message in self._take_all(subscription, raw):
+            try:
+                out.append(decode(message))
+            except msg.MessageError as exc:
+                self.reject(key, exc)
+        return out
 
     def drain(self, key: str) -> list[ThermalScan]:
         """Every good scan that arrived on a cloud topic since the last drain."""

@@ -1,19 +1,19 @@
-"""The stream messages every loop takes, read from their serialized (CDR) bytes.
+"""The messages the nodes take, read from their serialized (CDR) bytes.
 
 Why: rclpy builds a taken message as its generated Python class, one checked property
 setter per field: about 25 µs for a PoseStamped here, eight to ten times what reading the
-same bytes with ``struct`` costs (``firefleet bench messages``). A drone's controller takes some 25
-poses, velocities, tank levels and batteries a step; with ten drones on one 2-core machine
-that building was a large part of every controller's step (docs/ros.md).
+same bytes with ``struct`` costs (``firefleet bench messages``). A drone's controller takes
+some 25 poses, velocities, tank levels and batteries a step; with ten drones on one 2-core
+machine that building was a large part of every controller's step (docs/ros.md).
 
-Read here: PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2, OccupancyGrid and
-Image in plain little-endian CDR (encapsulation 0x0001: XCDR1, as Fast DDS writes them on x86
-and ARM), where a primitive is aligned to its own size counted from the end of the 4-byte
-encapsulation header. Any other
-representation (big-endian, XCDR2) goes to rclpy's own deserializer, so a peer that writes
-one is still understood. A reading is a view with the message's attribute paths
-(``m.header.stamp.sec``, ``m.pose.position.x``), so the checks of ``fire_env.messages`` read
-either; a buffer too short or malformed raises ``MessageError`` with the type's name.
+Read here: PoseStamped, TwistStamped, Float32, BatteryState, PointCloud2, OccupancyGrid,
+Image and DiagnosticArray in plain little-endian CDR (encapsulation 0x0001: XCDR1, as Fast
+DDS writes them on x86 and ARM), where a primitive is aligned to its own size counted from
+the end of the 4-byte encapsulation header. Any other representation (big-endian, XCDR2)
+goes to rclpy's own deserializer, so a peer that writes one is still understood. A reading
+is a view with the message's attribute paths (``m.header.stamp.sec``,
+``m.pose.position.x``), so the checks of ``fire_env.messages`` read either; a buffer too
+short or malformed raises ``MessageError`` with the type's name.
 BatteryState's view has its fixed fields only (its cell lists, location and serial number
 come after them and are not read: nothing here uses them). The ``data`` of a
 PointCloud2, an OccupancyGrid or an Image is a ``memoryview`` of the bytes taken (of signed
@@ -28,6 +28,7 @@ import struct
 from types import SimpleNamespace as View
 from typing import Any, Callable
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import OccupancyGrid
 from rclpy.serialization import deserialize_message
@@ -46,14 +47,14 @@ _FLOAT = struct.Struct('<f')
 # BatteryState's fixed part after its header: 7 float32, 3 uint8, 1 bool.
 _BATTERY = struct.Struct('<7f3B?')
 _UINT32 = struct.Struct('<I')
-# PointCloud2 after its header: height, width, the fields' count; a PointField after its
+# PointCloud2 after its fields: point_step, row_step, data's length; a PointField after its
 # name: offset, datatype (then 3 bytes of padding), count.
 _CLOUD_SIZES = struct.Struct('<3I')
 _POINT_FIELD = struct.Struct('<IB3xI')
 # OccupancyGrid's MapMetaData: map_load_time (sec, nanosec), resolution, width, height; then
 # its origin, a Pose, at the next multiple of 8.
 _MAP_META = struct.Struct('<iIfII')
-_TWO_UINT32 = struct.Struct('<2I')       # Image: height, width; step, data's length
+_TWO_UINT32 = struct.Struct('<2I')         # height, width; Image's step, data's length
 
 
 def _aligned(offset: int, size: int) -> int:
@@ -114,15 +115,22 @@ def _sequence(raw: bytes, start: int, length: int, what: str) -> memoryview:
     return memoryview(raw)[start:start + length]
 
 
+def _count(raw: bytes, offset: int, least: int, what: str) -> tuple[int, int]:
+    """A sequence's length at body ``offset`` and the offset after it; a length the rest of
+    the buffer cannot hold (``least`` bytes an element) is refused before a loop over it."""
+    offset = _aligned(offset, 4)
+    (count,) = _UINT32.unpack_from(raw, BODY + offset)
+    if least * count > len(raw) - BODY - offset - 4:
+        raise ValueError(f'{count} {what} do not fit')
+    return count, offset + 4
+
+
 def _cloud(raw: bytes) -> View:
     header, offset = _header(raw)
     offset = _aligned(offset, 4)
-    height, width, count = _CLOUD_SIZES.unpack_from(raw, BODY + offset)
-    offset += 12
-    # Each field takes at least 16 bytes (an empty name, offset, datatype, count): a count
-    # the buffer cannot hold is refused before a loop over it.
-    if 16 * count > len(raw) - BODY - offset:
-        raise ValueError(f'{count} fields do not fit')
+    height, width = _TWO_UINT32.unpack_from(raw, BODY + offset)
+    # Each field takes at least 16 bytes (an empty name, offset, datatype, count).
+    count, offset = _count(raw, offset + 8, 16, 'fields')
     fields = []
     for _ in range(count):
         name, offset = _string(raw, offset, 'a field name')
@@ -168,9 +176,33 @@ def _image(raw: bytes) -> View:
                 data=_sequence(raw, BODY + offset + 8, length, 'data'))
 
 
+def _diagnostics(raw: bytes) -> View:
+    header, offset = _header(raw)
+    # A status takes at least 21 bytes (level, three empty strings, no values); a KeyValue 10.
+    count, offset = _count(raw, offset, 21, 'statuses')
+    statuses = []
+    for _ in range(count):
+        level = raw[BODY + offset:BODY + offset + 1]          # a ROS byte: bytes of one
+        if not level:
+            raise ValueError('a status cut short')
+        name, offset = _string(raw, offset + 1, 'a status name')
+        message, offset = _string(raw, offset, 'a status message')
+        hardware_id, offset = _string(raw, offset, 'a hardware id')
+        n, offset = _count(raw, offset, 10, 'values')
+        values = []
+        for _ in range(n):
+            key, offset = _string(raw, offset, 'a key')
+            value, offset = _string(raw, offset, 'a value')
+            values.append(View(key=key, value=value))
+        statuses.append(View(level=level, name=name, message=message,
+                             hardware_id=hardware_id, values=values))
+    return View(header=header, status=statuses)
+
+
 READERS: dict[type, Callable[[bytes], View]] = {
     PoseStamped: _pose, TwistStamped: _twist, Float32: _float32, BatteryState: _battery,
-    PointCloud2: _cloud, OccupancyGrid: _occupancy, Image: _image}
+    PointCloud2: _cloud, OccupancyGrid: _occupancy, Image: _image,
+    DiagnosticArray: _diagnostics}
 
 
 def readable(kind: type) -> bool:

@@ -42,6 +42,16 @@ def _unsafe():
     return weight
 
 
+def _controller_diagnostics():
+    """A controller's status of one step, with the figures a step of ``step_figures`` has."""
+    from uav_density_controller.controller_node import step_figures
+    from uav_density_controller.controllers import hover
+    values = step_figures(hover('no fire in view'), returning=False, step=1234,
+                          neighbour_ids=[2, 3], silent_ids=[], lost_ids=[], latency_ms=4.2,
+                          step_ms=1.8)
+    return msg.diagnostics_message(12.35, 'uav1/controller', 0, 'ok', values)
+
+
 def _images(count: int) -> list:
     return [scan_disc(GRID, _field(), 0.5 + 0.025 * k, -0.4, DETECTION_M, 10.0 + 0.05 * k)
             for k in range(count)]
@@ -64,6 +74,7 @@ SAMPLES: tuple[tuple[str, Callable[[], Any], float | None], ...] = (
     ('Float32', lambda: Float32(data=0.8), None),
     ('OccupancyGrid', lambda: msg.unsafe_grid(GRID, _unsafe(), 12.35), None),
     ('Image', lambda: msg.temperature_image(GRID, _field(), 12.35), None),
+    ('DiagnosticArray', lambda: _controller_diagnostics(), None),
     ('thermal image', lambda: msg.scan_cloud(GRID, _images(1)[0]), 0.0),
     ('local_map', _local_map, DECAY_S),
 )
