@@ -117,7 +117,10 @@ class LeanExecutor(Executor):
                 count += waitable.get_num_entities()
             own_guards = [self._guard, self._sigint_gc]
             for guard in own_guards:
-                guard.handle.__enter__()
+                try:
+                    guard.handle.__enter__()
+                except (AttributeError, InvalidHandle):   # shut down from another thread
+                    return                                 # since the check above
                 held.append(guard.handle)
             self._context.handle.__enter__()
             held.append(self._context.handle)
