@@ -115,27 +115,23 @@ class Inputs:
     def take(self, key: str) -> list[Any]:
         """Every message of a ``records`` topic since the last take, oldest first (bytes that
         do not decode are counted and logged as rejected, and left out)."""
-        subscription, decode, raw = self.queues[key]
-        if decode is None:
-            return self._take_all(subscription)
-        out = []
-        for message in self._take_all(subscription, raw):
-            try:
-                out.append(decode(message))
-            except msg.MessageError as exc:
-                self.reject(key, exc)
-        return out
+        return self._decoded(key)
 
     def drain(self, key: str) -> list[ThermalScan]:
         """Every good scan that arrived on a cloud topic since the last drain."""
+        return [scan for scans in self._decoded(key) for scan in scans]
+
+    def _decoded(self, key: str) -> list[Any]:
+        """What each message of a queued topic decodes to (the message itself without a
+        decoder), oldest first; one that does not decode is rejected."""
         subscription, decode, raw = self.queues[key]
-        scans = []
+        out = []
         for message in self._take_all(subscription, raw):
             try:
-                scans.extend(decode(message))
+                out.append(message if decode is None else decode(message))
             except msg.MessageError as exc:
                 self.reject(key, exc)
-        return scans
+        return out
 
     def reject(self, key: str, exc: Exception) -> None:
         """Count and log (throttled) a message of ``key`` that could not be used."""
