@@ -53,7 +53,8 @@ def _controller_diagnostics():
 
 
 def _images(count: int) -> list:
-    return [scan_disc(GRID, _field(), 0.5 + 0.025 * k, -0.4, DETECTION_M, 10.0 + 0.05 * k)
+    field = _field()
+    return [scan_disc(GRID, field, 0.5 + 0.025 * k, -0.4, DETECTION_M, 10.0 + 0.05 * k)
             for k in range(count)]
 
 
@@ -74,7 +75,7 @@ SAMPLES: tuple[tuple[str, Callable[[], Any], float | None], ...] = (
     ('Float32', lambda: Float32(data=0.8), None),
     ('OccupancyGrid', lambda: msg.unsafe_grid(GRID, _unsafe(), 12.35), None),
     ('Image', lambda: msg.temperature_image(GRID, _field(), 12.35), None),
-    ('DiagnosticArray', lambda: _controller_diagnostics(), None),
+    ('DiagnosticArray', _controller_diagnostics, None),
     ('thermal image', lambda: msg.scan_cloud(GRID, _images(1)[0]), 0.0),
     ('local_map', _local_map, DECAY_S),
 )
