@@ -35,6 +35,11 @@ def _value_32(rng):
     return float(np.float32(rng.choice(SPECIALS_32) if special else rng.normal(0.0, 50.0)))
 
 
+def _text(rng, repeats=1):
+    """One of FRAMES reversed (0-19 bytes, non-ASCII too), repeated."""
+    return FRAMES[int(rng.integers(len(FRAMES)))][::-1] * repeats
+
+
 def _header(message, rng, frame):
     message.header.frame_id = frame
     message.header.stamp.sec = int(rng.integers(-2**31, 2**31))
@@ -60,7 +65,7 @@ def _random(kind, rng, frame):
         # bytes, every datatype, any sizes, and data of every length mod 4.
         message.height, message.width = (int(v) for v in rng.integers(0, 2**32, 2))
         message.fields = [
-            PointField(name=FRAMES[int(rng.integers(len(FRAMES)))][::-1],
+            PointField(name=_text(rng),
                        offset=int(rng.integers(0, 2**32)),
                        datatype=int(rng.integers(0, 256)), count=int(rng.integers(0, 2**32)))
             for _ in range(int(rng.integers(0, 5)))]
@@ -80,7 +85,7 @@ def _random(kind, rng, frame):
         message.data = [int(v) for v in rng.integers(-128, 128, int(rng.integers(0, 50)))]
     elif kind is DiagnosticArray:
         def text():
-            return FRAMES[int(rng.integers(len(FRAMES)))][::-1] * int(rng.integers(1, 3))
+            return _text(rng, int(rng.integers(1, 3)))
         message.status = [
             DiagnosticStatus(level=bytes([int(rng.integers(0, 256))]), name=text(),
                              message=text(), hardware_id=text(),
@@ -89,7 +94,7 @@ def _random(kind, rng, frame):
             for _ in range(int(rng.integers(0, 4)))]
     elif kind is Image:
         message.height, message.width = (int(v) for v in rng.integers(0, 2**32, 2))
-        message.encoding = FRAMES[int(rng.integers(len(FRAMES)))][::-1]
+        message.encoding = _text(rng)
         message.is_bigendian = int(rng.integers(0, 256))
         message.step = int(rng.integers(0, 2**32))
         message.data = rng.integers(0, 256, int(rng.integers(0, 50)), dtype=np.uint8).tobytes()
