@@ -141,6 +141,7 @@ def test_a_node_that_dies_of_a_fatal_signal_writes_every_threads_stack_to_its_lo
 # releasing the lock, so no Python thread can run meanwhile). 'crash-teardown': it dies of
 # SIGSEGV in its teardown, after its records are closed, as Fast DDS once crashed deleting
 # a DataReader. 'crash-closing': it dies of SIGSEGV while closing its records.
+# 'raise-teardown': its teardown raises (status 1, as the backstop's, but a bug of ours).
 MISBEHAVING_NODE = textwrap.dedent('''
     import os, re, signal, sys
     from rclpy.node import Node
@@ -156,6 +157,8 @@ MISBEHAVING_NODE = textwrap.dedent('''
                 re.match(r'(a+)+$', 'a' * 64 + 'b')     # exponential, in C, lock held
             if sys.argv[1] == 'crash-teardown':
                 os.kill(os.getpid(), signal.SIGSEGV)
+            if sys.argv[1] == 'raise-teardown':
+                raise RuntimeError('a bug in the teardown')
             super().destroy_node()
 
     def make():
@@ -246,6 +249,22 @@ def test_a_crash_in_the_dds_teardown_after_the_records_closed_is_told_apart(tmp_
     assert 'Segmentation fault' in closing.log.read_text()
     assert stopped_cleanly({'exit_status': -11, 'teardown_crash': 'SIGSEGV'})
     assert not stopped_cleanly({'exit_status': -11})
+
+
+def test_a_teardown_hang_ended_by_the_backstop_is_told_apart_from_a_failing_teardown(
+        tmp_path):
+    """A fire node's teardown hung holding the interpreter (Fast DDS's deadlock) and its
+    backstop ended it with status 1, after its records were closed: nothing was lost, and
+    a fault case failed on it. An exception in the teardown also exits 1, and stays a failure."""
+    from firefleet.mission import stopped_cleanly
+    hung = stop_the_misbehaving_node('greedy', tmp_path, 169)
+    assert hung.popen.returncode == 1, hung.tail()
+    assert hung.teardown_crash() == 'hang'
+    assert stopped_cleanly({'exit_status': 1, 'teardown_crash': 'hang'})
+    failing = stop_the_misbehaving_node('raise-teardown', tmp_path, 169)
+    assert failing.popen.returncode == 1, failing.tail()
+    assert 'a bug in the teardown' in failing.log.read_text()
+    assert failing.teardown_crash() is None
 
 
 def test_the_launcher_removes_shared_memory_no_live_process_holds():

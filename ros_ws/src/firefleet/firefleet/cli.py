@@ -351,9 +351,11 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         for fault in summary.get('faults', []):
             print(f'  fault {fault["spec"]}: {fault_outcome_text(fault)}')
         for node in summary['nodes']:
-            if node.get('teardown_crash'):
-                print(f'  note: {node["node"]} crashed ({node["teardown_crash"]}) in its DDS '
-                      'teardown, after its records were closed: nothing lost')
+            crash = node.get('teardown_crash')
+            if crash:
+                how = 'hung (ended by its backstop)' if crash == 'hang' else f'crashed ({crash})'
+                print(f'  note: {node["node"]} {how} in its DDS teardown, after its records '
+                      'were closed: nothing lost')
             elif not stopped_cleanly(node) and not node.get('taken_down_by_fault'):
                 print(f'  warning: {node["node"]} exited with status {node["exit_status"]} '
                       f'(sent {node["stopped_by"]}); see its log')

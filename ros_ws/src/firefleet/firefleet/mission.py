@@ -43,6 +43,11 @@ MAVLINK_PORT_BASE, MAVLINK_PORTS_PER_DOMAIN = 20000, 40
 # DataReader while the departures of the mission's other nodes are being processed
 # (docs/reliability.md). The summary says so (``teardown_crash``); it is no failed stop.
 TEARDOWN_CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS)
+# Nor is a teardown that hung holding the interpreter's lock (Fast DDS 2.14's deadlock under
+# rclpy's destroy call) and was ended by the node's backstop, faulthandler's timer
+# (``fire_env.ros_node.TEARDOWN_BACKSTOP_S``): status 1, and faulthandler's first line,
+# which starts so, after the records-closed line. The summary says ``hang``.
+TEARDOWN_BACKSTOP_MARK = 'Timeout ('
 
 
 class MissionError(RuntimeError):
@@ -50,8 +55,8 @@ class MissionError(RuntimeError):
 
 
 def stopped_cleanly(node: dict) -> bool:
-    """Whether a node entry of the summary exited with status 0, or crashed only in its DDS
-    teardown once its records were closed (``teardown_crash``)."""
+    """Whether a node entry of the summary exited with status 0, or crashed or hung only in
+    its DDS teardown once its records were closed (``teardown_crash``)."""
     return node.get('exit_status') == 0 or bool(node.get('teardown_crash'))
 
 
@@ -86,16 +91,24 @@ class Process:
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
     def teardown_crash(self) -> str | None:
-        """The crash signal's name if the launcher stopped this node and it crashed after
-        writing that its records were closed (``fire_env.ros_node.run_node``); else None."""
+        """How this node's DDS teardown failed, if the launcher stopped it and it failed only
+        after writing that its records were closed (``fire_env.ros_node.run_node``): the
+        crash signal's name, or ``hang`` for a teardown its backstop ended; else None."""
         code = self.popen.returncode
-        if self.stopped_by is None or code is None or -code not in TEARDOWN_CRASH_SIGNALS:
+        hung = code == 1
+        if self.stopped_by is None or code is None or \
+                not (hung or -code in TEARDOWN_CRASH_SIGNALS):
             return None
         try:
-            closed = RECORDS_CLOSED_LINE in self.log.read_text(errors='replace')
+            _, closed, after = self.log.read_text(errors='replace').partition(
+                RECORDS_CLOSED_LINE)
         except OSError:
             return None
-        return signal.Signals(-code).name if closed else None
+        if not closed:
+            return None
+        if hung:
+            return 'hang' if TEARDOWN_BACKSTOP_MARK in after else None
+        return signal.Signals(-code).name
 
     def tail(self, lines: int = 15) -> str:
         try:
