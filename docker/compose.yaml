@@ -11,7 +11,7 @@ x-node: &node
   image: firefleet:jazzy
   environment:
     ROS_DOMAIN_ID: "42"
-    RMW_FASTRTPS_PUBLICATION_MODE: ASYNCHRONOUS
+    RMW_FASTRTPS_PUBLICATION_MODE: SYNCHRONOUS
   networks: [fleet]
 
 x-scenario: &scenario "/ws/install/firefleet/share/firefleet/scenarios/experiment.yaml"

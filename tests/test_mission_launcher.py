@@ -10,7 +10,7 @@ from pathlib import Path
 
 from rerun.chunk import RrdReader
 
-from firefleet.mission import stopped_cleanly
+from firefleet.mission import _environment, stopped_cleanly
 from firefleet.scenario import load_scenario
 from firefleet.simulate import simulate
 
@@ -118,6 +118,17 @@ def test_bad_arguments_are_refused_before_any_node_starts(tmp_path):
                                 text=True, timeout=60)
         assert result.returncode == 2 and why in result.stderr, result.stderr
     assert not (tmp_path / 'logs').exists()
+
+
+def test_nodes_publish_synchronously_unless_the_shell_says_otherwise(monkeypatch):
+    """Fast DDS delivers inside publish(): handing each sample to its own thread cost a
+    4-drone mission 0.13 of a core and 2.6 ms of p95 latency (docs/benchmarks.md)."""
+    monkeypatch.delenv('RMW_FASTRTPS_PUBLICATION_MODE', raising=False)
+    env = _environment(7)
+    assert env['RMW_FASTRTPS_PUBLICATION_MODE'] == 'SYNCHRONOUS'
+    assert env['ROS_DOMAIN_ID'] == '7'
+    monkeypatch.setenv('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
+    assert _environment(7)['RMW_FASTRTPS_PUBLICATION_MODE'] == 'ASYNCHRONOUS'
 
 
 def test_a_two_drone_mission_over_mavlink_has_the_same_kind_of_summary(tmp_path):

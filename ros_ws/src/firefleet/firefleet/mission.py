@@ -121,10 +121,11 @@ def _environment(domain_id: int) -> dict[str, str]:
     env = dict(os.environ)
     env.update({'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                 'PYTHONUNBUFFERED': '1', 'RCUTILS_COLORIZED_OUTPUT': '0'})
-    # Fast DDS sends from its own thread instead of inside publish(): a control step does not
-    # wait while a busy machine delivers its command to every reader (a profile of a 10-drone
-    # mission found much of a controller's busy time inside publish()).
-    env.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
+    # Fast DDS sends inside publish() (rmw_fastrtps's own default), not from a thread of its
+    # own: the hand-over to that thread cost every publish a wake-up, and with it a 4-drone
+    # mission took 0.69 of a core instead of 0.55 and its p95 from pose to command was 7.5
+    # instead of 4.9 ms (docs/benchmarks.md). Set here so that a shell's setting still wins.
+    env.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
     # Each node gets SIGTERM if the launcher dies, even by SIGKILL (fire_env.ros_node):
     # no node outlives its mission, and each closes its records.
     env[DIE_WITH_PARENT] = '1'

@@ -76,7 +76,7 @@ def generate_launch_description():
         DeclareLaunchArgument('viewer_url', default_value='',
                               description='ground station: stream to this rerun viewer, '
                                           'e.g. rerun+http://127.0.0.1:9876/proxy'),
-        # As firefleet mission: Fast DDS sends from its own thread (docs/ros.md).
-        SetEnvironmentVariable('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS'),
+        # As firefleet mission: Fast DDS sends inside publish() (docs/ros.md).
+        SetEnvironmentVariable('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS'),
         OpaqueFunction(function=_nodes),
     ])
