@@ -10,7 +10,7 @@ from rclpy.context import Context
 from std_msgs.msg import Header
 
 from fire_env import messages as msg
-from firefleet.bench_mission import _run_tap
+from firefleet.bench_mission import _run_tap, format_mission_table
 
 DOMAIN_ID = 180
 
@@ -52,3 +52,23 @@ def test_the_tap_counts_drone_and_world_messages_from_the_start_and_sends_them_b
         if tap.is_alive():
             tap.kill()
         rclpy.try_shutdown(context=context)
+
+
+def test_the_table_prints_the_steps_tail_beside_the_latencys():
+    """Where a command's p95 goes: the step's own p95 is printed under the latency's."""
+    result = {'drones': 10, 'controller': 'decentralized', 'duration_s': 20.0,
+              'scenario': 'paper', 'mission_wall_s': 20.3, 'cores': 2, 'executor': 'lean',
+              'recording': False, 'controller_rate_hz': [19.9, 20.0, 20.1],
+              'target_rate_hz': 20.0, 'latency_ms_p50': 6.3, 'latency_ms_p95': 15.68,
+              'controller_ms_median': 2.76, 'controller_ms_p95': 9.38,
+              'cpu_share_total': 1.49,
+              'cpu_share_by_node': {'controller': {'nodes': 10, 'median': 0.087, 'max': 0.092,
+                                                   'total': 0.87}},
+              'dds_bytes_per_s_total': 1.4e6, 'dds_messages_published_per_s': 2015.0,
+              'dds_bytes_per_s': {'thermal': 7.7e5, 'pose': 1.6e4}}
+    lines = format_mission_table(result).splitlines()
+    assert '  controller rate [Hz]   min 19.9  median 20.0  max 20.1  (target 20)' in lines
+    assert '  pose -> command [ms]   p50 6.30  p95 15.68' in lines
+    assert '  controller step [ms]   median 2.76  p95 9.38' in lines
+    assert lines.index('    thermal                770.00') < lines.index(
+        '    pose                    16.00')

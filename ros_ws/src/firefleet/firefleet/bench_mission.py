@@ -144,6 +144,9 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
         'controller_rate_hz': dds['controller_rate_hz'],
         'latency_ms_p50': dds['latency_ms_median'], 'latency_ms_p95': dds['latency_ms_p95'],
         'controller_ms_median': summary['controller_ms_median'],
+        # The step's own tail beside the latency's: on a busy machine both stretch, waiting
+        # for a core (docs/benchmarks.md).
+        'controller_ms_p95': summary['controller_ms_p95'],
         'cpu_share_by_node': {k: {'nodes': len(v), 'median': statistics.median(v),
                                   'max': max(v), 'total': sum(v)} for k, v in cpu.items()},
         'cpu_share_total': sum(sum(v) for v in cpu.values()),
@@ -171,7 +174,8 @@ def format_mission_table(r: dict[str, Any]) -> str:
              f'(target {r["target_rate_hz"]:.0f})',
              f'  pose -> command [ms]   p50 {r["latency_ms_p50"]:.2f}  p95 '
              f'{r["latency_ms_p95"]:.2f}',
-             f'  controller step [ms]   median {r["controller_ms_median"]:.2f}',
+             f'  controller step [ms]   median {r["controller_ms_median"]:.2f}  p95 '
+             f'{r["controller_ms_p95"]:.2f}',
              f'  CPU [share of a core]  total {r["cpu_share_total"]:.2f}']
     for kind, c in sorted(r['cpu_share_by_node'].items()):
         lines.append(f'    {kind:<20} {c["nodes"]:>2} × median {c["median"]:.3f}, max '
