@@ -26,8 +26,8 @@ from typing import Any
 
 from firefleet.faults import Fault
 from firefleet.fault_runner import FaultPlan
-from firefleet.mission_config import (GroundStationSpec, NodeSpec, mission_nodes,
-                                      backend_scenario, write_params_file)
+from firefleet.mission_config import (PUBLICATION_MODE, GroundStationSpec, NodeSpec,
+                                      mission_nodes, backend_scenario, write_params_file)
 from firefleet.scenario import Scenario
 from fire_env.ros_node import DIE_WITH_PARENT, RECORDS_CLOSED_LINE
 
@@ -121,11 +121,8 @@ def _environment(domain_id: int) -> dict[str, str]:
     env = dict(os.environ)
     env.update({'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                 'PYTHONUNBUFFERED': '1', 'RCUTILS_COLORIZED_OUTPUT': '0'})
-    # Fast DDS sends inside publish() (rmw_fastrtps's own default), not from a thread of its
-    # own: the hand-over to that thread cost every publish a wake-up, and with it a 4-drone
-    # mission took 0.69 of a core instead of 0.55 and its p95 from pose to command was 7.5
-    # instead of 4.9 ms (docs/benchmarks.md). Set here so that a shell's setting still wins.
-    env.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
+    # A shell's setting still wins.
+    env.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', PUBLICATION_MODE)
     # Each node gets SIGTERM if the launcher dies, even by SIGKILL (fire_env.ros_node):
     # no node outlives its mission, and each closes its records.
     env[DIE_WITH_PARENT] = '1'

@@ -26,6 +26,12 @@ CONTROLLERS = ('decentralized', 'centralized')
 BACKENDS = ('sim', 'mavlink', 'px4')
 # The ground station records and never commands: it yields the CPU to every other node.
 GROUND_STATION_NICE = 10
+# How Fast DDS publishes in every node (RMW_FASTRTPS_PUBLICATION_MODE), for the launcher and
+# the launch file: inside publish(), rmw_fastrtps's own default, not from a thread of its own.
+# The hand-over to that thread cost every publish a wake-up: with it a 4-drone mission took
+# 0.69 of a core instead of 0.55 and its p95 from pose to command was 7.5 instead of 4.9 ms
+# (docs/benchmarks.md).
+PUBLICATION_MODE = 'SYNCHRONOUS'
 # The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
 EXECUTORS = ('lean', 'single', 'multi')
 

@@ -21,8 +21,8 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from firefleet.mission_config import (GroundStationSpec, backend_scenario, mission_nodes,
-                                      write_params_file)
+from firefleet.mission_config import (PUBLICATION_MODE, GroundStationSpec,
+                                      backend_scenario, mission_nodes, write_params_file)
 from firefleet.scenario import load_scenario
 
 
@@ -77,6 +77,6 @@ def generate_launch_description():
                               description='ground station: stream to this rerun viewer, '
                                           'e.g. rerun+http://127.0.0.1:9876/proxy'),
         # As firefleet mission: Fast DDS sends inside publish() (docs/ros.md).
-        SetEnvironmentVariable('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS'),
+        SetEnvironmentVariable('RMW_FASTRTPS_PUBLICATION_MODE', PUBLICATION_MODE),
         OpaqueFunction(function=_nodes),
     ])
