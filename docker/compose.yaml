@@ -13,6 +13,9 @@ x-node: &node
     ROS_DOMAIN_ID: "42"
     RMW_FASTRTPS_PUBLICATION_MODE: SYNCHRONOUS
   networks: [fleet]
+  # The vehicles and controllers (realtime_priority:=10, as firefleet mission sets it) may
+  # run under SCHED_FIFO: Docker drops that capability unless given (docs/ros.md).
+  cap_add: [SYS_NICE]
 
 x-scenario: &scenario "/ws/install/firefleet/share/firefleet/scenarios/experiment.yaml"
 
@@ -31,11 +34,13 @@ services:
   uav1_vehicle:
     <<: *node
     command: [ros2, run, px4_bridge, sim_vehicle, --ros-args, -r, __ns:=/uav1,
-              --params-file, *scenario, -p, drone:=1, -p, team_size:=4]
+              --params-file, *scenario, -p, drone:=1, -p, team_size:=4,
+              -p, realtime_priority:=10]
   uav1_controller:
     <<: *node
     command: [ros2, run, uav_density_controller, controller_node, --ros-args, -r, __ns:=/uav1,
-              --params-file, *scenario, -p, drone:=1, -p, team_size:=4]
+              --params-file, *scenario, -p, drone:=1, -p, team_size:=4,
+              -p, realtime_priority:=10]
   uav1_planner:
     <<: *node
     command: [ros2, run, charger_planner, planner_node, --ros-args, -r, __ns:=/uav1,
@@ -44,11 +49,13 @@ services:
   uav2_vehicle:
     <<: *node
     command: [ros2, run, px4_bridge, sim_vehicle, --ros-args, -r, __ns:=/uav2,
-              --params-file, *scenario, -p, drone:=2, -p, team_size:=4]
+              --params-file, *scenario, -p, drone:=2, -p, team_size:=4,
+              -p, realtime_priority:=10]
   uav2_controller:
     <<: *node
     command: [ros2, run, uav_density_controller, controller_node, --ros-args, -r, __ns:=/uav2,
-              --params-file, *scenario, -p, drone:=2, -p, team_size:=4]
+              --params-file, *scenario, -p, drone:=2, -p, team_size:=4,
+              -p, realtime_priority:=10]
   uav2_planner:
     <<: *node
     command: [ros2, run, charger_planner, planner_node, --ros-args, -r, __ns:=/uav2,
@@ -57,11 +64,13 @@ services:
   uav3_vehicle:
     <<: *node
     command: [ros2, run, px4_bridge, sim_vehicle, --ros-args, -r, __ns:=/uav3,
-              --params-file, *scenario, -p, drone:=3, -p, team_size:=4]
+              --params-file, *scenario, -p, drone:=3, -p, team_size:=4,
+              -p, realtime_priority:=10]
   uav3_controller:
     <<: *node
     command: [ros2, run, uav_density_controller, controller_node, --ros-args, -r, __ns:=/uav3,
-              --params-file, *scenario, -p, drone:=3, -p, team_size:=4]
+              --params-file, *scenario, -p, drone:=3, -p, team_size:=4,
+              -p, realtime_priority:=10]
   uav3_planner:
     <<: *node
     command: [ros2, run, charger_planner, planner_node, --ros-args, -r, __ns:=/uav3,
@@ -70,11 +79,13 @@ services:
   uav4_vehicle:
     <<: *node
     command: [ros2, run, px4_bridge, sim_vehicle, --ros-args, -r, __ns:=/uav4,
-              --params-file, *scenario, -p, drone:=4, -p, team_size:=4]
+              --params-file, *scenario, -p, drone:=4, -p, team_size:=4,
+              -p, realtime_priority:=10]
   uav4_controller:
     <<: *node
     command: [ros2, run, uav_density_controller, controller_node, --ros-args, -r, __ns:=/uav4,
-              --params-file, *scenario, -p, drone:=4, -p, team_size:=4]
+              --params-file, *scenario, -p, drone:=4, -p, team_size:=4,
+              -p, realtime_priority:=10]
   uav4_planner:
     <<: *node
     command: [ros2, run, charger_planner, planner_node, --ros-args, -r, __ns:=/uav4,

@@ -55,7 +55,8 @@ def test_the_tap_counts_drone_and_world_messages_from_the_start_and_sends_them_b
 
 
 def test_the_table_prints_the_steps_tail_beside_the_latencys():
-    """Where a command's p95 goes: the step's own p95 is printed under the latency's."""
+    """Where a command's p95 goes: the step's own p95 is printed under the latency's, and
+    the scheduling that the control path got."""
     result = {'drones': 10, 'controller': 'decentralized', 'duration_s': 20.0,
               'scenario': 'paper', 'mission_wall_s': 20.3, 'cores': 2, 'executor': 'lean',
               'recording': False, 'controller_rate_hz': [19.9, 20.0, 20.1],
@@ -65,8 +66,15 @@ def test_the_table_prints_the_steps_tail_beside_the_latencys():
               'cpu_share_by_node': {'controller': {'nodes': 10, 'median': 0.087, 'max': 0.092,
                                                    'total': 0.87}},
               'dds_bytes_per_s_total': 1.4e6, 'dds_messages_published_per_s': 2015.0,
-              'dds_bytes_per_s': {'thermal': 7.7e5, 'pose': 1.6e4}}
+              'dds_bytes_per_s': {'thermal': 7.7e5, 'pose': 1.6e4},
+              'realtime': {'priority': 10, 'nodes': 20, 'granted': 19,
+                           'refused': ['uav3_vehicle']}}
     lines = format_mission_table(result).splitlines()
+    assert ('  real-time              SCHED_FIFO 10 for 19 of 20 control-path nodes (refused '
+            'by this machine: see the logs of uav3_vehicle)') in lines
+    off = format_mission_table({**result, 'realtime': {'priority': 0, 'nodes': 0,
+                                                       'granted': 0, 'refused': []}})
+    assert '  real-time              off: every node under the normal scheduler' in off
     assert '  controller rate [Hz]   min 19.9  median 20.0  max 20.1  (target 20)' in lines
     assert '  pose -> command [ms]   p50 6.30  p95 15.68' in lines
     assert '  controller step [ms]   median 2.76  p95 9.38' in lines

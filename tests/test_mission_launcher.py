@@ -11,8 +11,10 @@ from pathlib import Path
 from rerun.chunk import RrdReader
 
 from firefleet.mission import _environment, stopped_cleanly
+from firefleet.mission_config import REALTIME_PRIORITY
 from firefleet.scenario import load_scenario
 from firefleet.simulate import simulate
+from tests.test_realtime import fifo_permitted
 
 FIREFLEET = Path(sys.executable).parent / 'firefleet'
 
@@ -61,6 +63,19 @@ def test_a_four_drone_mission_runs_every_node_as_a_process_and_leaves_nothing_be
     assert not unclean_stops(summary), unclean_stops(summary)
     assert summary['shared_memory_cleaned'] is not None     # fastdds shm clean ran
     assert all(Path(n['log']).stat().st_size > 0 for n in summary['nodes'])
+    # The 4 vehicles and 4 controllers under SCHED_FIFO where this machine permits it, each
+    # saying so in its log; where it does not, each says why and runs on.
+    control = sorted(f'uav{i}_{kind}' for i in range(1, 5) for kind in ('vehicle', 'controller'))
+    logs = {n['node']: Path(n['log']).read_text(errors='replace') for n in summary['nodes']}
+    if fifo_permitted(REALTIME_PRIORITY):
+        assert summary['realtime'] == {'priority': REALTIME_PRIORITY, 'nodes': 8,
+                                       'granted': 8, 'refused': []}
+        assert all(f'SCHED_FIFO priority {REALTIME_PRIORITY} on' in logs[c] for c in control)
+        assert f'SCHED_FIFO {REALTIME_PRIORITY} for 8 of 8 control-path nodes' in result.stdout
+    else:
+        assert summary['realtime']['granted'] == 0 and summary['realtime']['refused'] == control
+        assert all('not granted' in logs[c] for c in control)
+    assert not any('real-time' in logs[n] for n in logs if n not in control)
     # The same summary as `firefleet simulate`, for the same scenario.
     baseline = simulate(load_scenario('experiment'), 'none', duration_s=20.0)
     assert set(baseline) - {'wall_time_s'} <= set(summary)

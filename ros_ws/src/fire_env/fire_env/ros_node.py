@@ -28,6 +28,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from fire_env import realtime
 from fire_env.lean_executor import LeanExecutor
 from fire_env.params import ParameterError, section_from_mapping
 
@@ -333,6 +334,16 @@ def shutting_down(context, within_s: float, poll_s: float = 0.01) -> bool:
     return True
 
 
+def report_realtime(node: Node, outcome: realtime.Outcome) -> None:
+    """Log what ``realtime_priority`` got: a node refused it runs on at normal priority."""
+    if outcome.granted:
+        node.get_logger().info(f'real-time: SCHED_FIFO priority {outcome.priority} on '
+                               f'{outcome.threads} threads')
+    else:
+        node.get_logger().warning(f'real-time: realtime_priority {outcome.priority} not '
+                                  f'granted: {outcome.error}; running at normal priority')
+
+
 def run_node(make_node: Callable[[], Node], description: str,
              argv: list[str] | None = None) -> int:
     """Main of an executable: ``--help``, start-up checks, spin until SIGINT/SIGTERM.
@@ -340,7 +351,9 @@ def run_node(make_node: Callable[[], Node], description: str,
     The parameter ``executor`` (lean | single | multi) picks the executor; lean by default:
     one thread is enough, as no node dispatches messages to callbacks that could hold up its
     loop (``ros_inputs``), and rclpy's own single-threaded executor costs several times the
-    CPU per wake-up (``fire_env.lean_executor``).
+    CPU per wake-up (``fire_env.lean_executor``). ``realtime_priority`` P > 0 runs the
+    process under SCHED_FIFO at P where the machine permits (``fire_env.realtime``; the
+    launcher sets it for the control path's nodes).
     """
     argv = list(sys.argv if argv is None else argv)
     if os.environ.get(DIE_WITH_PARENT) == '1':
@@ -365,12 +378,16 @@ def run_node(make_node: Callable[[], Node], description: str,
         node = make_node()
         kind = read_param(node, 'executor', EXECUTORS[0], str, lambda v: v in EXECUTORS,
                           ' or '.join(EXECUTORS))
+        priority = read_param(node, 'realtime_priority', 0, int,
+                              lambda v: 0 <= v <= realtime.PRIORITY_MAX, realtime.PRIORITY_NEED)
     except ParameterError as exc:
         print(f'{prog}: error: {exc}', file=sys.stderr)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         return 2
+    if priority:
+        report_realtime(node, realtime.make_realtime(priority))
     executor = {'lean': LeanExecutor, 'single': SingleThreadedExecutor,
                 'multi': lambda: MultiThreadedExecutor(2)}[kind]()
     executor.add_node(node)

@@ -37,8 +37,8 @@ from std_msgs.msg import Float32, Header
 
 from fire_env import messages as msg
 from fire_env.ros_node import FleetNode
-from firefleet.mission import run_mission
-from firefleet.mission_config import GroundStationSpec
+from firefleet.mission import realtime_text, run_mission
+from firefleet.mission_config import REALTIME_PRIORITY, GroundStationSpec
 from firefleet.scenario import Scenario
 
 DRONE_TOPICS = {'pose': PoseStamped, 'true_pose': PoseStamped, 'cmd_vel': TwistStamped,
@@ -98,8 +98,10 @@ def _run_tap(domain_id: int, stop, results) -> None:
 def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0,
                   controller: str = 'decentralized', out_dir: Path = Path('out/bench/mission'),
                   domain_id: int = 140, executor: str | None = None,
-                  record: bool = False) -> dict[str, Any]:
-    """``record``: with the ground-station node recording the mission to a .rrd file."""
+                  record: bool = False, realtime_priority: int = REALTIME_PRIORITY
+                  ) -> dict[str, Any]:
+    """``record``: with the ground-station node recording the mission to a .rrd file;
+    ``realtime_priority``: the control path's SCHED_FIFO priority (0: off)."""
     station = (GroundStationSpec(recording_path=str(Path(out_dir) / 'mission.rrd'))
                if record else None)
     spawn = multiprocessing.get_context('spawn')
@@ -113,7 +115,7 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
             raise RuntimeError(f'the bench tap did not start within {TAP_READY_S:.0f} s')
         summary = run_mission(scenario, drones, controller, duration_s, out_dir=out_dir,
                               domain_id=domain_id, executor=executor,
-                              ground_station=station)
+                              ground_station=station, realtime_priority=realtime_priority)
         # The mission's wall time as the monitor saw it (the tap counted from its start).
         tapped_s = summary['dds']['wall_time_s']
         stop.set()
@@ -155,6 +157,7 @@ def bench_mission(scenario: Scenario, drones: int = 10, duration_s: float = 20.0
         'dds_bytes_per_s_total': sum(per_s.values()),
         'dds_messages_published_per_s': messages / tapped_s,
         'infeasible_share': summary['infeasible_steps']['share'],
+        'realtime': summary['realtime'],
         'cores': _cores(),
     }
 
@@ -176,6 +179,7 @@ def format_mission_table(r: dict[str, Any]) -> str:
              f'{r["latency_ms_p95"]:.2f}',
              f'  controller step [ms]   median {r["controller_ms_median"]:.2f}  p95 '
              f'{r["controller_ms_p95"]:.2f}',
+             f'  real-time              {realtime_text(r["realtime"])}',
              f'  CPU [share of a core]  total {r["cpu_share_total"]:.2f}']
     for kind, c in sorted(r['cpu_share_by_node'].items()):
         lines.append(f'    {kind:<20} {c["nodes"]:>2} × median {c["median"]:.3f}, max '

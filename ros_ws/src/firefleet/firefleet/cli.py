@@ -19,7 +19,8 @@ import numpy as np
 from fire_env.params import ParameterError
 from firefleet import bench, study
 from firefleet.fault_report import fault_outcome_text
-from firefleet.mission_config import BACKENDS, EXECUTORS
+from fire_env.realtime import PRIORITY_MAX, check_priority
+from firefleet.mission_config import BACKENDS, EXECUTORS, REALTIME_PRIORITY
 from firefleet.scenario import DEFAULT_SCENARIO, dump_scenario, load_scenario
 from firefleet.simulate import CONTROLLERS, simulate
 from uav_density_controller.params import QP_SOLVERS
@@ -110,6 +111,22 @@ def _check_pictures(args: argparse.Namespace, drones: int) -> None:
 def _add_executor(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--executor', choices=EXECUTORS, default=None,
                         help='every node\'s executor (default: each node\'s own; docs/ros.md)')
+
+
+def _priority(text: str) -> int:
+    try:
+        return check_priority(int(text), 'the priority')
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected an int from 0 (off) to {PRIORITY_MAX}, '
+                                         f'got {text!r}') from None
+
+
+def _add_realtime(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--realtime-priority', type=_priority, default=REALTIME_PRIORITY,
+                        metavar='P',
+                        help=f'SCHED_FIFO priority (1-{PRIORITY_MAX}) of the nodes on each '
+                             f'drone\'s control path where the machine permits, 0 for the '
+                             f'normal scheduler (default {REALTIME_PRIORITY}; docs/ros.md)')
 
 
 def _size_list(text: str) -> tuple[int, ...]:
@@ -310,7 +327,7 @@ def _report_run(args: argparse.Namespace, summary: dict[str, Any]) -> bool:
 
 
 def _cmd_mission(args: argparse.Namespace) -> int:
-    from firefleet.mission import MissionError, run_mission, stopped_cleanly
+    from firefleet.mission import MissionError, realtime_text, run_mission, stopped_cleanly
 
     overrides = list(args.overrides)
     if args.rate is not None:
@@ -331,7 +348,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         summary = run_mission(scenario, drones, args.controller, args.duration, args.seed,
                               Path(args.out), args.domain_id, executor=args.executor,
                               ground_station=station, backend=args.backend,
-                              faults=args.faults)
+                              faults=args.faults, realtime_priority=args.realtime_priority)
     except MissionError as exc:
         print(f'firefleet: mission failed: {exc}', file=sys.stderr)
         return 1
@@ -348,6 +365,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         print(f'  {"controller_rate_hz":<27} {rates}')
         print(f'  {"latency_ms p50 / p95":<27} {dds["latency_ms_median"]:.3g} / '
               f'{dds["latency_ms_p95"]:.3g}' if dds['latency_ms_median'] is not None else '')
+        print(f'  {"realtime":<27} {realtime_text(summary["realtime"])}')
         for fault in summary.get('faults', []):
             print(f'  fault {fault["spec"]}: {fault_outcome_text(fault)}')
         for node in summary['nodes']:
@@ -479,7 +497,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench_mission.bench_mission(scenario, drones=args.drones,
                                              duration_s=args.duration,
                                              controller=args.controller,
-                                             executor=args.executor, record=args.record)
+                                             executor=args.executor, record=args.record,
+                                             realtime_priority=args.realtime_priority)
         table = bench_mission.format_mission_table(result)
     elif args.target == 'bridge':
         from firefleet import bench_bridge
@@ -551,6 +570,7 @@ def build_parser() -> argparse.ArgumentParser:
                         'or PX4 SITL where the scenario\'s px4 section says; '
                         'docs/px4_bridge.md)')
     _add_executor(p)
+    _add_realtime(p)
     _add_pictures(p)
     p.add_argument('--fault', action='append', default=[], type=_fault, dest='faults',
                    metavar='SPEC',
@@ -659,6 +679,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--record', action='store_true',
                    help='mission benchmark: with the ground station recording to rerun')
     _add_executor(p)
+    _add_realtime(p)
     _add_json(p)
     p.set_defaults(func=_cmd_bench)
     return parser

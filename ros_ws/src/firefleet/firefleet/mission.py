@@ -26,9 +26,11 @@ from typing import Any
 
 from firefleet.faults import Fault
 from firefleet.fault_runner import FaultPlan
-from firefleet.mission_config import (PUBLICATION_MODE, GroundStationSpec, NodeSpec,
-                                      mission_nodes, backend_scenario, write_params_file)
+from firefleet.mission_config import (PUBLICATION_MODE, REALTIME_PRIORITY, GroundStationSpec,
+                                      NodeSpec, mission_nodes, backend_scenario,
+                                      write_params_file)
 from firefleet.scenario import Scenario
+from fire_env.realtime import fifo_priority
 from fire_env.ros_node import DIE_WITH_PARENT, RECORDS_CLOSED_LINE
 
 # Seconds a node gets to stop after SIGINT, and after SIGTERM, before its group is killed.
@@ -129,6 +131,30 @@ def _environment(domain_id: int) -> dict[str, str]:
     return env
 
 
+def realtime_report(processes: list[Process], priority: int) -> dict[str, Any]:
+    """Which control-path nodes run under SCHED_FIFO at ``priority`` (each node moves
+    itself at its start, ``fire_env.realtime``; one the machine refuses says why in its
+    log and runs at normal priority). Read at the end, from the nodes still running."""
+    found = {p.spec.label: fifo_priority(p.popen.pid) for p in processes
+             if p.spec.parameters.get('realtime_priority')}
+    alive = {label: got for label, got in found.items() if got is not None}   # not gone
+    return {'priority': priority, 'nodes': len(alive),
+            'granted': sum(got == priority for got in alive.values()),
+            'refused': sorted(label for label, got in alive.items() if got != priority)}
+
+
+def realtime_text(report: dict[str, Any]) -> str:
+    """``realtime_report`` in words, for a mission's printout."""
+    if not report['priority']:
+        return 'off: every node under the normal scheduler'
+    text = (f'SCHED_FIFO {report["priority"]} for {report["granted"]} of {report["nodes"]} '
+            f'control-path nodes')
+    if report['refused']:
+        text += ' (refused by this machine: see the logs of ' + ', '.join(report['refused']) \
+            + ')'
+    return text
+
+
 def clean_shared_memory() -> dict[str, int] | None:
     """Remove the Fast DDS shared-memory files in /dev/shm that no live process holds.
 
@@ -200,8 +226,13 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
                 out_dir: Path = Path('out/mission'), domain_id: int | None = None,
                 time_limit_s: float | None = None, executor: str | None = None,
                 ground_station: GroundStationSpec | None = None,
-                backend: str = 'sim', faults: list[Fault] = ()) -> dict[str, Any]:
+                backend: str = 'sim', faults: list[Fault] = (),
+                realtime_priority: int = REALTIME_PRIORITY) -> dict[str, Any]:
     """Run one mission and return its summary (the keys of ``firefleet simulate`` and more).
+
+    ``realtime_priority`` (0: off): the SCHED_FIFO priority of the control path's nodes
+    (``mission_config.CONTROL_PATH``) where the machine permits; the summary's ``realtime``
+    says which got it.
 
     With ``ground_station``, a ground-station node records it (rerun, PNG maps).
     ``backend`` mavlink flies each drone through a bridge node and a PX4-like simulator.
@@ -228,7 +259,8 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     specs = mission_nodes(scenario, drones, controller, seed, duration,
                           str(summary_path.resolve()), executor, ground_station, backend,
                           MAVLINK_PORT_BASE + MAVLINK_PORTS_PER_DOMAIN * domain,
-                          state_dir=str(out_dir / 'state'))
+                          state_dir=str(out_dir / 'state'),
+                          realtime_priority=realtime_priority)
     plan = None
     if faults:
         plan = FaultPlan(list(faults), specs, drones, controller, backend,
@@ -290,6 +322,7 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     finally:
         cpu = [p.cpu_s() or latest_cpu.get(k) for k, p in enumerate(processes)]
         mission_wall = time.monotonic() - mission_started if mission_started else None
+        scheduling = realtime_report(processes, realtime_priority)
         stop(processes + retired)
         shared_memory = clean_shared_memory()
         if plan is not None:
@@ -323,7 +356,8 @@ def run_mission(scenario: Scenario, drones: int, controller: str = 'decentralize
     summary.update({'domain_id': domain, 'launcher_wall_time_s': wall, 'nodes': nodes,
                     'params_file': str(params_file), 'vehicle_backend': backend,
                     'shared_memory_cleaned': shared_memory,
-                    'landing_reserve': scenario.energy.landing_reserve})
+                    'landing_reserve': scenario.energy.landing_reserve,
+                    'realtime': scheduling})
     if plan is not None:
         summary['faults'] = plan.outcomes(summary)
     return summary

@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 
+from fire_env.realtime import check_priority
 from fire_env.regions import unsafe_region
 from fire_env.fire_model import FireField
 from firefleet.scenario import Scenario
@@ -34,6 +35,17 @@ GROUND_STATION_NICE = 10
 PUBLICATION_MODE = 'SYNCHRONOUS'
 # The executors a node can spin (fire_env.ros_node.EXECUTORS; this module imports no rclpy).
 EXECUTORS = ('lean', 'single', 'multi')
+# The nodes on a drone's control path, from its pose to the command it flies: each runs
+# under SCHED_FIFO at REALTIME_PRIORITY where the machine permits (fire_env.realtime). On
+# two cores a 10-drone mission's p95 from pose to command fell from 18-38 ms to 4-6 ms
+# (docs/benchmarks.md). The world, the planners (off the control thread by design), the
+# monitor and the ground station stay under the normal scheduler.
+CONTROL_PATH = ('sim_vehicle', 'px4_sim_node', 'bridge_node', 'controller_node',
+                'team_controller_node')
+# Above every normal process (any SCHED_FIFO priority is), below the kernel's threaded
+# interrupt handlers (50 on PREEMPT_RT) and ros2_control's default (50), so that a control
+# loop never holds off the drivers that bring its inputs.
+REALTIME_PRIORITY = 10
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,7 +116,8 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
                   seed: int | None = None, duration_s: float | None = None,
                   summary_path: str = '', executor: str | None = None,
                   ground_station: GroundStationSpec | None = None, backend: str = 'sim',
-                  port_base: int = 24540, state_dir: str = '') -> list[NodeSpec]:
+                  port_base: int = 24540, state_dir: str = '',
+                  realtime_priority: int = REALTIME_PRIORITY) -> list[NodeSpec]:
     """Every node of an ``n``-drone mission under ``controller``, the monitor last.
 
     ``executor`` (lean | single | multi) sets every node's executor; None leaves each
@@ -115,8 +128,10 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
     where the scenario's ``px4`` section says, and standing for the world as well (its
     ``true_pose`` and ``spray``: a real flight has no other truth). With ``state_dir``,
     each controller keeps its
-    checkpoint there and a restarted one resumes from it.
+    checkpoint there and a restarted one resumes from it. ``realtime_priority`` (0: off) is
+    the SCHED_FIFO priority of the ``CONTROL_PATH`` nodes.
     """
+    check_priority(realtime_priority)
     if backend not in BACKENDS:
         raise ValueError(f'backend {backend!r} is not one of {", ".join(BACKENDS)}')
     if controller not in CONTROLLERS:
@@ -184,6 +199,10 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
     if executor is not None:
         nodes = [dataclasses.replace(node, parameters={**node.parameters, 'executor': executor})
                  for node in nodes]
+    if realtime_priority:
+        nodes = [dataclasses.replace(node, parameters={**node.parameters,
+                                                       'realtime_priority': realtime_priority})
+                 if node.executable in CONTROL_PATH else node for node in nodes]
     return nodes
 
 

@@ -3,6 +3,7 @@
     colcon build && . install/setup.bash
     ros2 launch firefleet mission.launch.py drones:=4 scenario:=experiment
     ros2 launch firefleet mission.launch.py drones:=4 record:=mission.rrd snapshots:=maps
+    ros2 launch firefleet mission.launch.py drones:=4 realtime_priority:=0   # no SCHED_FIFO
 
 Built from the same configuration code as ``firefleet mission`` (``firefleet.mission_config``):
 the same nodes, namespaces and parameters, one resolved scenario file for every node. The
@@ -21,7 +22,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from firefleet.mission_config import (PUBLICATION_MODE, GroundStationSpec,
+from firefleet.mission_config import (PUBLICATION_MODE, REALTIME_PRIORITY, GroundStationSpec,
                                       backend_scenario, mission_nodes, write_params_file)
 from firefleet.scenario import load_scenario
 
@@ -42,7 +43,8 @@ def _nodes(context):
     actions = []
     for spec in mission_nodes(scenario, drones, value('controller'), seed, duration,
                               str(Path(value('summary')).resolve()),
-                              ground_station=station, backend=value('backend')):
+                              ground_station=station, backend=value('backend'),
+                              realtime_priority=int(value('realtime_priority'))):
         node = Node(package=spec.package, executable=spec.executable, name=spec.name,
                     namespace=spec.namespace or None, output='screen',
                     parameters=[str(params_file), spec.parameters],
@@ -76,6 +78,10 @@ def generate_launch_description():
         DeclareLaunchArgument('viewer_url', default_value='',
                               description='ground station: stream to this rerun viewer, '
                                           'e.g. rerun+http://127.0.0.1:9876/proxy'),
+        DeclareLaunchArgument('realtime_priority', default_value=str(REALTIME_PRIORITY),
+                              description='SCHED_FIFO priority of the control path\'s nodes '
+                                          'where the machine permits, 0 for none '
+                                          '(docs/ros.md)'),
         # As firefleet mission: Fast DDS sends inside publish() (docs/ros.md).
         SetEnvironmentVariable('RMW_FASTRTPS_PUBLICATION_MODE', PUBLICATION_MODE),
         OpaqueFunction(function=_nodes),
