@@ -1,12 +1,13 @@
 """Real-time scheduling (SCHED_FIFO) for the nodes on a drone's control path.
 
 On a computer shared by many processes, a command's latency is mostly its wait for a core:
-a 10-drone mission is 31 processes on two cores here, and a controller woken by its pose
-queued behind planners, the world and the other drones' nodes, its p95 from pose to command
-18–38 ms under Linux's fair scheduler. A process under SCHED_FIFO runs as soon as it is
-woken, ahead of every normal process, until it blocks; the control path (vehicle or bridge,
-controller) takes under half a core in all, so the normal processes still get the rest.
-That is what ros2_control's controller manager and PX4's own tasks do.
+a 10-drone mission is 31 processes on two cores here, and under Linux's fair scheduler a
+controller woken by its pose queued behind planners, the world and the other drones' nodes
+(p95 from pose to command 25–42 ms; 6–8 ms under SCHED_FIFO, docs/benchmarks.md). A thread
+under SCHED_FIFO runs as soon as it is woken, ahead of every normal process, until it
+blocks; the control path (vehicle or bridge, controller) takes under half a core in all, so
+the normal processes still get the rest. ros2_control's controller manager does the same for
+its control loop (SCHED_FIFO at 50).
 
 ``make_realtime(P)`` moves every thread of this process (the interpreter's and Fast DDS's
 own, which deliver its messages) to SCHED_FIFO at priority P; threads started later inherit

@@ -37,8 +37,8 @@ from rclpy.node import Node
 
 from fire_env import messages as msg
 from fire_env.ros_node import bounded_teardown
-from firefleet.mission import _environment, start, stop
-from firefleet.mission_config import NodeSpec, write_params_file
+from firefleet.mission import _environment, realtime_report, realtime_text, start, stop
+from firefleet.mission_config import REALTIME_PRIORITY, NodeSpec, write_params_file
 from firefleet.scenario import Scenario
 from px4_bridge.mavlink_link import free_udp_ports
 from px4_bridge.px4_params import OFFBOARD_LOSS_TIMEOUT_S
@@ -165,9 +165,11 @@ def phase_cases(bridges: int, rate_hz: float) -> dict[str, list[float]]:
 
 def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0,
                  rate_hz: float = 20.0, domain_id: int = 141,
-                 out_dir: Path = Path('out/bench/bridge')) -> dict[str, Any]:
+                 out_dir: Path = Path('out/bench/bridge'),
+                 realtime_priority: int = REALTIME_PRIORITY) -> dict[str, Any]:
     """Both phase cases (``phase_cases``), ``duration_s`` each, one after the other on the
-    same bridges; the figures of each under ``cases``."""
+    same bridges; the figures of each under ``cases``. The bridges run under SCHED_FIFO at
+    ``realtime_priority`` where the machine permits (0: off), as in a mission."""
     ports = free_udp_ports(2 * bridges)
     spawn = multiprocessing.get_context('spawn')
     ready, stop_sims, results = spawn.Event(), spawn.Event(), spawn.Queue()
@@ -183,7 +185,9 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
                       f'uav{i + 1}', {'drone': i + 1, 'team_size': bridges,
                                       'port': ports[2 * i + 1], 'bind_host': '127.0.0.1',
                                       'peer_host': '127.0.0.1', 'peer_port': ports[2 * i],
-                                      'autostart': False})
+                                      'autostart': False,
+                                      **({'realtime_priority': realtime_priority}
+                                         if realtime_priority else {})})
              for i in range(bridges)]
     out_dir.mkdir(parents=True, exist_ok=True)
     params = write_params_file(scenario, out_dir / 'params.yaml')
@@ -218,6 +222,7 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
                              [(b - a) / measured for a, b in zip(cpu0, cpu1)
                               if a is not None and b is not None])
         commander.publish_until(time.monotonic() + 0.5)     # the last ones in flight
+        scheduling = realtime_report(processes, realtime_priority)
     finally:
         with bounded_teardown():
             commander.destroy_node()
@@ -230,7 +235,7 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
             simulators.join(timeout=5.0)
             if simulators.is_alive():
                 simulators.kill()
-    return {'bridges': bridges, 'cmd_rate_hz': rate_hz,
+    return {'bridges': bridges, 'cmd_rate_hz': rate_hz, 'realtime': scheduling,
             'cases': {case: {'duration_s': measured, **case_figures(arrivals, sent, started_wall,
                                                                      measured, cpu)}
                       for case, (sent, started_wall, measured, cpu) in windows.items()}}
@@ -292,7 +297,7 @@ CASE_TITLES = {
 
 def format_bridge_table(r: dict[str, Any]) -> str:
     lines = [f'bridge: {r["bridges"]} bridges (one process each), cmd_vel at '
-             f'{r["cmd_rate_hz"]:.0f} Hz']
+             f'{r["cmd_rate_hz"]:.0f} Hz; real-time: {realtime_text(r["realtime"])}']
     for case, c in r['cases'].items():
         rates = c['setpoint_rate_hz']
         lines += [

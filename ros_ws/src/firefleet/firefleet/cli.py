@@ -503,7 +503,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     elif args.target == 'bridge':
         from firefleet import bench_bridge
         result = bench_bridge.bench_bridge(load_scenario(args.scenario, args.overrides),
-                                           bridges=args.drones, duration_s=args.duration)
+                                           bridges=args.drones, duration_s=args.duration,
+                                           realtime_priority=args.realtime_priority)
         table = bench_bridge.format_bridge_table(result)
     elif args.target == 'viewer':
         from firefleet import bench_viewer

@@ -37,7 +37,7 @@ PUBLICATION_MODE = 'SYNCHRONOUS'
 EXECUTORS = ('lean', 'single', 'multi')
 # The nodes on a drone's control path, from its pose to the command it flies: each runs
 # under SCHED_FIFO at REALTIME_PRIORITY where the machine permits (fire_env.realtime). On
-# two cores a 10-drone mission's p95 from pose to command fell from 18-38 ms to 4-6 ms
+# two cores a 10-drone mission's p95 from pose to command fell from 25-42 ms to 6-8 ms
 # (docs/benchmarks.md). The world, the planners (off the control thread by design), the
 # monitor and the ground station stay under the normal scheduler.
 CONTROL_PATH = ('sim_vehicle', 'px4_sim_node', 'bridge_node', 'controller_node',
