@@ -88,6 +88,18 @@ def test_a_two_drone_mission_over_dds_flies_to_the_fire_sprays_and_stays_out_of_
     assert summary['a_entries'] == 0 and summary['collisions'] == 0
     assert summary['energy_violations'] == 0
     assert summary['controller_ms_median'] is not None
+    # Per step, each drone's true position, last h_E and whether it flies home: enough to
+    # trace a failure afterwards from the summary alone.
+    series = summary['series']
+    steps = len(series['time_s'])
+    assert [len(series[k]) for k in ('true_position_m', 'energy_barrier', 'returning')] == \
+        [steps] * 3
+    final = series['true_position_m'][-1]
+    assert len(final) == 2 and all(experiment.grid.contains(*xy) for xy in final)
+    # h_E is NaN (null in the JSON) only while a drone is over C, where it has none.
+    for drone in range(2):
+        assert any(math.isfinite(h[drone]) for h in series['energy_barrier'])
+    assert all(isinstance(r, bool) for r in series['returning'][-1])
     # A step's latency runs from its pose's stamp to its command handed to DDS: it spans the
     # step's own compute time (one clock here: the ROS clock is the system's).
     steps = [values for _, _, _, values in

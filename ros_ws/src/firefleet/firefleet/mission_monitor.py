@@ -118,6 +118,13 @@ class MissionMonitor(FleetNode):
         self.lost_series: list[list[list[int]]] = []
         self.steps_series: list[list[int]] = []
         self.vehicle_series: list[list[dict]] = []
+        # Per step and drone, what a failed case is traced from afterwards (an energy
+        # violation that struck once in ~40 runs left nothing to say where the drone flew):
+        # its true position, its controller's last h_E and whether it was flying home.
+        self.energy_barrier = [math.nan] * n
+        self.position_series: list[list[list[float]]] = []
+        self.energy_barrier_series: list[list[float]] = []
+        self.returning_series: list[list[bool]] = []
         self.last_fire_t = -math.inf                # the fire's last step [s]
         # Node clock when the last fire step was taken (the start, before the first): the
         # fire's silence and its steps' pace are both measured from it.
@@ -195,6 +202,7 @@ class MissionMonitor(FleetNode):
             self.neighbour_ids[i] = _ids(values.get('neighbour_ids', ''))
             self.lost_ids[i] = _ids(values.get('lost_ids', ''))
             self.returning[i] = values.get('returning') == 'True'
+            self.energy_barrier[i] = msg.diagnostic_number(values, 'energy_value')
             if self.started_at is None:
                 continue
             step = msg.diagnostic_number(values, 'step')
@@ -307,6 +315,9 @@ class MissionMonitor(FleetNode):
         self.neighbour_series.append([list(ids) for ids in self.neighbour_ids])
         self.lost_series.append([list(ids) for ids in self.lost_ids])
         self.steps_series.append(list(self.step_count))
+        self.position_series.append([[round(float(c), 4) for c in xy] for xy in self.true_pos])
+        self.energy_barrier_series.append([round(float(h), 5) for h in self.energy_barrier])
+        self.returning_series.append(list(self.returning))
         if any(self.vehicle_state):
             self.vehicle_series.append([dict(v) for v in self.vehicle_state])
         if t >= self.duration - 1e-9:
@@ -408,7 +419,10 @@ class MissionMonitor(FleetNode):
                          'controller_ms': self.team.controller_ms,
                          'neighbours': self.neighbour_series, 'lost': self.lost_series,
                          'controller_steps': self.steps_series,
-                         'in_a': self.in_a_series}
+                         'in_a': self.in_a_series,
+                         'true_position_m': self.position_series,
+                         'energy_barrier': self.energy_barrier_series,
+                         'returning': self.returning_series}
         if self.vehicle_series:
             out['series']['vehicle'] = self.vehicle_series
         return out
