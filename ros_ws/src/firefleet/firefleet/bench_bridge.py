@@ -38,7 +38,8 @@ from rclpy.node import Node
 from fire_env import messages as msg
 from fire_env.ros_node import bounded_teardown
 from firefleet.mission import _environment, realtime_report, realtime_text, start, stop
-from firefleet.mission_config import REALTIME_PRIORITY, NodeSpec, write_params_file
+from firefleet.mission_config import (REALTIME_PRIORITY, NodeSpec, with_realtime,
+                                      write_params_file)
 from firefleet.scenario import Scenario
 from px4_bridge.mavlink_link import free_udp_ports
 from px4_bridge.px4_params import OFFBOARD_LOSS_TIMEOUT_S
@@ -181,14 +182,13 @@ def bench_bridge(scenario: Scenario, bridges: int = 10, duration_s: float = 10.0
     if not ready.wait(60.0):
         simulators.kill()
         raise RuntimeError('the PX4-like simulators did not start within 60 s')
-    specs = [NodeSpec('px4_bridge', 'bridge_node', 'px4_bridge.bridge_node', 'bridge',
-                      f'uav{i + 1}', {'drone': i + 1, 'team_size': bridges,
-                                      'port': ports[2 * i + 1], 'bind_host': '127.0.0.1',
-                                      'peer_host': '127.0.0.1', 'peer_port': ports[2 * i],
-                                      'autostart': False,
-                                      **({'realtime_priority': realtime_priority}
-                                         if realtime_priority else {})})
-             for i in range(bridges)]
+    specs = with_realtime([NodeSpec('px4_bridge', 'bridge_node', 'px4_bridge.bridge_node',
+                                    'bridge', f'uav{i + 1}',
+                                    {'drone': i + 1, 'team_size': bridges,
+                                     'port': ports[2 * i + 1], 'bind_host': '127.0.0.1',
+                                     'peer_host': '127.0.0.1', 'peer_port': ports[2 * i],
+                                     'autostart': False})
+                           for i in range(bridges)], realtime_priority)
     out_dir.mkdir(parents=True, exist_ok=True)
     params = write_params_file(scenario, out_dir / 'params.yaml')
     processes = [start(spec, params, out_dir, _environment(domain_id)) for spec in specs]

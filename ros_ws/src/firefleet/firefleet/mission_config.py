@@ -129,9 +129,8 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
     ``true_pose`` and ``spray``: a real flight has no other truth). With ``state_dir``,
     each controller keeps its
     checkpoint there and a restarted one resumes from it. ``realtime_priority`` (0: off) is
-    the SCHED_FIFO priority of the ``CONTROL_PATH`` nodes.
+    the SCHED_FIFO priority of the ``CONTROL_PATH`` nodes (``with_realtime``).
     """
-    check_priority(realtime_priority)
     if backend not in BACKENDS:
         raise ValueError(f'backend {backend!r} is not one of {", ".join(BACKENDS)}')
     if controller not in CONTROLLERS:
@@ -199,11 +198,18 @@ def mission_nodes(scenario: Scenario, n: int, controller: str = 'decentralized',
     if executor is not None:
         nodes = [dataclasses.replace(node, parameters={**node.parameters, 'executor': executor})
                  for node in nodes]
-    if realtime_priority:
-        nodes = [dataclasses.replace(node, parameters={**node.parameters,
-                                                       'realtime_priority': realtime_priority})
-                 if node.executable in CONTROL_PATH else node for node in nodes]
-    return nodes
+    return with_realtime(nodes, realtime_priority)
+
+
+def with_realtime(nodes: list[NodeSpec], priority: int) -> list[NodeSpec]:
+    """``nodes`` with ``realtime_priority`` set on those of the ``CONTROL_PATH`` (none for
+    0)."""
+    check_priority(priority)
+    if not priority:
+        return list(nodes)
+    return [dataclasses.replace(node, parameters={**node.parameters,
+                                                  'realtime_priority': priority})
+            if node.executable in CONTROL_PATH else node for node in nodes]
 
 
 def with_landing_reserve(scenario: Scenario) -> Scenario:
