@@ -71,6 +71,8 @@ def test_bench_fire_prints_and_writes_the_same_figures(tmp_path):
     (('mission', '--domain-id', '233'), 'must be <= 232'),
     (('faults', '--domain-id', '230'), '--domain-id 230: its 11 cases would use domains up to '
                                        '240'),
+    (('faults', '--realtime-priority', '-1'), 'expected an int from 0 (off) to 99'),
+    (('bench', 'mission', '--realtime-priority', '1.5'), 'expected an int from 0 (off) to 99'),
 ])
 def test_bad_arguments_fail_cleanly(args, message):
     result = firefleet(*args, check=False)

@@ -419,7 +419,8 @@ def _cmd_faults(args: argparse.Namespace) -> int:
                              f'{MAX_DOMAIN_ID} (the largest ROS domain id DDS maps to ports)')
     quiet = args.json == '-'
     rows = fault_report.run_suite(cases, Path(args.out), args.domain_id,
-                                  progress=(lambda _: None) if quiet else print)
+                                  progress=(lambda _: None) if quiet else print,
+                                  realtime_priority=args.realtime_priority)
     if not quiet:
         print(fault_report.format_table(rows))
     if args.json:
@@ -428,7 +429,9 @@ def _cmd_faults(args: argparse.Namespace) -> int:
         commit = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], capture_output=True,
                                 text=True).stdout.strip() or 'unknown'
         command = 'firefleet faults --report' + (f' --cases {",".join(names)}'
-                                                 if args.cases else '')
+                                                 if args.cases else '') + \
+            (f' --realtime-priority {args.realtime_priority}'
+             if args.realtime_priority != REALTIME_PRIORITY else '')
         header = (f'Made by `{command}` at commit {commit} on '
                   f'{datetime.date.today().isoformat()} (2 cores; every case its own ROS '
                   f'domain, one after the other).')
@@ -594,6 +597,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--report', nargs='?', const='docs/reliability.md', metavar='MD',
                    help='write the table into MD (default docs/reliability.md), between its '
                         'faults-report markers')
+    _add_realtime(p)
     _add_json(p)
     p.set_defaults(func=_cmd_faults)
 

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from firefleet.faults import TOPIC_KINDS, Fault, parse_fault
+from firefleet.mission_config import REALTIME_PRIORITY
 
 # The controller's default neighbour timeout (controller_node) and what may come on top: a
 # fire step of sampling, a control period, and a busy machine's delivery (1.09-1.15 s seen).
@@ -171,8 +172,10 @@ def case_named(name: str) -> Case:
 
 
 def run_case(case: Case, out_dir: Path, domain_id: int | None = None,
-             scenario_name: str = 'experiment') -> dict[str, Any]:
-    """Run one case; its summary with ``checks_failed`` (empty: it came through)."""
+             scenario_name: str = 'experiment',
+             realtime_priority: int = REALTIME_PRIORITY) -> dict[str, Any]:
+    """Run one case; its summary with ``checks_failed`` (empty: it came through).
+    ``realtime_priority``: the control path's SCHED_FIFO priority (0: off)."""
     from firefleet.mission import MissionError, run_mission
     from firefleet.mission_config import GroundStationSpec
     from firefleet.scenario import load_scenario
@@ -185,7 +188,8 @@ def run_case(case: Case, out_dir: Path, domain_id: int | None = None,
         summary = run_mission(load_scenario(scenario_name, list(SUITE_OVERRIDES)), case.drones,
                               duration_s=case.duration_s, out_dir=out_dir,
                               domain_id=domain_id, ground_station=station,
-                              backend=case.backend, faults=case.parsed())
+                              backend=case.backend, faults=case.parsed(),
+                              realtime_priority=realtime_priority)
     except MissionError as exc:
         summary = {'mission_failed': str(exc)}
     summary['case'] = case.name
@@ -288,11 +292,13 @@ def case_row(case: Case, summary: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_suite(cases: list[Case], out_dir: Path, domain_base: int = 200,
-              progress: Callable[[str], None] = print) -> list[dict[str, Any]]:
+              progress: Callable[[str], None] = print,
+              realtime_priority: int = REALTIME_PRIORITY) -> list[dict[str, Any]]:
     rows = []
     for k, case in enumerate(cases):
         progress(f'[{k + 1}/{len(cases)}] {case.name}: {case.what}')
-        summary = run_case(case, Path(out_dir) / case.name, domain_base + k)
+        summary = run_case(case, Path(out_dir) / case.name, domain_base + k,
+                           realtime_priority=realtime_priority)
         row = case_row(case, summary)
         rows.append(row)
         verdict = 'came through' if row['came_through'] else \
