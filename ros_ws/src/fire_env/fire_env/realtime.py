@@ -40,10 +40,15 @@ class Outcome:
         return self.priority > 0 and not self.error
 
 
+def is_priority(value: object) -> bool:
+    """Whether ``value`` is an int in 0..PRIORITY_MAX (0: off)."""
+    return not isinstance(value, bool) and isinstance(value, int) and \
+        0 <= value <= PRIORITY_MAX
+
+
 def check_priority(priority: object, name: str = 'realtime_priority') -> int:
-    """``priority`` if it is an int in 0..PRIORITY_MAX, else ValueError naming ``name``."""
-    if isinstance(priority, bool) or not isinstance(priority, int) or \
-            not 0 <= priority <= PRIORITY_MAX:
+    """``priority`` if ``is_priority``, else ValueError naming ``name``."""
+    if not is_priority(priority):
         raise ValueError(f'{name} must be {PRIORITY_NEED}, got {priority!r}')
     return priority
 

@@ -378,8 +378,8 @@ def run_node(make_node: Callable[[], Node], description: str,
         node = make_node()
         kind = read_param(node, 'executor', EXECUTORS[0], str, lambda v: v in EXECUTORS,
                           ' or '.join(EXECUTORS))
-        priority = read_param(node, 'realtime_priority', 0, int,
-                              lambda v: 0 <= v <= realtime.PRIORITY_MAX, realtime.PRIORITY_NEED)
+        priority = read_param(node, 'realtime_priority', 0, int, realtime.is_priority,
+                              realtime.PRIORITY_NEED)
     except ParameterError as exc:
         print(f'{prog}: error: {exc}', file=sys.stderr)
         if node is not None:
