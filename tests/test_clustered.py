@@ -100,11 +100,12 @@ def test_a_short_clustered_run_holds_the_fire_back_safely(paper):
     assert team['infeasible_steps']['share'] < 0.05
 
 
-def group(controller, n, peak, extinction, energy_runs=0):
+def group(controller, n, peak, extinction, energy_runs=0, down=0, engulfed=0, min_e=0.2):
     stat = lambda v: {'mean': v, 'median': v, 'std': 0.0, 'min': v, 'max': v}   # noqa: E731
     return {'controller': controller, 'drones': n, 'runs': 3, 'peak_fire_area_m2': stat(peak),
-            'extinction_time_s': stat(extinction), 'min_battery': 0.2,
+            'extinction_time_s': stat(extinction), 'min_battery': min_e,
             'energy_violation_runs': energy_runs, 'min_charge_visits': 2,
+            'forced_landing_runs': down, 'engulfed_landings': engulfed,
             'safety_violation_runs': 0, 'safety_violation_runs_measured': 0,
             'a_entry_runs': 0, 'collision_runs': 0, 'infeasible_share': 0.0,
             'controller_ms_median': 1.0}

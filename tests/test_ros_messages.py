@@ -123,13 +123,15 @@ def test_pose_and_twist_keep_enu_metres_in_map():
         m.pose_position(wrong)
 
 
-def test_battery_says_docked_while_charging_or_full_on_the_pad():
-    for docked, full, status in ((True, False, BatteryState.POWER_SUPPLY_STATUS_CHARGING),
-                                 (True, True, BatteryState.POWER_SUPPLY_STATUS_FULL),
-                                 (False, False, BatteryState.POWER_SUPPLY_STATUS_DISCHARGING)):
-        msg = m.battery_message(0.0, 0.5, docked, full)
+def test_battery_says_docked_on_the_pad_and_grounded_by_the_failsafe():
+    for docked, full, grounded, status in (
+            (True, False, False, BatteryState.POWER_SUPPLY_STATUS_CHARGING),
+            (True, True, False, BatteryState.POWER_SUPPLY_STATUS_FULL),
+            (False, False, False, BatteryState.POWER_SUPPLY_STATUS_DISCHARGING),
+            (False, False, True, BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING)):
+        msg = m.battery_message(0.0, 0.5, docked, full, grounded)
         assert msg.power_supply_status == status
-        assert m.battery_state(msg)[1:] == (0.5, docked)
+        assert m.battery_state(msg)[1:] == (0.5, docked, grounded)
     with pytest.raises(m.MessageError, match='percentage'):
         m.battery_state(m.battery_message(0.0, 1.5, False, False))
 

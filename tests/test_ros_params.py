@@ -5,6 +5,7 @@ import os
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import BatteryState
 
 from fire_env.params import ParameterError
 from fire_env.ros_node import AlignedTimer, delay_to_tick_s, vehicle_phase_s
@@ -90,3 +91,25 @@ def test_a_bad_parameter_file_is_refused_with_the_parameter_s_name(context_with,
     context = context_with(bad, domain_id)
     with pytest.raises(ParameterError, match=why):
         ControllerNode(context=context, namespace='uav1')
+
+
+def test_a_vehicle_grounded_by_its_battery_failsafe_stays_down_and_says_so(context_with):
+    context = context_with(SCENARIO_DIR / 'paper.yaml', 173)
+    vehicle = SimVehicle(context=context, namespace='uav1', parameter_overrides=[
+        Parameter('drone', value=1), Parameter('start_x_m', value=1.5),
+        Parameter('start_y_m', value=1.5), Parameter('start_energy', value=0.053)])
+    try:
+        sent = []
+        vehicle.pub_battery.publish = sent.append
+        for k in range(10):                      # hovering: c_2 dt = 0.001 a step
+            vehicle.advance(0.05 * k, 0.05)
+        assert vehicle.state.grounded and vehicle.altitude == 0.0
+        where, energy = vehicle.position.copy(), vehicle.state.energy
+        assert energy <= vehicle.energy.emergency_energy
+        for k in range(10, 20):
+            assert vehicle.advance(0.05 * k, 0.05) == 0.0          # nothing sprayed
+        assert vehicle.position.tolist() == where.tolist() and vehicle.state.energy == energy
+        vehicle.publish(1.0, 0.0)
+        assert sent[-1].power_supply_status == BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING
+    finally:
+        vehicle.destroy_node()

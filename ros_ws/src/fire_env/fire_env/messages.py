@@ -290,26 +290,33 @@ def twist_velocity(msg: TwistStamped, what: str = 'cmd_vel', max_speed_mps: floa
     return stamp, np.array([v.x, v.y]), float(v.z)
 
 
-def battery_message(stamp_s: float, energy: float, docked: bool, full: bool) -> BatteryState:
+def battery_message(stamp_s: float, energy: float, docked: bool, full: bool,
+                    grounded: bool = False) -> BatteryState:
+    """A vehicle's battery: ``power_supply_status`` CHARGING or FULL on a pad, DISCHARGING in
+    the air, NOT_CHARGING grounded by the battery failsafe (motors off, no pad)."""
     msg = BatteryState(header=header(stamp_s))
     msg.percentage = float(energy)
     msg.present = True
     if docked:
         msg.power_supply_status = (BatteryState.POWER_SUPPLY_STATUS_FULL if full
                                    else BatteryState.POWER_SUPPLY_STATUS_CHARGING)
+    elif grounded:
+        msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING
     else:
         msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
     return msg
 
 
-def battery_state(msg: BatteryState) -> tuple[float, float, bool]:
-    """(stamp, E, docked): docked when the pad charges it or holds it full."""
+def battery_state(msg: BatteryState) -> tuple[float, float, bool, bool]:
+    """(stamp, E, docked, grounded): docked when the pad charges it or holds it full,
+    grounded when it is down outside C, neither charging nor discharging."""
     stamp = _check_frame(msg.header, 'battery')
     if not (math.isfinite(msg.percentage) and 0.0 <= msg.percentage <= 1.0):
         raise MessageError(f'battery: percentage {msg.percentage} is not in [0, 1]')
     docked = msg.power_supply_status in (BatteryState.POWER_SUPPLY_STATUS_CHARGING,
                                          BatteryState.POWER_SUPPLY_STATUS_FULL)
-    return stamp, float(msg.percentage), docked
+    grounded = msg.power_supply_status == BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING
+    return stamp, float(msg.percentage), docked, grounded
 
 
 def fraction(value: float, what: str) -> float:

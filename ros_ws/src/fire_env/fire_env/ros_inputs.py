@@ -187,8 +187,8 @@ class Inputs:
 
     def battery(self, key: str, topic: str) -> None:
         def decode(m: BatteryState):
-            stamp, energy, docked = msg.battery_state(m)
-            return stamp, (energy, docked)
+            stamp, energy, docked, grounded = msg.battery_state(m)
+            return stamp, (energy, docked, grounded)
         self.subscribe(key, BatteryState, topic, decode, msg.STREAM_QOS)
 
     def path(self, key: str, topic: str, grid: Grid | None = None) -> None:

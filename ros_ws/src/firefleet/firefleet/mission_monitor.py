@@ -46,7 +46,7 @@ from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_param, read_section
                              run_node)
 from firefleet.scenario import SECTIONS, Scenario
 from firefleet.simulate import (FireTimeline, TeamTimeline, _team_safety, _team_summary,
-                                airborne_collisions_3d)
+                                airborne_collisions_3d, record_forced_landings)
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import VehicleEnergy
 
@@ -89,6 +89,7 @@ class MissionMonitor(FleetNode):
         self.altitude = np.zeros(n)
         self.battery = np.full(n, np.nan)
         self.docked = [False] * n
+        self.grounded = [False] * n        # down outside C by the battery failsafe
         self.water = np.full(n, np.nan)
         self.returning = [False] * n
         self.heard = {key: [False] * n for key in ('vehicle', 'controller', 'planner')}
@@ -166,7 +167,7 @@ class MissionMonitor(FleetNode):
                 self.measured[i] = pose.value[0]
             battery = inp.get(f'battery{i}', now)
             if battery is not None:
-                self.battery[i], self.docked[i] = battery.value
+                self.battery[i], self.docked[i], self.grounded[i] = battery.value
             water = inp.get(f'water{i}', now)
             if water is not None:
                 self.water[i] = water.value
@@ -261,8 +262,8 @@ class MissionMonitor(FleetNode):
     # -- recording ------------------------------------------------------------------------------
 
     def vehicles(self) -> list[VehicleEnergy]:
-        return [VehicleEnergy(float(e), float(w), bool(d))
-                for e, w, d in zip(self.battery, self.water, self.docked)]
+        return [VehicleEnergy(float(e), float(w), bool(d), bool(g))
+                for e, w, d, g in zip(self.battery, self.water, self.docked, self.grounded)]
 
     def _on_fire(self, m: DiagnosticArray) -> None:
         self.fire_heard = True
@@ -342,7 +343,8 @@ class MissionMonitor(FleetNode):
         step_ms = [s for s in step_ms if math.isfinite(s)]
         team.call_ms.extend(step_ms)
         team.controller_ms.append(statistics.median(step_ms) if step_ms else 0.0)
-        pairs = airborne_collisions_3d(positions, self.altitude, self.docked, sc)
+        on_ground = [d or g for d, g in zip(self.docked, self.grounded)]
+        pairs = airborne_collisions_3d(positions, self.altitude, on_ground, sc)
         team.collisions += bool(pairs)
         for i, j, gap in pairs:
             self.get_logger().warning(
@@ -350,14 +352,18 @@ class MissionMonitor(FleetNode):
                 f'at ({positions[i][0]:.2f}, {positions[i][1]:.2f}, {self.altitude[i]:.2f}) and '
                 f'({positions[j][0]:.2f}, {positions[j][1]:.2f}, {self.altitude[j]:.2f}); '
                 f'flying home: {self.returning[i]}, {self.returning[j]}')
-        inside = [self.grid.contains(*p) and bool(unsafe[self.grid.index_of(*p)])
-                  for p in positions]
+        in_unsafe = [self.grid.contains(*p) and bool(unsafe[self.grid.index_of(*p)])
+                     for p in positions]
+        # In A in the air; a grounded drone the fire reaches is its landing's ``engulfed_s``.
+        inside = [flag and not g for flag, g in zip(in_unsafe, self.grounded)]
         team.a_entries += any(inside)
         for i, flag in enumerate(inside):
             self.in_a_steps[i] += flag
         self.in_a_series.append([i + 1 for i, flag in enumerate(inside) if flag])
         self.count_calls(calls)
         if self.before is not None:
+            record_forced_landings(team, self.fire.time_s[-1], positions, self.before,
+                                   vehicles, in_unsafe)
             for i, (old, new) in enumerate(zip(self.before, vehicles)):
                 if new.docked and not old.docked and old.energy < sc.energy.dock_energy:
                     team.charge_visits[i] += 1

@@ -13,11 +13,15 @@ burned_fraction           ∫(1 − S) / |Ω| at the end
 min_battery               lowest true battery of any drone at any step
 energy_violations         steps with some E_i < E_min
 charge_visits             per drone: landings in C with the battery below ``dock_energy``
+forced_landings           landings by the vehicles' battery failsafe (E ≤ E_em outside C):
+                          drone (1-based), time, true position, battery, and
+                          ``engulfed_s``, when A first covered the grounded drone (None: never)
 safety_min_h_true         min over steps of h = ε − ∫_A ρ² at the TRUE positions (team)
 safety_min_h_measured     the same at the positions the controllers were given
 safety_violations         steps with h < 0 on the true positions (``..._measured``: on the
                           positions the controllers were given)
-a_entries                 steps with some drone's TRUE position inside A (physical intrusion)
+a_entries                 steps with some airborne drone's TRUE position inside A (physical
+                          intrusion; a grounded drone the fire reaches is ``engulfed_s``)
 collisions                steps with two airborne drones closer than ``PHYSICAL_SIZE_M``
                           in 3-D (true positions and altitudes: ``airborne_collisions_3d``)
 water_used                tank fractions sprayed, summed over the team
@@ -95,6 +99,7 @@ class TeamTimeline:
     gave_way: dict[str, int] = dataclasses.field(
         default_factory=lambda: {'total': 0, 'energy': 0, 'safety': 0, 'collision': 0})
     charge_visits: list[int] = dataclasses.field(default_factory=list)
+    forced_landings: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     water_used: float = 0.0
 
 
@@ -233,13 +238,17 @@ def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float
     team.h_measured.append(_team_safety(region, unsafe, run.measured, scenario))
     team.call_ms.extend(t * 1e3 for t in call_s)
     team.controller_ms.append(float(np.median(call_s)) * 1e3 if call_s else 0.0)
-    team.collisions += bool(airborne_collisions_3d(run.position, run.altitude,
-                                                   [v.docked for v in run.vehicles], scenario))
-    cells = [scenario.grid.index_of(*p) for p in run.position if scenario.grid.contains(*p)]
-    team.a_entries += any(bool(unsafe[r, c]) for r, c in cells)
+    on_ground = [v.docked or v.grounded for v in run.vehicles]
+    team.collisions += bool(airborne_collisions_3d(run.position, run.altitude, on_ground,
+                                                   scenario))
+    in_unsafe = [scenario.grid.contains(*p) and bool(unsafe[scenario.grid.index_of(*p)])
+                 for p in run.position]
+    team.a_entries += any(inside and not v.grounded
+                          for inside, v in zip(in_unsafe, run.vehicles))
+    record_forced_landings(team, run.time_s, run.position, before, run.vehicles, in_unsafe)
     calls = run.last_team if run.mode == 'centralized' else run.last
     for result in calls:
-        if result is None or getattr(result, 'status', 'ok') in ('docked', 'hover'):
+        if result is None or getattr(result, 'status', 'ok') in ('docked', 'hover', 'grounded'):
             continue
         team.solved += 1
         if result.relaxed:
@@ -250,6 +259,22 @@ def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float
         if new.docked and not old.docked and old.energy < scenario.energy.dock_energy:
             team.charge_visits[i] += 1
         team.water_used += max(0.0, old.water - new.water) if not new.docked else 0.0
+
+
+def record_forced_landings(team: TeamTimeline, time_s: float, positions: np.ndarray,
+                           before: Sequence, after: Sequence, in_unsafe: Sequence[bool]
+                           ) -> None:
+    """Note each drone the battery failsafe grounded in the step from ``before`` to
+    ``after`` (VehicleEnergy per drone), and when A reaches a grounded drone."""
+    for i, (old, new) in enumerate(zip(before, after)):
+        if new.grounded and not old.grounded:
+            team.forced_landings.append({
+                'drone': i + 1, 'time_s': round(time_s, 9),
+                'position_m': [round(float(v), 4) for v in positions[i]],
+                'battery': round(new.energy, 6), 'engulfed_s': None})
+    for landing in team.forced_landings:
+        if landing['engulfed_s'] is None and in_unsafe[landing['drone'] - 1]:
+            landing['engulfed_s'] = round(time_s, 9)
 
 
 def _team_summary(team: TeamTimeline, scenario: Scenario) -> dict[str, Any]:
@@ -264,6 +289,7 @@ def _team_summary(team: TeamTimeline, scenario: Scenario) -> dict[str, Any]:
         'min_battery': float(heard.min()) if heard.size else None,
         'energy_violations': int(np.count_nonzero((battery < e_min).any(axis=1))),
         'charge_visits': list(team.charge_visits),
+        'forced_landings': list(team.forced_landings),
         'safety_min_h_true': float(h_true.min()),
         'safety_min_h_measured': float(min(team.h_measured)),
         'safety_violations': int(np.count_nonzero(h_true < 0.0)),

@@ -37,7 +37,7 @@ CONTROLLERS = ('decentralized', 'centralized', 'clustered')
 DEFAULT_CONTROLLERS = ('decentralized', 'centralized')
 CSV_FIELDS = ('controller', 'drones', 'seed', 'extinction_time_s', 'peak_fire_area_m2',
               'peak_time_s', 'burned_fraction', 'min_battery', 'energy_violations',
-              'min_charge_visits', 'safety_min_h_true', 'safety_violations',
+              'min_charge_visits', 'forced_landings', 'safety_min_h_true', 'safety_violations',
               'safety_violations_measured', 'a_entries', 'collisions', 'water_used',
               'infeasible_share', 'infeasible_energy', 'infeasible_safety',
               'infeasible_collision', 'solved_steps', 'controller_ms_median',
@@ -152,6 +152,7 @@ def _row(run: dict[str, Any]) -> dict[str, Any]:
         row[f'infeasible_{name}'] = infeasible.get(name)
     visits = run.get('charge_visits')
     row['min_charge_visits'] = min(visits) if visits else None
+    row['forced_landings'] = len(run.get('forced_landings') or ())
     return row
 
 
@@ -206,6 +207,10 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             'min_battery': min(r['min_battery'] for r in members),
             'energy_violation_runs': sum(r['energy_violations'] > 0 for r in members),
             'min_charge_visits': min(min(r['charge_visits']) for r in members),
+            # Runs of a study made before the battery failsafe have no such key: none.
+            'forced_landing_runs': sum(bool(r.get('forced_landings')) for r in members),
+            'engulfed_landings': sum(landing['engulfed_s'] is not None for r in members
+                                     for landing in r.get('forced_landings') or ()),
             'safety_min_h_true': min(r['safety_min_h_true'] for r in members),
             'safety_violation_runs': sum(r['safety_violations'] > 0 for r in members),
             'safety_violation_runs_measured': sum(r['safety_violations_measured'] > 0
@@ -307,6 +312,15 @@ def claims_table(summary: dict[str, Any]) -> str:
     coll = sum(g['collision_runs'] for g in groups)
     add('(ours) no collisions', 'no step with two drones in the air closer than 0.5 m',
         f'{coll} runs with a collision', coll == 0)
+    everyone = summary['groups']           # every controller's vehicles have the failsafe
+    down = sum(g['forced_landing_runs'] for g in everyone)
+    engulfed = sum(g['engulfed_landings'] for g in everyone)
+    lowest = min(g['min_battery'] for g in everyone)
+    add('(ours) where the energy barrier fails, the drone lands outside the fire before its '
+        'battery runs out', 'no battery at 0; no drone grounded by the battery failsafe '
+        'later reached by A', f'{down} runs with a forced landing, {engulfed} of the '
+        f'grounded drones reached by A; lowest battery {lowest:.3f}',
+        lowest > 0.0 and engulfed == 0)
     _clustered_claims(summary, sizes, add)
     return '\n'.join(lines) + '\n'
 
@@ -422,19 +436,21 @@ def format_summary_table(summary: dict[str, Any]) -> str:
         lines.append(f'baseline (no drones): peak {base["peak_fire_area_m2"]:.2f} m², '
                      f'extinction {base["extinction_time_s"]} s')
     lines.append(f'{"controller":>13} {"N":>3} {"runs":>4} {"peak m2":>8} {"ext s":>6} '
-                 f'{"out":>4} {"min E":>6} {"E-runs":>6} {"visits":>6} {"h<0 runs":>8} '
-                 f'{"coll":>4} {"infeas %":>8} {"ms":>6} {"sim s":>6}')
+                 f'{"out":>4} {"min E":>6} {"E-runs":>6} {"down":>4} {"visits":>6} '
+                 f'{"h<0 runs":>8} {"coll":>4} {"infeas %":>8} {"ms":>6} {"sim s":>6}')
     for g in summary['groups']:
         lines.append(
             f'{g["controller"]:>13} {g["drones"]:>3} {g["runs"]:>4} '
             f'{g["peak_fire_area_m2"]["mean"]:>8.2f} {g["extinction_time_s"]["median"]:>6.1f} '
             f'{g["extinguished_runs"]:>4} {g["min_battery"]:>6.3f} '
-            f'{g["energy_violation_runs"]:>6} {g["min_charge_visits"]:>6} '
+            f'{g["energy_violation_runs"]:>6} {g["forced_landing_runs"]:>4} '
+            f'{g["min_charge_visits"]:>6} '
             f'{g["safety_violation_runs"]:>8} {g["collision_runs"]:>4} '
             f'{100 * g["infeasible_share"]:>8.2f} {g["controller_ms_median"]:>6.2f} '
             f'{g["wall_time_s"]["mean"]:>6.1f}')
     lines.append('(ext s: median extinction, unextinguished runs count as the run length; '
-                 'out: runs extinguished; E-runs: runs with E < E_min; visits: fewest charging '
+                 'out: runs extinguished; E-runs: runs with E < E_min; down: runs with a '
+                 'landing by the battery failsafe; visits: fewest charging '
                  'visits of a drone; h<0 runs: true positions; coll: runs with a collision)')
     return '\n'.join(lines)
 

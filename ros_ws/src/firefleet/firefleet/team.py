@@ -8,7 +8,8 @@ Per step t_k (SPEC §2.10):
 3. each drone senses the cells within d of its TRUE position and fuses its neighbours' own
    scans (one hop, neighbours by measured distance ≤ d);
 4. the controllers compute (u_i, f_i) from what each is allowed to know;
-5. x_i ← x_i + u_i dt + √(2 D_m dt) ξ; battery, tank and docking advance; each drone
+5. x_i ← x_i + u_i dt + √(2 D_m dt) ξ; battery, tank, docking and the battery failsafe
+   advance (``energy.step_energy``: a grounded drone is out of the team for good); each drone
    climbs or descends towards its flight layer (``uav_density_controller.layers``) as the
    vehicles over DDS do, so a drone that commits to flying home is between the layers for
    a while, and waits below a teammate in transit;
@@ -144,6 +145,8 @@ class TeamRun:
         """
         near_of = self.within_detection(measured)
         for i, planner in enumerate(self.planners):
+            if self.vehicles[i].grounded:
+                continue
             result = planner.update(time_s, measured[i], unsafe, measured[near_of[i]])
             if result is not None:
                 self.plan_times.append(result.plan_time_s)
@@ -152,10 +155,14 @@ class TeamRun:
 
     def within_detection(self, measured: np.ndarray) -> list[list[int]]:
         """For each drone, the teammates within the detection radius d of it (measured
-        positions), in index order."""
+        positions), in index order; a grounded drone hears and is heard by no one."""
         gap = measured[:, None, :] - measured[None, :, :]
         near = np.hypot(gap[..., 0], gap[..., 1]) <= self.scenario.sensing.detection_radius_m
         np.fill_diagonal(near, False)
+        down = [i for i, v in enumerate(self.vehicles) if v.grounded]
+        if down:
+            near[down, :] = False
+            near[:, down] = False
         return [np.flatnonzero(row).tolist() for row in near]
 
     def step(self) -> list[float]:
@@ -168,7 +175,8 @@ class TeamRun:
         returning = self.returning
         up = [in_transit(z) for z in self.altitude]
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
-                             returning[i], in_transit=up[i], number=i + 1)
+                             returning[i], in_transit=up[i], number=i + 1,
+                             grounded=v.grounded)
                   for i, v in enumerate(self.vehicles)]
         self.plan(t, measured, unsafe > 0.0)
         if self.mode == 'centralized':
@@ -183,7 +191,8 @@ class TeamRun:
             seen = [dataclasses.replace(s, returning=up[j], in_transit=None)
                     for j, s in enumerate(states)]
             for i, m in enumerate(self.maps):
-                m.measure(scan_disc(self.grid, temperature, *self.position[i], d, t))
+                if not self.vehicles[i].grounded:
+                    m.measure(scan_disc(self.grid, temperature, *self.position[i], d, t))
             # Whose broadcasts reach whom: the radio's part, not the controllers'.
             near_of = self.within_detection(measured)
             if self.mode == 'decentralized':
@@ -212,8 +221,8 @@ class TeamRun:
                                      sc.charger.contains(*self.position[i]), sc.energy)
                          for i, v in enumerate(self.vehicles)]
         noise = self.rng.normal(size=self.position.shape) * math.sqrt(2 * self.diffusion * dt)
-        # Motion noise is the hover's; a drone on its pad stays where it landed.
-        noise[[v.docked for v in self.vehicles]] = 0.0
+        # Motion noise is the hover's; a drone on its pad, or grounded, stays where it landed.
+        noise[[v.docked or v.grounded for v in self.vehicles]] = 0.0
         self.position = self.position + velocity * dt + noise
         self.velocity = velocity
         self.altitude = self.climb(measured, up, dt)
@@ -229,7 +238,7 @@ class TeamRun:
         returning = self.returning
         altitude = self.altitude.copy()
         for i, vehicle in enumerate(self.vehicles):
-            if vehicle.docked:
+            if vehicle.docked or vehicle.grounded:
                 altitude[i] = 0.0
                 continue
             clear = transit_clear(measured[i], [(measured[j], up[j]) for j in range(self.n)

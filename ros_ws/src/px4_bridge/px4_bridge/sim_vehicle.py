@@ -1,7 +1,8 @@
 """A simulated quadcopter for the built-in simulator: what the PX4 bridge stands for on a real one.
 
 Per step dt (SPEC §2.10, the same physics as the batch simulator's ``firefleet.team``):
-x ← x + u dt + √(2 D_m dt) ξ; battery, tank and docking by ``energy.step_energy``; the
+x ← x + u dt + √(2 D_m dt) ξ; battery, tank, docking and the battery failsafe (a drone down
+outside C for good, battery ``NOT_CHARGING``) by ``energy.step_energy``; the
 position it reports is a fresh fix N(x, σ_l² I) through the vehicle's Kalman filter
 (``localiser``). The altitude follows the commanded vertical velocity (flight layers,
 ``layers``) and is 0 on a pad.
@@ -139,20 +140,30 @@ class SimVehicle(FleetNode):
     def advance(self, now: float, dt: float) -> float:
         """One step of the vehicle's physics; returns the flow released [1/s]."""
         u, vz, f = self.commanded(now)
-        released = min(f, self.state.water / dt) if not self.state.docked else 0.0
+        was_grounded = self.state.grounded
+        on_ground = self.state.docked or was_grounded
+        released = min(f, self.state.water / dt) if not on_ground else 0.0
         self.state = step_energy(self.state, u, released, dt,
                                  self.charger.contains(*self.position), self.energy)
-        if self.state.docked:
+        on_ground = self.state.docked or self.state.grounded
+        if self.state.grounded and not was_grounded:
+            self.get_logger().error(
+                f'battery failsafe: E = {self.state.energy:.3f} <= energy.emergency_energy '
+                f'({self.energy.emergency_energy}) outside the charger: landed at '
+                f'({self.position[0]:.2f}, {self.position[1]:.2f}), down for the rest of the '
+                f'mission')
+        # Docking lands at once; the step that grounds a drone was flown (and sprayed).
+        if self.state.docked or was_grounded:
             u, released = np.zeros(2), 0.0
         noise = self.rng.normal(size=2) * math.sqrt(2.0 * self.p.motion_diffusion_m2ps * dt)
-        if self.state.docked:
-            noise[:] = 0.0     # the hover's noise: on its pad a drone stays where it landed
+        if on_ground:
+            noise[:] = 0.0     # the hover's noise: on the ground a drone stays where it landed
         x_min, x_max, y_min, y_max = self.grid.bounds
         moved = self.position + u * dt + noise
         # The cage's walls: a vehicle cannot leave the domain.
         self.position = np.array([min(max(moved[0], x_min), x_max),
                                   min(max(moved[1], y_min), y_max)])
-        self.altitude = 0.0 if self.state.docked else max(0.0, self.altitude + vz * dt)
+        self.altitude = 0.0 if on_ground else max(0.0, self.altitude + vz * dt)
         self.velocity = u
         return released
 
@@ -170,7 +181,7 @@ class SimVehicle(FleetNode):
         self.pub_true.publish(msg.pose_message(now, *self.position, self.altitude))
         full = ready(self.state.energy, self.state.water, self.energy)
         self.pub_battery.publish(msg.battery_message(now, self.state.energy, self.state.docked,
-                                                     full))
+                                                     full, self.state.grounded))
         self.pub_water.publish(Float32(data=float(self.state.water)))
         self.pub_spray.publish(Float32(data=float(released)))
 

@@ -106,7 +106,8 @@ class ClusteredController:
         Returns the results (index order) and, per program call, (its drones, wall time s).
         """
         positions = np.array([s.position_m for s in states], dtype=float).reshape(-1, 2)
-        finite = np.isfinite(positions).all(axis=1)
+        # A drone grounded by its battery failsafe joins no group (its own step says so).
+        finite = np.isfinite(positions).all(axis=1) & ~np.array([s.grounded for s in states])
         results: list[StepResult | None] = [None] * self.n
         calls: list[tuple[list[int], float]] = []
         previous = self._previous

@@ -225,9 +225,10 @@ class ControllerNode(FleetNode):
                                            ('unsafe_region', unsafe)) if item is None]
         if missing:
             return hover('stale input: ' + ', '.join(missing)), self.controller.returning
-        energy, docked = battery.value
+        energy, docked, grounded = battery.value
         own = DroneState(xy, water.value, energy, self.last_velocity, docked,
-                         self.controller.returning, in_transit=in_transit(z), number=self.drone)
+                         self.controller.returning, in_transit=in_transit(z), number=self.drone,
+                         grounded=grounded)
         for scan in inp.drain('thermal'):
             self.map.measure(scan)
             self.to_share.append(scan)
@@ -284,11 +285,13 @@ class ControllerNode(FleetNode):
                 self.silent.append(j)
             # Docked from its battery (the pad charging it or holding it full), else from
             # its altitude; its energy only for who leaves the pads first (``pad_busy``).
-            energy, docked = battery.value if battery is not None else (math.nan, on_pad(zj))
+            energy, docked, grounded = (battery.value if battery is not None
+                                        else (math.nan, on_pad(zj), False))
             out[j] = DroneState(xj, water.value if water is not None and cmd is not None
                                 else 0.0, energy,
                                 velocity_mps=cmd.value if cmd is not None else np.zeros(2),
-                                docked=bool(docked), returning=in_transit(zj), number=j)
+                                docked=bool(docked), returning=in_transit(zj), number=j,
+                                grounded=bool(grounded))
         return out
 
     def share(self, now: float) -> None:

@@ -52,6 +52,7 @@ FLOW_DEADBAND_PS = 1e-4
 # its Gaussian is exactly 0 on the grid, yet finite.
 _FAR_AWAY = np.array([1e6, 1e6])
 _PAD_BUSY = 'docked: a teammate in the air over the pad'
+GROUNDED = 'grounded: landed by the battery failsafe'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +83,10 @@ class DroneState:
     number : int or None
         Its number in the team (``uavN``), where known: of two drones ready on their pads side
         by side the lower number leaves first (``_Program.pad_busy``).
+    grounded : bool
+        Landed outside C by its vehicle's battery failsafe (``energy.VehicleEnergy``), for good:
+        its controller commands nothing, and to its teammates it is no neighbour (on the
+        ground: nobody to avoid, no water to spray).
     """
 
     position_m: np.ndarray
@@ -92,6 +97,7 @@ class DroneState:
     returning: bool = False
     in_transit: bool | None = None
     number: int | None = None
+    grounded: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,7 +106,7 @@ class StepResult:
 
     velocity_mps: np.ndarray
     flow_ps: float
-    status: str                      # 'ok', 'relaxed', 'docked', 'hover'
+    status: str                      # 'ok', 'relaxed', 'docked', 'hover', 'grounded'
     reason: str                      # '' when nothing needs saying
     relaxed: tuple[str, ...] = ()    # constraints that gave way: 'energy', 'safety', 'collision'
     active: tuple[str, ...] = ()     # constraint families holding with equality
@@ -242,7 +248,7 @@ class _Program:
         others = []
         for other in teammates:
             x, y = np.asarray(other.position_m, dtype=float).tolist()
-            if not (math.isfinite(x) and math.isfinite(y)):
+            if other.grounded or not (math.isfinite(x) and math.isfinite(y)):
                 continue
             if other.docked:
                 blocks = (own.number is not None and other.number is not None
@@ -450,6 +456,9 @@ class DecentralizedController(_Program):
         path : ndarray, shape (k, 2), or None
             Waypoints to the charger.
         """
+        if own.grounded:
+            self.returning = False
+            return hover(GROUNDED, status='grounded')
         problem = self.position_problem(own) or self.unsafe_problem(
             unsafe, self.grid.window(*own.position_m,
                                      self.reach_m + self.sensing.detection_radius_m))
@@ -673,7 +682,10 @@ class DecentralizedController(_Program):
                            air_layers(other.returning, other.in_transit))
 
     def _neighbours_of(self, x: np.ndarray, others: Sequence[DroneState]) -> _Neighbours:
-        """N_i: teammates with finite data within the detection radius, nearest first."""
+        """N_i: teammates in the air with finite data within the detection radius, nearest
+        first."""
+        if any(o.grounded for o in others):
+            others = [o for o in others if not o.grounded]
         k = len(others)
         if not k:
             return _Neighbours([], np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
@@ -756,7 +768,8 @@ class CentralizedController(_Program):
                               (), 0.0)
         p = self.p
         n = self.n
-        reasons = [self.position_problem(d) for d in drones]
+        # A grounded drone is out of the program, as one whose state cannot be used.
+        reasons = [GROUNDED if d.grounded else self.position_problem(d) for d in drones]
         # Docked drones staying on their pads: charging, or ready with a teammate in the air
         # over the pad (``pad_busy``).
         airborne = [d for d, r in zip(drones, reasons) if not (d.docked or r)]
@@ -839,7 +852,7 @@ class CentralizedController(_Program):
         for i, d in enumerate(drones):
             takes_off = d.docked and float(np.hypot(*sol.velocity[i])) >= IDLE_SPEED_MPS
             if reasons[i]:
-                results.append(hover(reasons[i]))
+                results.append(hover(reasons[i], status='grounded' if d.grounded else 'hover'))
             elif charging[i]:
                 results.append(hover(charging[i], status='docked'))
             elif takes_off and self.pad_busy(d, leaving):

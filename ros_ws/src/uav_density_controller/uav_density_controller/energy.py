@@ -16,6 +16,14 @@ c_2 × altitude / landing speed), so that E_min still holds on the pad. Docking 
 docks (lands
 on a pad) and stays, charging and refilling its tank, until E ≥ E_full and the tank is full
 (``ready``). A ready drone stays parked on its pad until its controller commands it to move.
+
+The battery failsafe (not in the paper; the vehicle's, not the controller's): outside C, a
+drone whose battery falls to E_em (``emergency_energy``, under E_min) lands where it is and
+stays down, motors off, for the rest of the mission (``VehicleEnergy.grounded``), as PX4 does
+at BAT_EMERGEN_THR with COM_LOW_BAT_ACT set to Land. The energy barrier is meant to make this
+never happen; when the barrier could not hold (a path home cut by the fire), a landing
+outside the fire beats a battery that empties in the air. With E_em = 0 the drone comes down
+where its battery runs out.
 """
 
 from __future__ import annotations
@@ -118,6 +126,7 @@ class VehicleEnergy:
     energy: float            # E ∈ [0, 1]
     water: float             # w ∈ [0, 1]
     docked: bool
+    grounded: bool = False   # down outside C by the battery failsafe, for good
 
 
 def ready(energy: float, water: float, params: EnergyParams) -> bool:
@@ -141,8 +150,10 @@ def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: flo
     ``flow`` is the commanded flow rate; the tank cannot give more than it holds. A docked
     drone takes off only when it is ready and its controller commands it to move; until then
     it stays parked on its pad, so a drone with nothing to do never hovers over C, in the way
-    of the drones coming to charge.
+    of the drones coming to charge. A grounded drone stays as it is (``grounded``).
     """
+    if state.grounded:
+        return state
     speed_sq = float(np.dot(velocity, velocity))
     idle = speed_sq < IDLE_SPEED_MPS ** 2
     docked = state.docked or docks(state.energy, state.water, velocity, in_charger, params)
@@ -152,7 +163,9 @@ def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: flo
         return VehicleEnergy(energy, water, True)
     drain = (params.motion_cost * speed_sq + params.hover_cost) * dt
     water = max(0.0, state.water - max(0.0, flow) * dt)
-    return VehicleEnergy(max(0.0, state.energy - drain), water, False)
+    energy = max(0.0, state.energy - drain)
+    # In flight and not docking, so outside C (a drone in C this low docks: ``docks``).
+    return VehicleEnergy(energy, water, False, grounded=energy <= params.emergency_energy)
 
 
 def inscribed_polygon(sides: int) -> tuple[np.ndarray, float]:

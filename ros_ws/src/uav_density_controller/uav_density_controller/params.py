@@ -24,6 +24,7 @@ d_c            ``collision_radius_m``           m
 c_1, c_2       ``motion_cost``, ``hover_cost``  1/(m²/s), 1/s  (battery fraction)
 E_min          ``min_energy``                   1
 E_land         ``landing_reserve`` (not in the paper: the descent onto the pad)   1
+E_em           ``emergency_energy`` (not in the paper: the vehicle's battery failsafe)   1
 v_r            ``return_speed_mps``             m/s
 C              ``charger`` disc                 m
 d              ``detection_radius_m``           m
@@ -142,6 +143,10 @@ class EnergyParams:
     return_speed_mps: float = param(0.3, 'm/s', 'v_r: speed of the energy estimate P to reach C')
     return_margin: float = param(0.05, '1', 'a drone whose h_E falls to this commits to flying '
                                  'home (until it reaches C)')
+    emergency_energy: float = param(0.05, '1', "E_em: the vehicle's battery failsafe: outside C "
+                                    'at or below this it lands where it is and stays down '
+                                    "(PX4's BAT_EMERGEN_THR with COM_LOW_BAT_ACT Land); 0: "
+                                    'none, it flies until the battery is empty')
 
     def __post_init__(self) -> None:
         s = 'energy.'
@@ -163,6 +168,11 @@ class EnergyParams:
         require_non_negative(s + 'refill_rate_ps', self.refill_rate_ps)
         require_positive(s + 'return_speed_mps', self.return_speed_mps)
         require_range(s + 'return_margin', self.return_margin, 0.0, 1.0)
+        # The failsafe is the last line, under the barrier's E_min, never in its way.
+        if not 0.0 <= self.emergency_energy < self.min_energy:
+            raise ParameterError(
+                f'{s}emergency_energy ({self.emergency_energy}) must lie in [0, '
+                f'{s}min_energy = {self.min_energy})')
 
     @property
     def energy_per_metre(self) -> float:

@@ -84,10 +84,12 @@ class TeamControllerNode(FleetNode):
                 altitudes.append(None)
                 stamps.append(None)
             else:
-                states.append(DroneState(pose.value[0], water.value, battery.value[0],
-                                         self.velocity[k - 1], battery.value[1],
+                energy, docked, grounded = battery.value
+                states.append(DroneState(pose.value[0], water.value, energy,
+                                         self.velocity[k - 1], docked,
                                          self.controller.returning[k - 1],
-                                         in_transit=in_transit(pose.value[1]), number=k))
+                                         in_transit=in_transit(pose.value[1]), number=k,
+                                         grounded=grounded))
                 altitudes.append(pose.value[1])
                 stamps.append(pose.stamp_s)
             paths.append(path.value if path is not None else straight_path(self.charger))
