@@ -104,6 +104,30 @@ def test_mission_start_puts_px4_in_offboard_and_cmd_vel_east_flies_east(flight):
     assert m.diagnostic_number(values, 'offboard_loss_timeout_s') == pytest.approx(0.5)
     assert m.diagnostic_number(values, 'offboard_loss_action') == 5
     assert sim.offboard_loss_s == pytest.approx(0.5)
+    # The battery failsafe it read: land at 5 %.
+    assert m.diagnostic_number(values, 'low_battery_action') == 2
+    assert m.diagnostic_number(values, 'emergency_battery') == pytest.approx(0.05)
+    assert 'COM_LOW_BAT_ACT = 2 (Land)' in bridge.client.reports
+
+
+def test_the_autopilot_s_battery_failsafe_grounds_the_drone_and_the_bridge_stands_down(
+        flight):
+    sim, bridge, pilot, executor = flight
+    pilot.start.publish(m.header(0.0))
+    spin(executor, 8.0, until=lambda: bridge.client.in_offboard)
+    assert bridge.client.in_offboard, bridge.client.reports
+    pilot.velocity = np.array([0.3, 0.0])
+    spin(executor, 1.0)
+    sim.battery = 0.05                        # outside C (the experiment's is at -1.2, -1.2)
+    spin(executor, 6.0, until=lambda: sim.landed and not sim.armed and bridge.grounded)
+    assert bridge.grounded and sim.landed and not sim.armed
+    assert 'Failsafe: battery emergency, landing' in sim.events
+    spin(executor, 2.0)                       # and it stays down: the bridge asks no more
+    assert not sim.armed and bridge.client.phase == 'idle'
+    assert pilot.got['battery'][-1].power_supply_status == \
+        BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING
+    values = m.diagnostics_values(pilot.got['diagnostics'][-1])[1][0][3]
+    assert values['grounded'] == 'True'
 
 
 def test_a_silent_controller_means_hover_and_the_hold_service_means_px4_hold(flight):

@@ -112,3 +112,18 @@ def test_a_parameter_the_autopilot_never_answers_is_given_up_and_said_so():
     assert sync.value('COM_OF_LOSS_T') is None
     sync.restart()                                   # a new link-up asks again
     assert not sync.settled
+
+
+def test_a_battery_failsafe_that_would_not_land_the_drone_is_reported_with_a_warning():
+    from px4_bridge.autopilot_params import Entry, ParamSync, encode
+    integer = mavlink.MAV_PARAM_TYPE_INT32
+    for value, said in ((0, 'COM_LOW_BAT_ACT = 0 (Warning only); warning: no battery '
+                            'failsafe landing'),
+                        (3, 'COM_LOW_BAT_ACT = 3 (Return, then land at emergency)')):
+        sync = ParamSync([Entry('COM_LOW_BAT_ACT', integer)], 1)
+        sync.take(mavlink.MAVLink_param_value_message(b'COM_LOW_BAT_ACT',
+                                                      encode(value, integer), integer, 1, 0))
+        assert sync.settled and sync.value('COM_LOW_BAT_ACT') == value
+        (report,) = sync.reports
+        assert report.startswith(said), report
+        assert ('warning' in report) == (value == 0)

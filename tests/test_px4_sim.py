@@ -216,7 +216,8 @@ def test_the_parameter_protocol_answers_every_request_with_the_value_it_holds(ve
                 for m in client.heard('PARAM_VALUE')}
 
     assert ask(A.MAVLink_param_request_list_message(1, 1)) == {
-        'COM_OF_LOSS_T': 1.0, 'COM_OBL_RC_ACT': 5.0}               # PX4's default, Hold
+        'COM_OF_LOSS_T': 1.0, 'COM_OBL_RC_ACT': 5.0,               # PX4's default, Hold
+        'COM_LOW_BAT_ACT': 2.0, 'BAT_EMERGEN_THR': pytest.approx(0.05)}   # Land at 5 %
     assert ask(A.MAVLink_param_set_message(1, 1, b'COM_OF_LOSS_T', 0.4, real)) == {
         'COM_OF_LOSS_T': pytest.approx(0.4)}
     assert sim.offboard_loss_s == pytest.approx(0.4)
@@ -245,3 +246,36 @@ def test_it_holds_after_the_offboard_timeout_it_was_given(vehicle):
     assert sim.in_mode(MainMode.OFFBOARD)
     run(sim, client, 0.6)                            # 0.9 s: past 0.6, short of PX4's 1 s
     assert sim.in_mode(MainMode.AUTO, AutoMode.LOITER)
+
+
+def test_at_the_emergency_level_it_lands_where_it_is_and_will_not_take_off_again(vehicle):
+    sim, client = vehicle
+    offboard(sim, client)
+    client.velocity_enu, client.climb = [0.4, 0.0], 0.0
+    run(sim, client, 0.5)
+    assert last_mode(client) == ('OFFBOARD', True)
+    sim.battery = sim.p.emergency_battery          # a flight's worth of drain, at once
+    run(sim, client, 4.0)                          # 0.5 m/s down from about 1 m, then disarm
+    assert 'Failsafe: battery emergency, landing' in sim.events
+    assert sim.landed and not sim.armed and last_mode(client)[1] is False
+    where = sim.position.copy()
+    # Asked to fly again, it refuses: no OFFBOARD, no arming, and it stays where it landed.
+    client.got.clear()
+    client.command(A.MAV_CMD_DO_SET_MODE, A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                   MainMode.OFFBOARD)
+    client.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    run(sim, client, 0.5)
+    assert acks(client, A.MAV_CMD_DO_SET_MODE) == [A.MAV_RESULT_DENIED]
+    assert acks(client, A.MAV_CMD_COMPONENT_ARM_DISARM) == [A.MAV_RESULT_DENIED]
+    assert not sim.armed and np.allclose(sim.position, where)
+
+
+def test_with_a_warning_only_battery_failsafe_it_flies_on(vehicle):
+    sim, client = vehicle
+    offboard(sim, client)
+    client.link.send(A.MAVLink_param_set_message(1, 1, b'COM_LOW_BAT_ACT',
+                                                 encode(0, A.MAV_PARAM_TYPE_INT32),
+                                                 A.MAV_PARAM_TYPE_INT32))
+    sim.battery = sim.p.emergency_battery
+    run(sim, client, 1.0)
+    assert last_mode(client) == ('OFFBOARD', True) and not sim.landed

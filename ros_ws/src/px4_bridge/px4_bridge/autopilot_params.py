@@ -10,8 +10,9 @@ What the bridge needs of PX4 (SPEC §5): ``COM_OF_LOSS_T`` [s] is how long PX4 k
 the last setpoint after the offboard stream stops, before its failsafe; ``COM_OBL_RC_ACT``
 is that failsafe (``OFFBOARD_LOSS_ACTIONS``). A velocity setpoint is flown blind for all of
 ``COM_OF_LOSS_T``: PX4's default of 1 s at 0.5 m/s is half a metre towards wherever the
-drone was going, the fire's edge included. ``ParamSync`` sets the one and reads the other at
-every link-up, and says what it found.
+drone was going, the fire's edge included. ``COM_LOW_BAT_ACT`` and ``BAT_EMERGEN_THR`` are
+the battery failsafe that lands a drone whose energy barrier failed (``LOW_BATTERY_ACTIONS``).
+``ParamSync`` sets the first and reads the others at every link-up, and says what it found.
 """
 
 from __future__ import annotations
@@ -29,6 +30,12 @@ OFFBOARD_LOSS_ACTION = 'COM_OBL_RC_ACT'
 # PX4's COM_OBL_RC_ACT values (commander_params.yaml).
 OFFBOARD_LOSS_ACTIONS = {0: 'Position mode', 1: 'Altitude mode', 2: 'Manual', 3: 'Return',
                          4: 'Land', 5: 'Hold', 6: 'Terminate', 7: 'Disarm'}
+# The battery failsafe: PX4's COM_LOW_BAT_ACT (commander_params.yaml; PX4 ships 0, a warning
+# only, with which a drone whose energy barrier failed flies its battery flat) and the
+# emergency level BAT_EMERGEN_THR at which 2 and 3 land.
+LOW_BATTERY_ACTION = 'COM_LOW_BAT_ACT'
+LOW_BATTERY_ACTIONS = {0: 'Warning only', 2: 'Land', 3: 'Return, then land at emergency'}
+EMERGENCY_BATTERY = 'BAT_EMERGEN_THR'
 # A request not answered is sent again after this long [s]; a set answered with another
 # value, at once; at most this many times.
 RETRY_S = 0.5
@@ -147,6 +154,11 @@ class ParamSync:
         shown = f'{e.value:g}'
         if e.name == OFFBOARD_LOSS_ACTION:
             shown += f' ({OFFBOARD_LOSS_ACTIONS.get(int(e.value), "unknown")})'
+        if e.name == LOW_BATTERY_ACTION:
+            shown += f' ({LOW_BATTERY_ACTIONS.get(int(e.value), "unknown")})'
+            if int(e.value) == 0:
+                shown += ('; warning: no battery failsafe landing, a drone that cannot get home '
+                          'flies until its battery is empty (set it to 2 or 3)')
         return f'{e.name} = {shown}' + (' (set)' if e.wanted is not None else '')
 
     @staticmethod

@@ -11,7 +11,10 @@ Services (std_srvs/Trigger): ``start`` (stream, OFFBOARD, arm), ``hold`` (PX4 Ho
 ``land``. With ``autostart`` the mission's ``/mission/start`` starts it as well. It docks
 like the built-in simulator's vehicle (``energy.docks``): in C and low on battery, out of
 water or idle, it lands on its pad (NAV_LAND; PX4 disarms on the ground), and once charged
-and commanded to move it runs the start sequence again. A cmd_vel
+and commanded to move it runs the start sequence again. When the autopilot's battery
+failsafe lands the drone outside C (AUTO.LAND at BAT_EMERGEN_THR, ``COM_LOW_BAT_ACT`` 2 or
+3: the bridge reads both and warns when PX4's default 0, a warning only, is set), the bridge
+stands down for good and its ``battery`` says NOT_CHARGING (grounded). A cmd_vel
 older than ``command_timeout_s`` streams as hover, a setpoint that would leave the domain
 loses its outward part (geofence), and a lost link is reported and recovered
 (``offboard``).
@@ -48,9 +51,11 @@ from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_drone, read_param, read_sections,
                                run_node, start_signal)
 from fire_env.run import RunParams
-from px4_bridge.autopilot_params import OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT
+from px4_bridge.autopilot_params import (EMERGENCY_BATTERY, LOW_BATTERY_ACTION,
+                                         OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT)
 from px4_bridge.offboard import OffboardClient, OffboardParams
-from px4_bridge.px4_protocol import Geofence, limit_speed, mode_name
+from px4_bridge.px4_protocol import (AutoMode, Geofence, MainMode, custom_mode, limit_speed,
+                                     mode_name)
 from uav_density_controller.energy import docks, ready
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
@@ -116,6 +121,7 @@ class BridgeNode(FleetNode):
                                  f'{link.signing_key_file!r}: {exc}') from exc
         self.reported = 0
         self.docking = False                   # landed (or landing) on the pad to charge
+        self.grounded = False                  # landed outside C by the battery failsafe
         self.mission_started = False
 
         self.pub_pose = self.create_publisher(PoseStamped, 'pose', msg.STREAM_QOS)
@@ -179,6 +185,7 @@ class BridgeNode(FleetNode):
                 client.set_command(limit_speed(velocity, self.p.max_speed_mps), climb, now)
         client.tick(now)
         self._update_tank(now)
+        self._failsafe(now)
         self._dock(now)
         self._publish(now)
 
@@ -207,6 +214,30 @@ class BridgeNode(FleetNode):
                 and self.charger.contains(*self.map_position()[:2]):
             self.water_model = min(1.0, self.water_model + self.energy.refill_rate_ps * dt)
 
+    def emergency_level(self) -> float:
+        """BAT_EMERGEN_THR as the autopilot holds it, else the scenario's emergency level."""
+        held = self.client.params.value(EMERGENCY_BATTERY)
+        return self.energy.emergency_energy if held is None else held
+
+    def _failsafe(self, now: float) -> None:
+        """The autopilot's battery failsafe took the drone down outside C: the bridge stands
+        down for good (no more OFFBOARD requests), and the drone is grounded."""
+        c, t = self.client, self.client.telemetry
+        if self.grounded or self.docking or not math.isfinite(t.battery) \
+                or t.battery > self.emergency_level():
+            return
+        landing = t.mode == custom_mode(MainMode.AUTO, AutoMode.LAND)
+        if not (landing or (t.landed and not t.armed)):
+            return
+        x, y, _ = self.map_position()
+        if self.charger.contains(x, y):
+            return                              # on its pad it charges (``_dock``)
+        self.grounded = True
+        c.stand_down(now)
+        c.report(f'battery failsafe: the autopilot lands at ({x:.2f}, {y:.2f}) with battery '
+                 f'{t.battery:.2f} <= {EMERGENCY_BATTERY} {self.emergency_level():g}; '
+                 f'the bridge stands down')
+
     def _dock(self, now: float) -> None:
         """Charging: in C and low, out of water, or idle, land on the pad (the built-in
         simulator's rule, ``energy.docks``); charged and commanded to move, take off again."""
@@ -217,6 +248,8 @@ class BridgeNode(FleetNode):
         fresh = c.command is not None and now - c.command_s <= c.p.command_timeout_s
         command = c.command if fresh else np.zeros(2)
         in_c = self.charger.contains(*self.map_position()[:2])
+        if self.grounded:
+            return
         if c.phase == 'offboard' and docks(t.battery, water, command, in_c, self.energy):
             c.report(f'docking: battery {t.battery:.2f}, water {water:.2f}')
             c.land(now)
@@ -239,8 +272,9 @@ class BridgeNode(FleetNode):
                 self.pub_spray.publish(Float32(data=float(self.released_ps)))
             if math.isfinite(t.battery):
                 docked = bool(t.landed) and self.charger.contains(x, y)
-                self.pub_battery.publish(msg.battery_message(now, t.battery, docked,
-                                                             t.battery >= 0.999))
+                self.pub_battery.publish(msg.battery_message(
+                    now, t.battery, docked, t.battery >= 0.999,
+                    grounded=self.grounded and bool(t.landed)))
         # The tank at the scenario's rate too, as the built-in vehicle sends it, not at every
         # tick (50 Hz): each message wakes the drone's controller, the monitor and the station.
         if math.isfinite(self.water()) and now - self.water_sent_s >= self.pose_period - 1e-3:
@@ -265,7 +299,10 @@ class BridgeNode(FleetNode):
              'setpoint_vz_mps': float(c.last_setpoint[2]),
              # What the autopilot holds (-1: it has not said).
              'offboard_loss_timeout_s': _or_minus_one(c.params.value(OFFBOARD_LOSS_TIMEOUT)),
-             'offboard_loss_action': _or_minus_one(c.params.value(OFFBOARD_LOSS_ACTION))}))
+             'offboard_loss_action': _or_minus_one(c.params.value(OFFBOARD_LOSS_ACTION)),
+             'low_battery_action': _or_minus_one(c.params.value(LOW_BATTERY_ACTION)),
+             'emergency_battery': _or_minus_one(c.params.value(EMERGENCY_BATTERY)),
+             'grounded': self.grounded}))
 
     def close(self) -> None:
         self.client.close()

@@ -13,11 +13,13 @@ commands and publishes what it reads. Each ``tick(now)``:
 4. at every link-up sets the autopilot's offboard timeout COM_OF_LOSS_T to
    ``offboard_loss_timeout_s`` and reads its failsafe COM_OBL_RC_ACT (``autopilot_params``),
    and reports both: how far a drone flies blind on its last setpoint when this stream stops
-   is that timeout times its speed;
+   is that timeout times its speed; it reads and reports the battery failsafe too
+   (COM_LOW_BAT_ACT, BAT_EMERGEN_THR), with a warning when it would not land the drone;
 5. runs the start sequence when asked (``start``): stream for ``stream_before_offboard_s``
    (and until the parameters are confirmed or given up on), then DO_SET_MODE OFFBOARD, then
    ARM, each retried until acknowledged, until the autopilot's heartbeat reads OFFBOARD and
-   armed; ``hold`` and ``land`` end it.
+   armed; ``hold`` and ``land`` end it, and ``stand_down`` (the autopilot's failsafe has the
+   vehicle) for good.
 
 The link is lost when no heartbeat came for ``link_timeout_s``; the client reports it, keeps
 streaming (the autopilot's own failsafe decides), and, when heartbeats return while a mission
@@ -34,7 +36,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fire_env.params import param, require_positive, require_range
-from px4_bridge.autopilot_params import (OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT, Entry,
+from px4_bridge.autopilot_params import (EMERGENCY_BATTERY, LOW_BATTERY_ACTION,
+                                         OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT, Entry,
                                          ParamSync)
 from px4_bridge.mavlink_link import UdpLink, load_signing_key
 from px4_bridge.px4_params import OFFBOARD_LOSS_TIMEOUT_S, require_offboard_loss_timeout
@@ -130,7 +133,9 @@ class OffboardClient:
         self.last_setpoint = np.zeros(3)
         wanted = p.offboard_loss_timeout_s or None
         self.params = ParamSync([Entry(OFFBOARD_LOSS_TIMEOUT, A.MAV_PARAM_TYPE_REAL32, wanted),
-                                 Entry(OFFBOARD_LOSS_ACTION, A.MAV_PARAM_TYPE_INT32)],
+                                 Entry(OFFBOARD_LOSS_ACTION, A.MAV_PARAM_TYPE_INT32),
+                                 Entry(LOW_BATTERY_ACTION, A.MAV_PARAM_TYPE_INT32),
+                                 Entry(EMERGENCY_BATTERY, A.MAV_PARAM_TYPE_REAL32)],
                                 p.target_system)
 
     # -- what the node feeds it ------------------------------------------------------------------
@@ -165,6 +170,12 @@ class OffboardClient:
         self._enter('idle', now)
         self._send_command(A.MAV_CMD_DO_SET_MODE, now, A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                            MainMode.AUTO, AutoMode.LOITER)
+
+    def stand_down(self, now: float) -> None:
+        """Leave the vehicle to its autopilot for good (its failsafe has it): no more mode or
+        arming requests; the setpoint stream goes on as hover."""
+        self.active = False
+        self._enter('idle', now)
 
     def land(self, now: float) -> None:
         self.active = False

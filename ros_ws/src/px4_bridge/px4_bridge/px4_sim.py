@@ -6,10 +6,16 @@ What a client sees, as from PX4 SITL on its offboard API port:
   (and 128 when armed), custom_mode AUTO.LOITER when idle;
 * LOCAL_POSITION_NED at 30 Hz, SYS_STATUS and BATTERY_STATUS (battery) and
   EXTENDED_SYS_STATE (landed state) at 1 Hz, NAMED_VALUE_FLOAT ``water`` (the tank) at 2 Hz;
-* PARAM_VALUE for every PARAM_SET, PARAM_REQUEST_READ and PARAM_REQUEST_LIST, of the two
+* PARAM_VALUE for every PARAM_SET, PARAM_REQUEST_READ and PARAM_REQUEST_LIST, of the
   parameters it has (bytewise-encoded, as PX4): ``COM_OF_LOSS_T`` (the offboard timeout,
-  0..60 s, settable) and ``COM_OBL_RC_ACT`` (5, Hold: the only failsafe it flies; a set to
-  another value is answered with 5);
+  0..60 s, settable), ``COM_OBL_RC_ACT`` (5, Hold: the only offboard-loss failsafe it flies;
+  a set to another value is answered with 5), ``COM_LOW_BAT_ACT`` (the battery failsafe:
+  0 warning only, 2 Land, 3 Return then Land; this vehicle lands for 2 and 3, ``low_battery_
+  action``) and ``BAT_EMERGEN_THR`` (the emergency level, ``emergency_battery``);
+* at or below BAT_EMERGEN_THR in the air, with COM_LOW_BAT_ACT 2 or 3, it switches to
+  AUTO.LAND where it is (a STATUSTEXT says so), lands and disarms, as PX4's failsafe does
+  at the emergency level; at that level it refuses to arm and to enter OFFBOARD (PX4 does
+  not arm with a critical or emergency battery);
 * COMMAND_ACK for every COMMAND_LONG: DO_SET_MODE (176), COMPONENT_ARM_DISARM (400),
   NAV_TAKEOFF (22), NAV_LAND (21), DO_SET_ACTUATOR (187: actuator 1 is the pump, 0..1), and
   SET_MESSAGE_INTERVAL / REQUEST_MESSAGE (accepted); anything else UNSUPPORTED;
@@ -38,9 +44,11 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from fire_env.params import param, require_positive, require_range
-from px4_bridge.autopilot_params import (OFFBOARD_LOSS_ACTION, OFFBOARD_LOSS_TIMEOUT, decode,
-                                         encode, param_id, read_id)
+from fire_env.params import ParameterError, param, require_positive, require_range
+from px4_bridge.autopilot_params import (EMERGENCY_BATTERY, LOW_BATTERY_ACTION,
+                                         LOW_BATTERY_ACTIONS, OFFBOARD_LOSS_ACTION,
+                                         OFFBOARD_LOSS_TIMEOUT, decode, encode, param_id,
+                                         read_id)
 from px4_bridge.mavlink_link import UdpLink, load_signing_key
 from px4_bridge.px4_params import OFFBOARD_LOSS_TIMEOUT_MAX_S
 from px4_bridge.px4_protocol import AutoMode, MainMode, custom_mode, enu_to_ned, ned_to_enu
@@ -92,6 +100,10 @@ class Px4SimParams:
     charge_rate_ps: float = param(0.5, '1/s', 'battery gained per second landed, disarmed, '
                                              'on the pad')
     refill_rate_ps: float = param(0.5, '1/s', 'tank refilled per second on the pad')
+    low_battery_action: int = param(2, '', 'COM_LOW_BAT_ACT (0, 2, 3; PX4 ships 0): with 2 '
+                                    'or 3 it lands at the emergency level')
+    emergency_battery: float = param(0.05, '', "BAT_EMERGEN_THR: the emergency level "
+                                     "(PX4's default 0.05)")
     seed: int = param(0, '', 'motion noise seed')
     signing_key_file: str = param('', '', 'MAVLink 2 signing key (32 bytes or 64 hex '
                                           "digits); '' : unsigned")
@@ -104,6 +116,10 @@ class Px4SimParams:
         require_range('px4_sim.start_battery', self.start_battery, 0.0, 1.0)
         require_range('px4_sim.offboard_loss_s', self.offboard_loss_s, 0.0,
                       OFFBOARD_LOSS_TIMEOUT_MAX_S)
+        if self.low_battery_action not in LOW_BATTERY_ACTIONS:
+            raise ParameterError(f'px4_sim.low_battery_action must be one of '
+                                 f'{sorted(LOW_BATTERY_ACTIONS)}, got {self.low_battery_action!r}')
+        require_range('px4_sim.emergency_battery', self.emergency_battery, 0.0, 1.0)
 
 
 def scenario_physics(controller: ControllerParams, energy: EnergyParams,
@@ -115,7 +131,8 @@ def scenario_physics(controller: ControllerParams, energy: EnergyParams,
             'motion_diffusion_m2ps': controller.motion_diffusion_m2ps,
             'hover_drain_ps': energy.hover_cost, 'motion_drain_ps2_m2': energy.motion_cost,
             'pump_flow_ps': controller.max_flow_ps, 'pad_radius_m': charger.radius_m,
-            'charge_rate_ps': energy.charge_rate_ps, 'refill_rate_ps': energy.refill_rate_ps}
+            'charge_rate_ps': energy.charge_rate_ps, 'refill_rate_ps': energy.refill_rate_ps,
+            'emergency_battery': energy.emergency_energy}
 
 
 class Px4Sim:
@@ -149,7 +166,11 @@ class Px4Sim:
             OFFBOARD_LOSS_TIMEOUT: SimParameter(A.MAV_PARAM_TYPE_REAL32, float(p.offboard_loss_s),
                                                 0.0, OFFBOARD_LOSS_TIMEOUT_MAX_S),
             OFFBOARD_LOSS_ACTION: SimParameter(A.MAV_PARAM_TYPE_INT32, float(HOLD_ACTION),
-                                               HOLD_ACTION, HOLD_ACTION)}
+                                               HOLD_ACTION, HOLD_ACTION),
+            LOW_BATTERY_ACTION: SimParameter(A.MAV_PARAM_TYPE_INT32,
+                                             float(p.low_battery_action), 0, 3),
+            EMERGENCY_BATTERY: SimParameter(A.MAV_PARAM_TYPE_REAL32, float(p.emergency_battery),
+                                            0.0, 1.0)}
         self.events: list[str] = []           # what it told the client, for tests and logs
 
     # -- the world's view ------------------------------------------------------------------------
@@ -177,6 +198,13 @@ class Px4Sim:
         """COM_OF_LOSS_T now [s]."""
         return self.params[OFFBOARD_LOSS_TIMEOUT].value
 
+    @property
+    def battery_emergency(self) -> bool:
+        """At or below BAT_EMERGEN_THR with a battery failsafe that lands (COM_LOW_BAT_ACT 2
+        or 3)."""
+        return (int(self.params[LOW_BATTERY_ACTION].value) in (2, 3)
+                and self.battery <= self.params[EMERGENCY_BATTERY].value)
+
     def hold(self) -> None:
         """AUTO.LOITER at the present position (PX4's Hold)."""
         self.mode = custom_mode(MainMode.AUTO, AutoMode.LOITER)
@@ -193,6 +221,10 @@ class Px4Sim:
         if self.in_mode(MainMode.OFFBOARD) and now - self.setpoint_s > self.offboard_loss_s:
             self.hold()
             self.say(A.MAV_SEVERITY_WARNING, 'Failsafe: offboard signal lost, holding')
+        if self.armed and not self.landed and self.battery_emergency \
+                and not self.in_mode(MainMode.AUTO, AutoMode.LAND):
+            self.mode = custom_mode(MainMode.AUTO, AutoMode.LAND)
+            self.say(A.MAV_SEVERITY_CRITICAL, 'Failsafe: battery emergency, landing')
         if dt > 0.0 and not self.world_holds:
             self.advance(dt)
         self.telemetry(now)
@@ -294,7 +326,10 @@ class Px4Sim:
             result = self.set_mode(int(m.param1), int(m.param2), int(m.param3))
         elif c == A.MAV_CMD_COMPONENT_ARM_DISARM:
             if m.param1 >= 0.5:
-                self.armed, result = True, A.MAV_RESULT_ACCEPTED
+                if self.battery_emergency:
+                    result = A.MAV_RESULT_DENIED
+                else:
+                    self.armed, result = True, A.MAV_RESULT_ACCEPTED
             elif self.landed or int(m.param2) == 21196:       # 21196: force
                 self.armed, result = False, A.MAV_RESULT_ACCEPTED
             else:
@@ -324,6 +359,8 @@ class Px4Sim:
         if not base & A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return A.MAV_RESULT_UNSUPPORTED
         if main == MainMode.OFFBOARD:
+            if self.battery_emergency:
+                return A.MAV_RESULT_DENIED                   # the failsafe keeps it down
             if (self.last_step_s or 0.0) - self.setpoint_s > self.offboard_loss_s:
                 return A.MAV_RESULT_TEMPORARILY_REJECTED      # no setpoint stream: PX4 refuses
             self.mode = custom_mode(MainMode.OFFBOARD)
