@@ -92,8 +92,11 @@ def test_a_two_drone_mission_over_dds_flies_to_the_fire_sprays_and_stays_out_of_
     # trace a failure afterwards from the summary alone.
     series = summary['series']
     steps = len(series['time_s'])
-    assert [len(series[k]) for k in ('true_position_m', 'energy_barrier', 'returning')] == \
-        [steps] * 3
+    assert [len(series[k]) for k in ('true_position_m', 'energy_barrier', 'returning',
+                                     'planner_status')] == [steps] * 4
+    # Each planner's newest result, per step: both planned a path home at some point.
+    for drone in range(2):
+        assert 'ok' in {row[drone] for row in series['planner_status']}
     final = series['true_position_m'][-1]
     assert len(final) == 2 and all(experiment.grid.contains(*xy) for xy in final)
     # h_E is NaN (null in the JSON) only while a drone is over C, where it has none.

@@ -126,6 +126,10 @@ class MissionMonitor(FleetNode):
         self.position_series: list[list[list[float]]] = []
         self.energy_barrier_series: list[list[float]] = []
         self.returning_series: list[list[bool]] = []
+        # ... and its planner's newest result ('ok', 'no_path', 'start_unsafe', ...; '' before
+        # the first): a path kept because no new one could be planned shows here.
+        self.planner_status = [''] * n
+        self.planner_series: list[list[str]] = []
         self.last_fire_t = -math.inf                # the fire's last step [s]
         # Node clock when the last fire step was taken (the start, before the first): the
         # fire's silence and its steps' pace are both measured from it.
@@ -138,6 +142,8 @@ class MissionMonitor(FleetNode):
         for i in range(n):
             ns = f'/uav{i + 1}'
             inp.watch_drone(i, ns, self.grid)
+            inp.records(f'planner{i}', DiagnosticArray, f'{ns}/planner_diagnostics',
+                        msg.RECORD_QOS)
             inp.records(f'diagnostics{i}', DiagnosticArray, f'{ns}/diagnostics', msg.RECORD_QOS)
         inp.temperature('temperature', self.grid)
         inp.subscribe('ground_station', Header, '/ground_station/ready',
@@ -175,6 +181,10 @@ class MissionMonitor(FleetNode):
                 self.heard['planner'][i] = True
             for m in inp.take(f'diagnostics{i}'):
                 self._on_diag(i, m)
+            for m in inp.take(f'planner{i}'):
+                for name, _, _, values in msg.diagnostics_values(m)[1]:
+                    if name == f'uav{i + 1}/charger_planner':
+                        self.planner_status[i] = str(values.get('status', ''))[:32]
         temperature = inp.get('temperature', now)
         if temperature is not None:
             self.temperature = temperature.value
@@ -319,6 +329,7 @@ class MissionMonitor(FleetNode):
         self.position_series.append([[round(float(c), 4) for c in xy] for xy in self.true_pos])
         self.energy_barrier_series.append([round(float(h), 5) for h in self.energy_barrier])
         self.returning_series.append(list(self.returning))
+        self.planner_series.append(list(self.planner_status))
         if any(self.vehicle_state):
             self.vehicle_series.append([dict(v) for v in self.vehicle_state])
         if t >= self.duration - 1e-9:
@@ -428,7 +439,8 @@ class MissionMonitor(FleetNode):
                          'in_a': self.in_a_series,
                          'true_position_m': self.position_series,
                          'energy_barrier': self.energy_barrier_series,
-                         'returning': self.returning_series}
+                         'returning': self.returning_series,
+                         'planner_status': self.planner_series}
         if self.vehicle_series:
             out['series']['vehicle'] = self.vehicle_series
         return out
