@@ -2,6 +2,7 @@
 battery runs out, stays down, and is out of its teammates' programs and of the summary's air."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -115,3 +116,16 @@ def test_a_grounded_drone_the_fire_reaches_is_reported_engulfed():
     record_forced_landings(team, 7.0, positions, [down, flying], [down, flying],
                            [True, False])
     assert team.forced_landings[0]['engulfed_s'] == 6.5
+
+
+def test_firefleet_simulate_says_where_the_failsafe_landed_a_drone(tmp_path, capsys):
+    from firefleet.cli import main
+    out = tmp_path / 'run.json'
+    assert main(['simulate', '--controller', 'decentralized', '--drones', '1', '--seed', '3',
+                 '--duration', '2', '--set', 'team.start_x_m=[1.5]',
+                 '--set', 'team.start_y_m=[1.5]', '--set', 'team.start_energy=[0.07]',
+                 '--json', str(out)]) == 0
+    line = next(text for text in capsys.readouterr().out.splitlines()
+                if text.strip().startswith('forced_landings'))
+    (landing,) = json.loads(out.read_text())['forced_landings']
+    assert f'uav1 at {landing["time_s"]:.2f} s' in line and 'not reached by A' in line
