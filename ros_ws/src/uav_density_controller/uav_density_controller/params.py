@@ -146,7 +146,7 @@ class EnergyParams:
     emergency_energy: float = param(0.05, '1', "E_em: the vehicle's battery failsafe: outside C "
                                     'at or below this it lands where it is and stays down '
                                     "(PX4's BAT_EMERGEN_THR with COM_LOW_BAT_ACT Land); 0: "
-                                    'none, it flies until the battery is empty')
+                                    'none, it comes down where its battery runs out')
 
     def __post_init__(self) -> None:
         s = 'energy.'

@@ -79,6 +79,10 @@
       initial_energy: 0.65
       charge_rate_ps: 0.5
       return_speed_mps: 0.3
+      # E_em (ours): outside C at this level the vehicle's battery failsafe lands it where it
+      # is, for good (PX4's BAT_EMERGEN_THR default, with COM_LOW_BAT_ACT Land): where the
+      # energy barrier failed, better than a battery run flat in the air (docs/controller.md).
+      emergency_energy: 0.05
     charger:
       center_m: [-1.2, -1.2]
       radius_m: 0.5
