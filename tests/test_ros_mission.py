@@ -197,6 +197,14 @@ def test_a_teammate_whose_pose_stops_stays_an_obstacle_where_last_seen_until_los
             seen = controller.neighbours(100.0, here)[2]
             return seen.docked and seen.energy == pytest.approx(0.95) and seen.number == 2
         assert any(battery_heard() for _ in range(50)), 'uav2 battery not heard'
+
+        def grounded_seen():       # down outside C by its battery failsafe: no neighbour
+            battery_pub.publish(m.battery_message(1.2, 0.04, False, False, grounded=True))
+            pose_pub.publish(m.pose_message(1.2, 0.3, -0.5, 0.0))
+            spin(executor, 0.1)
+            return 2 not in controller.neighbours(100.0, here)
+        assert any(grounded_seen() for _ in range(50)), 'a grounded uav2 is still a neighbour'
+        assert controller.silent == [] and controller.lost == []
         # Nothing more from uav2: past the neighbour timeout it is lost, not gone, and kept
         # at rest where it was last seen, with nothing to spray, until the lost timeout.
         later = 100.0 + controller.neighbour_timeout + 0.5

@@ -258,7 +258,8 @@ class ControllerNode(FleetNode):
         physically is, a drone holding its place: at rest and spraying nothing; its number
         goes to ``self.silent``. One whose pose stopped less than ``lost_timeout_s`` ago is
         kept the same way where it was last seen (``self.lost``, and ``self.silent`` too:
-        it cooperates no more).
+        it cooperates no more). One grounded by its battery failsafe is none: on the ground
+        it is nobody to avoid, and its maps are not fused.
         """
         out = {}
         self.silent, self.lost = [], []
@@ -281,17 +282,18 @@ class ControllerNode(FleetNode):
                                                       self.neighbour_timeout)
             battery = None if lost else self.inputs.get(f'battery{j}', now,
                                                         self.neighbour_timeout)
-            if cmd is None:
-                self.silent.append(j)
             # Docked from its battery (the pad charging it or holding it full), else from
             # its altitude; its energy only for who leaves the pads first (``pad_busy``).
             energy, docked, grounded = (battery.value if battery is not None
                                         else (math.nan, on_pad(zj), False))
+            if grounded:
+                continue          # down for good (battery failsafe): no neighbour, no maps
+            if cmd is None:
+                self.silent.append(j)
             out[j] = DroneState(xj, water.value if water is not None and cmd is not None
                                 else 0.0, energy,
                                 velocity_mps=cmd.value if cmd is not None else np.zeros(2),
-                                docked=bool(docked), returning=in_transit(zj), number=j,
-                                grounded=bool(grounded))
+                                docked=bool(docked), returning=in_transit(zj), number=j)
         return out
 
     def share(self, now: float) -> None:
