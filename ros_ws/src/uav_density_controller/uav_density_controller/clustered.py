@@ -107,17 +107,17 @@ class ClusteredController:
         """
         positions = np.array([s.position_m for s in states], dtype=float).reshape(-1, 2)
         # A drone grounded by its battery failsafe joins no group (its own step says so).
-        finite = np.isfinite(positions).all(axis=1) & ~np.array([s.grounded for s in states])
+        usable = np.isfinite(positions).all(axis=1) & ~np.array([s.grounded for s in states])
         results: list[StepResult | None] = [None] * self.n
         calls: list[tuple[list[int], float]] = []
         previous = self._previous
         self._previous = (unsafe, time_s)
         self.last_groups = []
-        groups = detection_groups(np.where(finite[:, None], positions, 1e9), self.radius_m)
+        groups = detection_groups(np.where(usable[:, None], positions, 1e9), self.radius_m)
         for group in groups:
             started = time.perf_counter()
             pooled = pooled_map([maps[i] for i in group], time_s) if len(group) > 1 else None
-            if pooled is not None and all(finite[group]) and self.in_suppression(*pooled):
+            if pooled is not None and all(usable[group]) and self.in_suppression(*pooled):
                 program = self.joint(len(group))
                 program.set_previous_weight(*previous)
                 program.returning = [self.solo[i].returning for i in group]
