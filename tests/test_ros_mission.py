@@ -214,3 +214,33 @@ def test_a_teammate_whose_pose_stops_stays_an_obstacle_where_last_seen_until_los
         assert kept[2].velocity_mps.tolist() == [0.0, 0.0] and kept[2].water == 0.0
         assert controller.neighbours(100.0 + controller.lost_timeout + 0.1, here) == {}
         assert controller.lost == []
+
+
+def test_a_drone_the_battery_failsafe_grounds_stays_down_and_leaves_the_team(experiment):
+    # Two drones 0.9 m apart (neighbours: d = 1.1 m), the second with a battery at the
+    # failsafe's level: it lands at once, where it is, and its teammate flies on without it.
+    team = dataclasses.replace(experiment.team, size=2, start_x_m=(1.2, 1.2),
+                               start_y_m=(1.3, 0.4), start_energy=(0.9, 0.053))
+    scenario = dataclasses.replace(experiment, team=team)
+    with ros_domain(174) as executor:
+        nodes = mission(executor, scenario, 2, duration_s=3.0)
+        monitor = nodes['mission_monitor']
+        spin(executor, 60.0, until=lambda: monitor.done)
+        assert monitor.done, f'the mission did not finish; missing: {monitor.missing()}'
+        summary = monitor.summary(False)
+    (landing,) = summary['forced_landings']
+    assert landing['drone'] == 2 and landing['time_s'] < 1.0
+    assert landing['battery'] <= experiment.energy.emergency_energy
+    series = summary['series']
+    after = [k for k, t in enumerate(series['time_s']) if t > landing['time_s'] + 0.2]
+    assert len(after) > 20
+    # Down for good: it stays where it landed, on the ground, its battery untouched, ...
+    where = {tuple(series['true_position_m'][k][1]) for k in after}
+    assert len(where) == 1
+    assert {series['battery'][k][1] for k in after} == {landing['battery']}
+    # ... and its teammate no longer counts it a neighbour, and keeps flying.
+    assert all(2 not in series['neighbours'][k][0] for k in after)
+    assert summary['a_entries'] == 0 and summary['collisions'] == 0
+    moved = np.hypot(*np.subtract(series['true_position_m'][-1][0],
+                                  series['true_position_m'][after[0]][0]))
+    assert moved > 0.05
