@@ -35,6 +35,7 @@ OFFBOARD_LOSS_ACTIONS = {0: 'Position mode', 1: 'Altitude mode', 2: 'Manual', 3:
 # emergency level BAT_EMERGEN_THR at which 2 and 3 land.
 LOW_BATTERY_ACTION = 'COM_LOW_BAT_ACT'
 LOW_BATTERY_ACTIONS = {0: 'Warning only', 2: 'Land', 3: 'Return, then land at emergency'}
+LOW_BATTERY_LANDS = (2, 3)        # the values that land the drone at BAT_EMERGEN_THR
 EMERGENCY_BATTERY = 'BAT_EMERGEN_THR'
 # A request not answered is sent again after this long [s]; a set answered with another
 # value, at once; at most this many times.
@@ -156,7 +157,7 @@ class ParamSync:
             shown += f' ({OFFBOARD_LOSS_ACTIONS.get(int(e.value), "unknown")})'
         if e.name == LOW_BATTERY_ACTION:
             shown += f' ({LOW_BATTERY_ACTIONS.get(int(e.value), "unknown")})'
-            if int(e.value) == 0:
+            if int(e.value) not in LOW_BATTERY_LANDS:
                 shown += ('; warning: no battery failsafe landing, a drone that cannot get home '
                           'flies until its battery is empty (set it to 2 or 3)')
         return f'{e.name} = {shown}' + (' (set)' if e.wanted is not None else '')

@@ -46,7 +46,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fire_env.params import ParameterError, param, require_positive, require_range
 from px4_bridge.autopilot_params import (EMERGENCY_BATTERY, LOW_BATTERY_ACTION,
-                                         LOW_BATTERY_ACTIONS, OFFBOARD_LOSS_ACTION,
+                                         LOW_BATTERY_ACTIONS, LOW_BATTERY_LANDS,
+                                         OFFBOARD_LOSS_ACTION,
                                          OFFBOARD_LOSS_TIMEOUT, decode, encode, param_id,
                                          read_id)
 from px4_bridge.mavlink_link import UdpLink, load_signing_key
@@ -202,7 +203,7 @@ class Px4Sim:
     def battery_emergency(self) -> bool:
         """At or below BAT_EMERGEN_THR with a battery failsafe that lands (COM_LOW_BAT_ACT 2
         or 3)."""
-        return (int(self.params[LOW_BATTERY_ACTION].value) in (2, 3)
+        return (int(self.params[LOW_BATTERY_ACTION].value) in LOW_BATTERY_LANDS
                 and self.battery <= self.params[EMERGENCY_BATTERY].value)
 
     def hold(self) -> None:

@@ -141,8 +141,8 @@ class SimVehicle(FleetNode):
         """One step of the vehicle's physics; returns the flow released [1/s]."""
         u, vz, f = self.commanded(now)
         was_grounded = self.state.grounded
-        on_ground = self.state.docked or was_grounded
-        released = min(f, self.state.water / dt) if not on_ground else 0.0
+        released = (min(f, self.state.water / dt)
+                    if not (self.state.docked or was_grounded) else 0.0)
         self.state = step_energy(self.state, u, released, dt,
                                  self.charger.contains(*self.position), self.energy)
         on_ground = self.state.docked or self.state.grounded
