@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from charger_planner.planner import (BarrierField, ChargerPlanner, PlannerParams,
-                                     distances_to_polyline, path_into_disc, plan_to_charger)
+                                     distances_to_polyline, path_into_disc, path_length,
+                                     plan_to_charger)
 from fire_env.fire_model import FireField
 from fire_env.regions import unsafe_region
 from uav_density_controller.energy import VehicleEnergy, path_energy, step_energy
@@ -234,6 +235,48 @@ def test_a_negative_escape_distance_is_refused_by_name():
     from fire_env.params import ParameterError
     with pytest.raises(ParameterError, match='planner.escape_m'):
         PlannerParams(escape_m=-0.1)
+
+
+@pytest.mark.parametrize('changes,name', [({'attempts': 0}, 'planner.attempts'),
+                                          ({'attempts': 2.5}, 'planner.attempts'),
+                                          ({'straight_enough': 0.9}, 'planner.straight_enough')])
+def test_bad_attempt_settings_are_refused_by_name(changes, name):
+    from fire_env.params import ParameterError
+    with pytest.raises(ParameterError, match=name):
+        PlannerParams(**changes)
+
+
+def test_the_validity_callback_is_is_valid(paper):
+    field = BarrierField(paper.grid, fire_at(paper, 6.0), np.empty((0, 2)), SIGMA, EPS, 0.025)
+    valid = field.validity_checker()
+    x_min, x_max, y_min, y_max = paper.grid.bounds
+    rng = np.random.default_rng(11)
+    points = list(rng.uniform(x_min - 0.2, x_max + 0.2, size=(4000, 2)))
+    # The domain's corners and edges, and just outside them.
+    points += [(x, y) for x in (x_min, x_max, x_max + 1e-9, 0.0)
+               for y in (y_min, y_max, y_min - 1e-9, 0.0)]
+    assert any(field.is_valid(*p) for p in points) and not all(field.is_valid(*p)
+                                                               for p in points)
+    for x, y in points:
+        assert valid((float(x), float(y))) == field.is_valid(x, y), (x, y)
+
+
+def test_a_path_the_long_way_round_is_planned_again(paper):
+    # A wall between the drone and C with two gaps: through the near one the way is 3.3 m,
+    # through the far one, at the south wall, 4.2 m or more. RRT-Connect alone goes the long
+    # way about one plan in four; keeping the shortest of six, hardly ever.
+    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
+    unsafe = (np.abs(x) < 0.15) & ~((y > 0.1) & (y < 1.1)) & (y > -1.1)
+    start = np.array([1.2, 1.4])
+
+    def long_ways(attempts):
+        lengths = [path_length(start, plan(paper, start, unsafe, attempts=attempts).path)
+                   for _ in range(40)]
+        assert min(lengths) > 3.2
+        return sum(length > 3.8 for length in lengths)
+
+    assert long_ways(1) >= 3
+    assert long_ways(6) <= 1
 
 
 @pytest.mark.parametrize('shape,factor', [((40, 40), 4), ((13, 29), 3), ((6, 5), 1)])

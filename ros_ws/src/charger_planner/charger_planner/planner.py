@@ -18,7 +18,9 @@ once with ``scipy.ndimage.gaussian_filter``:
 The barrier inflates A by exactly the margin the drone's density spread needs. Edges are
 checked at a resolution finer than the grid (``check_resolution_m``), on h resampled to
 that resolution. The goal is the disc C itself (a goal region, ``goal_margin_m`` inside
-its rim), the path is shortened by OMPL's simplifier, and handed on as waypoints after the
+its rim). A path that is not nearly straight (``straight_enough``) is searched for again,
+up to ``attempts`` times, since RRT-Connect's first path may go the long way round the
+fire; the shortest is shortened by OMPL's simplifier and handed on as waypoints after the
 start. A start that breaks the barrier (a drone riding its own barrier at A's edge) is
 refused, or with ``escape_m`` > 0 joined to the nearest valid point within that distance,
 which becomes the first waypoint.
@@ -75,10 +77,21 @@ class PlannerParams:
     front_reach: float = param(0.0, '1', "metres A's growing edge is assumed to advance per "
                                          'metre flown along a path (0: plan against A as it '
                                          'is)')
+    attempts: int = param(3, '', 'RRT-Connect plans per request at most: a path longer than '
+                                 'straight_enough times the straight distance to C is '
+                                 'planned again, and the shortest kept')
+    straight_enough: float = param(1.1, '1', 'a path at most this many times the straight '
+                                             'distance to C is kept without another plan')
     front_horizon_m: float = param(0.5, 'm', "the farthest A's growing edge is assumed to "
                                              'advance (with front_reach)')
 
     def __post_init__(self) -> None:
+        if not isinstance(self.attempts, int) or self.attempts < 1:
+            raise ParameterError(f'planner.attempts must be an integer >= 1, got '
+                                 f'{self.attempts!r}')
+        if not self.straight_enough >= 1.0:
+            raise ParameterError(f'planner.straight_enough must be >= 1, got '
+                                 f'{self.straight_enough!r}')
         for f in dataclasses.fields(self):
             check = require_non_negative if f.name in ('escape_m', 'front_reach') \
                 else require_positive
@@ -149,6 +162,30 @@ class BarrierField:
         """Valid for planning: in Ω and a margin of one fine cell inside the safe set."""
         cell = self._cell(x, y)
         return cell is not None and bool(self.valid[cell])
+
+    def validity_checker(self):
+        """``is_valid`` of an OMPL state, for the planner's validity callback.
+
+        The callback is called for every sampled state and every step along an edge (about
+        two thousand times a plan) and was three quarters of a plan's time; this does the
+        same arithmetic as ``_cell`` on the mask's bytes, with no call, tuple or numpy scalar
+        in between (tested to agree with ``is_valid``).
+        """
+        x_min, x_max, y_min, y_max = self._bounds
+        fine = self.fine_cell
+        rows, cols = self.valid.shape
+        last_row, last_col = rows - 1, cols - 1
+        mask = np.ascontiguousarray(self.valid, dtype=bool).tobytes()
+
+        def valid(state) -> bool:
+            x, y = state[0], state[1]
+            if not (x_min <= x <= x_max and y_min <= y <= y_max):
+                return False
+            col = int((x - x_min) / fine)
+            row = int((y - y_min) / fine)
+            return mask[(row if row < last_row else last_row) * cols
+                        + (col if col < last_col else last_col)] == 1
+        return valid
 
     def nearest_valid(self, x: float, y: float, radius_m: float) -> tuple[float, float] | None:
         """The centre of the valid fine cell nearest to (x, y) within ``radius_m``, or None."""
@@ -271,7 +308,7 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     bounds.setHigh(1, y_max)
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(lambda s: field.is_valid(s[0], s[1]))
+    setup.setStateValidityChecker(field.validity_checker())
     info = setup.getSpaceInformation()
     # Check edges at least every fine cell (the validity margin is one fine cell).
     step = min(params.check_resolution_m, field.fine_cell)
@@ -282,13 +319,32 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     b[0], b[1] = gx, gy
     setup.setStartAndGoalStates(a, b, goal_threshold)
     setup.setPlanner(og.RRTConnect(info))
-    solved = setup.solve(params.max_plan_time_s)
+    # RRT-Connect's first path goes whichever way round the fire its trees met, and the
+    # simplifier cannot move it to the other side: in a traced mission one plan in thirteen
+    # went the long way (4.9 m against 1.9 m), and the energy barrier, budgeting it, sent the
+    # drone home. A path that is not nearly straight is planned again and the shortest kept;
+    # each is only cut short of its needless vertices (a tenth of a full simplification, and
+    # enough to tell which way round it goes), and the one kept is then simplified.
+    straight = math.hypot(gx - sx, gy - sy)
+    best, found, simplifier, length = None, None, None, math.inf
+    for attempt in range(params.attempts):
+        if attempt:
+            setup.clear()
+        if not (setup.solve(params.max_plan_time_s) and setup.haveExactSolutionPath()):
+            break       # a way hard to find is not sought again
+        found = og.PathGeometric(setup.getSolutionPath())
+        simplifier = simplifier or setup.getPathSimplifier()     # made by the first solve
+        simplifier.reduceVertices(found)
+        if found.length() < length:
+            best, length = found, found.length()
+        if length <= params.straight_enough * straight:
+            break
     path = None
-    if solved and setup.haveExactSolutionPath():
-        setup.simplifySolution(params.max_plan_time_s)
-        states = setup.getSolutionPath()
-        path = np.array([(states.getState(i)[0], states.getState(i)[1])
-                         for i in range(states.getStateCount())])
+    if best is not None:
+        simplifier.simplify(best, params.max_plan_time_s)
+        path = np.array([(best.getState(i)[0], best.getState(i)[1])
+                         for i in range(best.getStateCount())])
+    del best, found, simplifier
     del a, b, setup, space, bounds, info
     if path is None:
         return result('no_path', 'no safe path to the charger found in '
