@@ -138,6 +138,11 @@ def test_bench_planner_prints_and_writes_the_stages(tmp_path):
     early = rows[0]
     assert early['statuses'].get('ok', 0) == early['plans_timed'] > 0
     assert f'{early["ms_median"]:.2f}' in printed
+    # How often each planner went the long way round, as a share of its paths.
+    for row in rows:
+        assert set(row['long_way_share']) == {'single', 'scenario'}
+        assert all(v is None or 0.0 <= v <= 1.0 for v in row['long_way_share'].values())
+    assert 'long 1' in printed
 
 
 def test_bench_messages_prints_and_writes_both_readings(tmp_path):

@@ -1,5 +1,6 @@
 """The batch simulator with a team in the loop, and the study built on it."""
 
+import dataclasses
 import json
 
 import pytest
@@ -20,6 +21,8 @@ def test_the_same_seed_gives_the_same_summary_and_other_seeds_differ(paper):
         run.pop('wall_time_s')
         run.pop('controller_ms_median')
         run.pop('controller_ms_p95')
+        run.pop('planner_ms_median')
+        run.pop('planner_s_total')
         run['series'].pop('controller_ms')
     assert json.dumps(runs[0], sort_keys=True) == json.dumps(runs[1], sort_keys=True)
     assert runs[0]['series']['battery'] != runs[2]['series']['battery']
@@ -151,6 +154,21 @@ def test_the_centralized_team_runs_and_reports_per_team_steps(paper):
     team = simulate(paper, 'centralized', 3, 1, SHORT_S)
     assert team['solved_steps'] == int(round(SHORT_S / paper.run.dt_s))
     assert team['controller_ms_median'] > 0
+
+
+def test_the_summary_says_how_much_planning_the_run_did(paper):
+    run = simulate(paper, 'decentralized', 2, 1, SHORT_S)
+    # Every drone plans at the start, and again at least every replan period.
+    assert run['planner_plans'] >= 2
+    assert 0.0 < run['planner_s_total'] < run['wall_time_s']
+    assert run['planner_ms_median'] > 0.0
+    from firefleet.bench import bench_study, format_study_table
+    short = dataclasses.replace(paper, run=dataclasses.replace(paper.run, duration_s=0.5))
+    result = bench_study(short, sizes=(2,), seeds_per_size=1)
+    printed = format_study_table(result)
+    row = result['rows'][0]
+    assert row['planner_plans'] >= 2 and 'plan s' in printed
+    assert f'{row["planner_s_total"]:.2f}' in printed
 
 
 def test_bad_simulate_arguments_are_refused(paper, capsys):

@@ -362,18 +362,28 @@ def _gave_way(row: dict[str, Any]) -> str:
 
 PLANNER_STAGES_S = (0.0, 5.0, 10.0, 15.0, 20.0)
 PLANNER_STARTS = 20
+# Plans per start and planner; a path longer than LONG_WAY times the shortest found from the
+# same start (by either planner) went the long way round.
+PLANNER_REPEATS = 5
+LONG_WAY = 1.2
 
 
 def bench_planner(base: Scenario, stages_s: tuple[float, ...] = PLANNER_STAGES_S,
-                  starts: int = PLANNER_STARTS, seed: int = 0) -> dict[str, Any]:
-    """Planning time from random safe starts to C on the uncontrolled fire at several times."""
-    from charger_planner.planner import BarrierField, plan_to_charger, seed_ompl
+                  starts: int = PLANNER_STARTS, seed: int = 0,
+                  repeats: int = PLANNER_REPEATS) -> dict[str, Any]:
+    """Planning time from random safe starts to C on the uncontrolled fire at several times,
+    and how often a path goes the long way round: the scenario's planner against one
+    RRT-Connect plan per request (``planner.attempts`` = 1), ``repeats`` plans each per
+    start."""
+    from charger_planner.planner import BarrierField, path_length, plan_to_charger, seed_ompl
     from fire_env.regions import unsafe_region
 
     seed_ompl(seed)
     rng = np.random.default_rng(seed)
     field = FireField(base.grid, base.fire, base.wind())
     x_min, x_max, y_min, y_max = base.grid.bounds
+    planners = {'single': dataclasses.replace(base.planner, attempts=1),
+                'scenario': base.planner}
     rows, elapsed = [], 0.0
     for stage in sorted(stages_s):
         while elapsed < stage - 1e-9:
@@ -387,35 +397,60 @@ def bench_planner(base: Scenario, stages_s: tuple[float, ...] = PLANNER_STAGES_S
                                       rng.uniform(y_min + 0.2, y_max - 0.2, 50 * starts)])
         safe = [c for c in candidates if barrier.is_valid(*c)][:starts]
         times, statuses = [], {}
+        long_ways = {name: 0 for name in planners}
+        paths = {name: 0 for name in planners}
         for start in safe:
-            result = plan_to_charger(base.grid, start, unsafe, base.charger, base.planner,
-                                     base.controller.sigma_localization_m,
-                                     base.controller.safety_epsilon)
-            statuses[result.status] = statuses.get(result.status, 0) + 1
-            if result.status in ('ok', 'no_path'):
-                times.append(result.plan_time_s * 1e3)
+            lengths = {name: [] for name in planners}
+            for name, params in planners.items():
+                for _ in range(repeats):
+                    result = plan_to_charger(base.grid, start, unsafe, base.charger, params,
+                                             base.controller.sigma_localization_m,
+                                             base.controller.safety_epsilon)
+                    if result.status == 'ok':
+                        lengths[name].append(path_length(start, result.path))
+                    if name == 'scenario':
+                        statuses[result.status] = statuses.get(result.status, 0) + 1
+                        if result.status in ('ok', 'no_path'):
+                            times.append(result.plan_time_s * 1e3)
+            shortest = min((v for found in lengths.values() for v in found), default=None)
+            for name, found in lengths.items():
+                paths[name] += len(found)
+                long_ways[name] += sum(v > LONG_WAY * shortest for v in found)
         rows.append({'fire_time_s': stage, 'unsafe_area_m2':
                      float(unsafe.sum()) * base.grid.cell_area_m2,
                      'plans_timed': len(times),
                      'ms_median': statistics.median(times) if times else None,
                      'ms_p95': percentile(times, 95) if times else None,
-                     'statuses': statuses})
-    return {'benchmark': 'planner', 'starts_per_stage': starts,
+                     'statuses': statuses,
+                     'long_way_share': {name: long_ways[name] / paths[name] if paths[name]
+                                        else None for name in planners}})
+    return {'benchmark': 'planner', 'starts_per_stage': starts, 'repeats': repeats,
             'max_plan_time_s': base.planner.max_plan_time_s,
+            'attempts': base.planner.attempts, 'long_way_factor': LONG_WAY,
             'machine': machine(),
             'rows': rows}
 
 
 def format_planner_table(result: dict[str, Any]) -> str:
     lines = [f'planner: time per plan to the charger from up to {result["starts_per_stage"]} '
-             f'random safe starts (budget {result["max_plan_time_s"]} s)',
-             f'{"fire t s":>8} {"A m2":>6} {"timed":>5} {"median ms":>9} {"p95 ms":>8}  statuses']
+             f'random safe starts, {result["repeats"]} plans each (budget '
+             f'{result["max_plan_time_s"]} s, up to {result["attempts"]} attempts)',
+             f'{"fire t s":>8} {"A m2":>6} {"timed":>5} {"median ms":>9} {"p95 ms":>8} '
+             f'{"long 1":>7} {"long":>6}  statuses']
+
+    def share(value):
+        return '' if value is None else f'{100 * value:.1f}%'
+
     for r in result['rows']:
         median = '' if r['ms_median'] is None else f'{r["ms_median"]:.2f}'
         p95 = '' if r['ms_p95'] is None else f'{r["ms_p95"]:.2f}'
         statuses = ', '.join(f'{k} {v}' for k, v in sorted(r['statuses'].items()))
         lines.append(f'{r["fire_time_s"]:>8.1f} {r["unsafe_area_m2"]:>6.2f} '
-                     f'{r["plans_timed"]:>5d} {median:>9} {p95:>8}  {statuses}')
+                     f'{r["plans_timed"]:>5d} {median:>9} {p95:>8} '
+                     f'{share(r["long_way_share"]["single"]):>7} '
+                     f'{share(r["long_way_share"]["scenario"]):>6}  {statuses}')
+    lines.append(f'(long: paths longer than {result["long_way_factor"]} x the shortest found '
+                 'from the same start; long 1: with one RRT-Connect plan per request)')
     return '\n'.join(lines)
 
 
@@ -436,7 +471,9 @@ def bench_study(base: Scenario, sizes: tuple[int, ...] = STUDY_SIZES, seed: int 
             rows.append({'controller': controller, 'drones': n,
                          'simulated_s': summary['duration_s'],
                          'wall_s': summary['wall_time_s'],
-                         'controller_ms_median': summary['controller_ms_median']})
+                         'controller_ms_median': summary['controller_ms_median'],
+                         'planner_plans': summary['planner_plans'],
+                         'planner_s_total': summary['planner_s_total']})
     baseline = simulate(base, 'none')['wall_time_s']
     total = seeds_per_size * sum(r['wall_s'] for r in rows) + baseline
     return {'benchmark': 'study', 'machine': machine(), 'seed': seed, 'rows': rows,
@@ -448,10 +485,13 @@ def format_study_table(result: dict[str, Any]) -> str:
     lines = [f'one simulation of {result["rows"][0]["simulated_s"]:g} s (seed {result["seed"]}, '
              f'one core), wall time',
              f'{"controller":>13} {"drones":>6} {"wall s":>7} {"x real time":>11} '
-             f'{"ctl ms":>7}', machine_line(result)]
+             f'{"ctl ms":>7} {"plans":>5} {"plan s":>6}', machine_line(result)]
     for r in result['rows']:
         lines.append(f'{r["controller"]:>13} {r["drones"]:>6} {r["wall_s"]:>7.2f} '
-                     f'{r["simulated_s"] / r["wall_s"]:>11.1f} {r["controller_ms_median"]:>7.3f}')
+                     f'{r["simulated_s"] / r["wall_s"]:>11.1f} {r["controller_ms_median"]:>7.3f} '
+                     f'{r["planner_plans"]:>5d} {r["planner_s_total"]:>6.2f}')
+    lines.append('(plans: plans to C made by the drones\' planners; plan s: their wall time '
+                 'together)')
     lines.append(f'baseline (no drones): {result["baseline_wall_s"]:.2f} s')
     lines.append(f'the paper\'s study ({result["seeds_per_size"]} seeds x {len(result["rows"])} '
                  f'(controller, size) + baseline) on {result["cores"]} cores: about '

@@ -30,6 +30,8 @@ infeasible_steps          controller steps where a constraint gave way: total, s
                           steps on which a program was solved (not docked or hovering)
 controller_ms_median/p95  wall time per controller call (per drone decentralized, per team
                           centralized)
+planner_plans             plans to C the drones' planners made (``planner_ms_median``: wall
+                          time per plan; ``planner_s_total``: of all of them together)
 ========================  ====================================================================
 """
 
@@ -210,6 +212,10 @@ def simulate(scenario: Scenario, controller: str = 'none', drones: int | None = 
               'burned_fraction': timeline.burned_fraction}
     if team is not None:
         summary.update(_team_summary(team, scenario))
+        plans = run.plan_times
+        summary.update({'planner_plans': len(plans),
+                        'planner_ms_median': statistics.median(plans) * 1e3 if plans else None,
+                        'planner_s_total': float(sum(plans))})
         series.update({'battery': team.battery, 'water': team.water, 'h_true': team.h_true,
                        'h_measured': team.h_measured, 'controller_ms': team.controller_ms})
     summary['series'] = series
