@@ -279,6 +279,37 @@ def test_a_path_the_long_way_round_is_planned_again(paper):
     assert long_ways(6) <= 1
 
 
+def test_a_planners_paths_do_not_depend_on_what_was_planned_before(paper):
+    # The same drone's planner in a run of the same seed plans the same paths, whatever other
+    # plans the process made first, and another drone's planner draws other random numbers.
+    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
+    unsafe = (np.abs(x) < 0.15) & ~((y > 0.1) & (y < 1.1)) & (y > -1.1)
+
+    def paths(drone, seed=7):
+        planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(attempts=1), SIGMA,
+                                 EPS, seed=seed, drone=drone)
+        found = []
+        for k in range(6):        # every update replans: each one a quarter period later
+            planner.path = None
+            planner.update(0.5 * k, (1.2, 1.4), unsafe)
+            found.append(planner.path.round(9).tolist())
+        return found
+
+    first = paths(drone=1)
+    for _ in range(5):            # plans in between draw from OMPL's generator
+        plan(paper, (1.2, 1.4), unsafe)
+    assert paths(drone=1) == first
+    assert len({str(p) for p in first}) > 1, 'the plans of one planner differ'
+    assert paths(drone=2) != first and paths(drone=1, seed=8) != first
+
+
+def test_plan_seeds_are_a_function_of_seed_drone_and_count():
+    from charger_planner.planner import plan_seed
+    seeds = {plan_seed(s, d, k) for s in (0, 1) for d in (0, 1, 2) for k in range(50)}
+    assert len(seeds) == 300 and 0 not in seeds
+    assert plan_seed(3, 1, 4) == plan_seed(3, 1, 4) and 0 < plan_seed(-1, 0, 0) < 2 ** 32
+
+
 @pytest.mark.parametrize('shape,factor', [((40, 40), 4), ((13, 29), 3), ((6, 5), 1)])
 def test_the_fine_mask_is_ndimage_zoom_and_erosion(shape, factor):
     from scipy import ndimage

@@ -28,6 +28,22 @@ def test_the_same_seed_gives_the_same_summary_and_other_seeds_differ(paper):
     assert runs[0]['series']['battery'] != runs[2]['series']['battery']
 
 
+def test_a_run_is_the_same_whichever_runs_came_before_it_in_the_process(paper):
+    # A study's worker runs many seeds in one process; each plan reseeds OMPL from the run's
+    # seed, the drone and the plan's number, so rerunning one seed gives its row again.
+    # (15 s: long enough for the plans to matter; before per-plan seeds, these two differed.)
+    def clean(run):
+        for key in ('wall_time_s', 'controller_ms_median', 'controller_ms_p95',
+                    'planner_ms_median', 'planner_s_total'):
+            run.pop(key)
+        run['series'].pop('controller_ms')
+        return json.dumps(run, sort_keys=True)
+
+    first = clean(simulate(paper, 'decentralized', 2, 3, 15.0))
+    simulate(paper, 'decentralized', 2, 4, 15.0)
+    assert clean(simulate(paper, 'decentralized', 2, 3, 15.0)) == first
+
+
 def test_none_reproduces_the_fire_alone(paper):
     summary = simulate(paper, 'none', duration_s=SHORT_S)
     field = FireField(paper.grid, paper.fire, paper.wind())

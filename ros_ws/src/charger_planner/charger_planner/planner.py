@@ -33,8 +33,11 @@ home), so a corridor the fire will have closed by the time the drone gets there 
 home, and the energy barrier budgets the way that will still be open.
 
 OMPL objects are created per plan and released before returning: a long-lived nanobind object
-would be reported as leaked at interpreter exit. OMPL seeds its random numbers once per process
-(``ompl.util.RNG.setSeed`` before the first plan); the planner does so from its seed.
+would be reported as leaked at interpreter exit. Each plan of a ``ChargerPlanner`` seeds OMPL's
+random numbers (``ompl.util.RNG.setSeed``, which reseeds the generator that seeds the RNG of
+every OMPL object made after it) from the planner's seed and the plan's number
+(``plan_seed``), so a plan does not depend on what was planned before it in the process: a
+run of the batch simulator is the same whichever runs came before it.
 """
 
 from __future__ import annotations
@@ -243,12 +246,15 @@ def erode_3x3(mask: np.ndarray) -> np.ndarray:
 def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
                     charger: ChargerParams, params: PlannerParams, sigma_m: float,
                     epsilon: float, neighbours: np.ndarray | None = None,
-                    margin_m: float = 0.0, growth: np.ndarray | None = None) -> PlanResult:
+                    margin_m: float = 0.0, growth: np.ndarray | None = None,
+                    seed: int | None = None) -> PlanResult:
     """One RRT-Connect plan from ``start`` to C; never raises for bad input.
 
     ``growth``: the cells of A that became unsafe lately, A's growing edge (with
-    ``params.front_reach`` > 0 the plan keeps clear of where it will have advanced to)."""
-    from ompl import base as ob, geometric as og
+    ``params.front_reach`` > 0 the plan keeps clear of where it will have advanced to).
+    ``seed`` (> 0): OMPL's random numbers for this plan, so that the same inputs and seed give
+    the same path; None: they go on from the plans before it."""
+    from ompl import base as ob, geometric as og, util as ou
 
     started = time.perf_counter()
 
@@ -299,6 +305,11 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
         return result('no_path', 'no safe part of the charger to plan to')
     (gx, gy), goal_threshold = goal
 
+    if seed is not None:
+        # OMPL logs an error on every reseed after the first ("will not lead to deterministic
+        # sampling"): it reseeds all the same, and every OMPL object below is new.
+        ou.setLogLevel(ou.LOG_NONE)
+        ou.RNG.setSeed(int(seed))
     space = ob.RealVectorStateSpace(2)
     bounds = ob.RealVectorBounds(2)
     x_min, x_max, y_min, y_max = grid.bounds
@@ -341,7 +352,10 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
             break
     path = None
     if best is not None:
-        simplifier.simplify(best, params.max_plan_time_s)
+        # To the end rather than to a time budget, so that a slower machine plans the same
+        # path (the search alone has the budget: a search that succeeds does so in a few
+        # hundred microseconds).
+        simplifier.simplifyMax(best)
         path = np.array([(best.getState(i)[0], best.getState(i)[1])
                          for i in range(best.getStateCount())])
     del best, found, simplifier
@@ -413,8 +427,17 @@ def safe_goal(field: BarrierField, centre: tuple[float, float],
     return None
 
 
+def plan_seed(seed: int, drone: int, count: int) -> int:
+    """OMPL's seed for the ``count``-th plan of drone ``drone``'s planner in a run seeded
+    ``seed``: a function of these three only (never 0, which OMPL refuses)."""
+    entropy = [int(v) % 2 ** 63 for v in (seed, drone, count)]     # SeedSequence takes no < 0
+    state = np.random.SeedSequence(entropy).generate_state(1)
+    return int(state[0]) or 1
+
+
 def seed_ompl(seed: int) -> None:
-    """Seed OMPL's process-wide random numbers, once (it ignores later seeds)."""
+    """Seed OMPL's process-wide random numbers, once, and silence its log (the plans
+    report their failures). Plans given a ``seed`` reseed them (``plan_to_charger``)."""
     from ompl import util as ou
     if not _SEEDED:
         ou.setLogLevel(ou.LOG_NONE)     # failures are reported in PlanResult
@@ -430,15 +453,19 @@ class ChargerPlanner:
     changed within ``corridor_m`` of it. A failed plan keeps the last valid path and says why.
     ``epsilon`` is the team's ε; ``share`` and ``team_size`` say which part of it the drone's
     controller keeps (``controller.safety_share``; 'team' of 1 for the centralized team's ε).
+    ``seed`` and ``drone`` (the drone's index in the team) seed each plan (``plan_seed``).
     """
 
     def __init__(self, grid: Grid, charger: ChargerParams, params: PlannerParams,
                  sigma_m: float, epsilon: float, seed: int = 0,
-                 margin_m: float = 0.0, share: str = 'team', team_size: int = 1) -> None:
+                 margin_m: float = 0.0, share: str = 'team', team_size: int = 1,
+                 drone: int = 0) -> None:
         if params.goal_margin_m >= charger.radius_m:
             raise ParameterError(f'planner.goal_margin_m ({params.goal_margin_m}) must be '
                                  f'below charger.radius_m ({charger.radius_m})')
         seed_ompl(seed)
+        # Each plan's random numbers: (seed, drone, the plan's number) (``plan_seed``).
+        self.seed, self.drone, self.plans = int(seed), int(drone), 0
         self.grid, self.charger, self.params = grid, charger, params
         self.sigma_m, self.epsilon, self.margin_m = sigma_m, epsilon, margin_m
         # ε is the team's (the whole ε for a centralized team: share 'team', team_size 1);
@@ -455,14 +482,14 @@ class ChargerPlanner:
     @classmethod
     def for_controller(cls, grid: Grid, charger: ChargerParams, params: PlannerParams,
                        controller, seed: int, centralized: bool,
-                       team_size: int) -> 'ChargerPlanner':
+                       team_size: int, drone: int = 0) -> 'ChargerPlanner':
         """The planner of a drone whose controller has ``controller`` (ControllerParams):
         the part of ε that program keeps — the whole ε for the centralized team's program,
         else ``controller.safety_share`` in a team of ``team_size``."""
         c = controller
         return cls(grid, charger, params, c.sigma_localization_m, c.safety_epsilon, seed,
                    c.safety_margin_m, share='team' if centralized else c.safety_share,
-                   team_size=1 if centralized else team_size)
+                   team_size=1 if centralized else team_size, drone=drone)
 
     def update(self, time_s: float, position: Sequence[float], unsafe: np.ndarray,
                neighbours: np.ndarray | None = None) -> PlanResult | None:
@@ -477,7 +504,8 @@ class ChargerPlanner:
                                     1 + int(np.isfinite(near).all(axis=1).sum()))
             result = plan_to_charger(self.grid, x, unsafe, self.charger, self.params,
                                      self.sigma_m, epsilon, neighbours, self.margin_m,
-                                     growth)
+                                     growth, plan_seed(self.seed, self.drone, self.plans))
+            self.plans += 1
             self.last = result
             self._planned_at = time_s
             if result.status == 'ok':

@@ -66,8 +66,8 @@ class PlannerNode(FleetNode):
         # The path is checked against the drone's part of the barrier, as its controller
         # keeps it (the whole ε for the centralized team's program).
         self.planner = ChargerPlanner.for_controller(self.grid, s['charger'], s['planner'], c,
-                                                     seed + self.drone, centralized,
-                                                     self.team_size)
+                                                     seed, centralized, self.team_size,
+                                                     drone=self.drone)
         self.inputs = Inputs(self)
         self.inputs.pose('pose', 'pose')
         self.inputs.unsafe('unsafe', self.grid)

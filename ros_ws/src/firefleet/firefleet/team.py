@@ -102,8 +102,8 @@ class TeamRun:
         # Each planner checks the drone's part of the barrier, as its controller keeps it.
         self.planners = [ChargerPlanner.for_controller(self.grid, sc.charger, sc.planner,
                                                        sc.controller, seed,
-                                                       mode == 'centralized', n)
-                         for _ in range(n)]
+                                                       mode == 'centralized', n, drone=i)
+                         for i in range(n)]
         self.plan_times: list[float] = []
         self.noise_m = sc.controller.sigma_localization_m
         self.diffusion = sc.controller.motion_diffusion_m2ps
