@@ -80,11 +80,13 @@ class PlannerParams:
     front_reach: float = param(0.0, '1', "metres A's growing edge is assumed to advance per "
                                          'metre flown along a path (0: plan against A as it '
                                          'is)')
-    attempts: int = param(3, '', 'RRT-Connect plans per request at most: a path longer than '
-                                 'straight_enough times the straight distance to C is '
-                                 'planned again, and the shortest kept')
+    attempts: int = param(3, '', 'RRT-Connect searches per plan at most: while the shortest '
+                                 'path found is longer than straight_enough times the '
+                                 'straight distance to the goal, search again')
     straight_enough: float = param(1.1, '1', 'a path at most this many times the straight '
-                                             'distance to C is kept without another plan')
+                                             "distance to the goal (C's centre, or its valid "
+                                             'point nearest the centre) is kept without '
+                                             'another search')
     front_horizon_m: float = param(0.5, 'm', "the farthest A's growing edge is assumed to "
                                              'advance (with front_reach)')
 
@@ -344,7 +346,8 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
         if not (setup.solve(params.max_plan_time_s) and setup.haveExactSolutionPath()):
             break       # a way hard to find is not sought again
         found = og.PathGeometric(setup.getSolutionPath())
-        simplifier = simplifier or setup.getPathSimplifier()     # made by the first solve
+        if simplifier is None:
+            simplifier = setup.getPathSimplifier()      # SimpleSetup makes it in solve()
         simplifier.reduceVertices(found)
         if found.length() < length:
             best, length = found, found.length()
