@@ -63,6 +63,12 @@ def wall(paper, gap=None):
     return a
 
 
+def two_gap_wall(paper):
+    """``wall`` with a gap at y in (0.1, 1.1) and open south of y = -1.1."""
+    _, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
+    return wall(paper, gap=(0.1, 1.1)) & (y > -1.1)
+
+
 def test_a_wall_with_one_gap_is_crossed_through_the_gap(paper):
     unsafe = wall(paper, gap=(0.6, 1.6))
     result = plan(paper, (1.5, -0.5), unsafe)
@@ -265,8 +271,7 @@ def test_a_path_the_long_way_round_is_planned_again(paper):
     # A wall between the drone and C with two gaps: through the near one the way is 3.3 m,
     # through the far one, at the south wall, 4.2 m or more. RRT-Connect alone goes the long
     # way about one plan in four; keeping the shortest of six, hardly ever.
-    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
-    unsafe = (np.abs(x) < 0.15) & ~((y > 0.1) & (y < 1.1)) & (y > -1.1)
+    unsafe = two_gap_wall(paper)
     start = np.array([1.2, 1.4])
 
     def long_ways(attempts):
@@ -282,8 +287,7 @@ def test_a_path_the_long_way_round_is_planned_again(paper):
 def test_a_planners_paths_do_not_depend_on_what_was_planned_before(paper):
     # The same drone's planner in a run of the same seed plans the same paths, whatever other
     # plans the process made first, and another drone's planner draws other random numbers.
-    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
-    unsafe = (np.abs(x) < 0.15) & ~((y > 0.1) & (y < 1.1)) & (y > -1.1)
+    unsafe = two_gap_wall(paper)
 
     def paths(drone, seed=7):
         planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(attempts=1), SIGMA,

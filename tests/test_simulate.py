@@ -15,16 +15,18 @@ from firefleet.simulate import TeamTimeline, _team_summary, airborne_collisions_
 SHORT_S = 2.0
 
 
+def without_timings(run):
+    """The summary as JSON, less the wall times (which differ from run to run)."""
+    for key in ('wall_time_s', 'controller_ms_median', 'controller_ms_p95',
+                'planner_ms_median', 'planner_s_total'):
+        run.pop(key)
+    run['series'].pop('controller_ms')
+    return json.dumps(run, sort_keys=True)
+
+
 def test_the_same_seed_gives_the_same_summary_and_other_seeds_differ(paper):
     runs = [simulate(paper, 'decentralized', 2, seed, SHORT_S) for seed in (1, 1, 2)]
-    for run in runs:
-        run.pop('wall_time_s')
-        run.pop('controller_ms_median')
-        run.pop('controller_ms_p95')
-        run.pop('planner_ms_median')
-        run.pop('planner_s_total')
-        run['series'].pop('controller_ms')
-    assert json.dumps(runs[0], sort_keys=True) == json.dumps(runs[1], sort_keys=True)
+    assert without_timings(runs[0]) == without_timings(runs[1])
     assert runs[0]['series']['battery'] != runs[2]['series']['battery']
 
 
@@ -32,16 +34,9 @@ def test_a_run_is_the_same_whichever_runs_came_before_it_in_the_process(paper):
     # A study's worker runs many seeds in one process; each plan reseeds OMPL from the run's
     # seed, the drone and the plan's number, so rerunning one seed gives its row again.
     # (15 s: long enough for the plans to matter; before per-plan seeds, these two differed.)
-    def clean(run):
-        for key in ('wall_time_s', 'controller_ms_median', 'controller_ms_p95',
-                    'planner_ms_median', 'planner_s_total'):
-            run.pop(key)
-        run['series'].pop('controller_ms')
-        return json.dumps(run, sort_keys=True)
-
-    first = clean(simulate(paper, 'decentralized', 2, 3, 15.0))
+    first = without_timings(simulate(paper, 'decentralized', 2, 3, 15.0))
     simulate(paper, 'decentralized', 2, 4, 15.0)
-    assert clean(simulate(paper, 'decentralized', 2, 3, 15.0)) == first
+    assert without_timings(simulate(paper, 'decentralized', 2, 3, 15.0)) == first
 
 
 def test_none_reproduces_the_fire_alone(paper):
