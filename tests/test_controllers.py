@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from fire_env.grid import Grid
 from fire_env.regions import unsafe_weight
 from fire_env.sensing import ThermalScan, scan_disc
 from uav_density_controller.coefficients import safety_share_terms, safety_terms
@@ -373,6 +374,29 @@ def test_empty_tank_sprays_nothing_and_says_so(paper):
     result = step_by_a_ring_fire(paper, state(0.8, 0.0, water=0.0))
     assert result.flow_ps == 0.0 and 'tank empty' in result.reason
     assert np.all(np.isfinite(result.velocity_mps))
+
+
+def test_one_scan_fused_into_several_maps_takes_only_their_older_cells(paper):
+    """A neighbour's scan is fused by every teammate that hears it (its usable cells are
+    worked out once): each map takes the cells it knows less recently, keeps the rest."""
+    grid = paper.grid
+    scan = scan_disc(grid, np.full(grid.shape, 500.0), 0.0, 0.0, 0.5, 2.0)
+    fresh, partly, newer = (LocalMap(grid, 5.0) for _ in range(3))
+    partly.fuse(ThermalScan(3.0, scan.rows[:5], scan.cols[:5], np.full(5, 700.0)))
+    newer.fuse(ThermalScan(3.0, scan.rows, scan.cols, np.full(len(scan), 700.0)))
+    assert fresh.fuse(scan) == len(scan)
+    assert partly.fuse(scan) == len(scan) - 5
+    assert newer.fuse(scan) == 0
+    cells = (scan.rows, scan.cols)
+    assert np.all(fresh.temperature[cells] == 500.0) and np.all(fresh.stamp[cells] == 2.0)
+    assert np.all(partly.temperature[cells][:5] == 700.0)
+    assert np.all(partly.temperature[cells][5:] == 500.0)
+    assert np.all(newer.temperature[cells] == 700.0) and np.all(newer.stamp[cells] == 3.0)
+    # The same scan on a smaller grid: only the cells inside it.
+    small = LocalMap(Grid(grid.origin_x_m, grid.origin_y_m, grid.cell_m, 20, 20), 5.0)
+    inside = (scan.rows < 20) & (scan.cols < 20)
+    assert 0 < inside.sum() < len(scan)
+    assert small.fuse(scan) == inside.sum()
 
 
 def test_nan_maps_and_bad_scans_are_ignored(paper):

@@ -51,6 +51,44 @@ class ThermalScan:
     def __len__(self) -> int:
         return len(self.rows)
 
+    def usable_cells(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """(flat cell indices, temperatures [K]) of the cells a map of ``shape`` can take:
+        integer indices inside it, finite temperatures; both empty for a scan whose arrays do
+        not match.
+
+        Worked out once per shape and kept: in a team each drone's scan is fused by every
+        neighbour that hears it (a scan, like any message, is not changed once made).
+        """
+        kept = self.__dict__.setdefault('_usable', {})    # frozen: its own dict, not a field
+        if shape not in kept:
+            kept[shape] = _usable_cells(self, shape)
+        return kept[shape]
+
+
+def _usable_cells(scan: ThermalScan, shape: tuple[int, int]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    rows = np.asarray(scan.rows)
+    cols = np.asarray(scan.cols)
+    values = np.asarray(scan.temperature_K, dtype=float)
+    nothing = np.zeros(0, dtype=np.intp), np.zeros(0)
+    if not (rows.shape == cols.shape == values.shape and rows.ndim == 1):
+        return nothing
+    # Integer kinds only ('i' signed, 'u' unsigned; not 'b', bool): np.issubdtype says the
+    # same at several times the cost.
+    if rows.size == 0 or rows.dtype.kind not in 'iu' or cols.dtype.kind not in 'iu':
+        return nothing
+    # A scan with nothing to drop (every scan the sensor makes) costs no per-cell mask:
+    # ravel_multi_index checks the indices as it flattens them (cheaper than (r, c)).
+    try:
+        cells = np.ravel_multi_index((rows, cols), shape)
+        if np.isfinite(values).all():
+            return cells, values
+    except ValueError:
+        pass
+    ny, nx = shape
+    ok = np.isfinite(values) & (rows >= 0) & (rows < ny) & (cols >= 0) & (cols < nx)
+    return np.ravel_multi_index((rows[ok], cols[ok]), shape), values[ok]
+
 
 def scan_disc(grid: Grid, temperature: np.ndarray, x: float, y: float, radius_m: float,
               stamp_s: float) -> ThermalScan:

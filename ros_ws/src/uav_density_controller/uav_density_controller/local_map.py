@@ -70,34 +70,25 @@ class LocalMap:
         """Fuse a scan (own or a neighbour's): per cell the newer measurement wins.
 
         Cells with non-finite temperatures, indices outside the grid, or a scan with
-        mismatched arrays or a non-finite stamp are ignored. Returns the number of cells taken.
+        mismatched arrays or a non-finite stamp are ignored (``ThermalScan.usable_cells``).
+        Returns the number of cells taken.
         """
-        rows = np.asarray(scan.rows)
-        cols = np.asarray(scan.cols)
-        values = np.asarray(scan.temperature_K, dtype=float)
-        if not (rows.shape == cols.shape == values.shape and rows.ndim == 1
-                and math.isfinite(scan.stamp_s)):
+        if not math.isfinite(scan.stamp_s):
             return 0
-        # Integer kinds only ('i' signed, 'u' unsigned; not 'b', bool): np.issubdtype says
-        # the same at several times the cost, on every scan of every neighbour.
-        if rows.size == 0 or rows.dtype.kind not in 'iu' or cols.dtype.kind not in 'iu':
+        cells, values = scan.usable_cells(self.grid.shape)
+        if not cells.size:
             return 0
-        # A scan with nothing to drop (every scan the sensor makes) costs no per-cell mask:
-        # ravel_multi_index checks the indices as it flattens them (cheaper than (r, c)).
-        try:
-            cells = np.ravel_multi_index((rows, cols), self.grid.shape)
-            clean = bool(np.isfinite(values).all())
-        except ValueError:
-            clean = False
-        if not clean:
-            ny, nx = self.grid.shape
-            ok = (np.isfinite(values) & (rows >= 0) & (rows < ny) & (cols >= 0) & (cols < nx))
-            values = values[ok]
-            cells = np.ravel_multi_index((rows[ok], cols[ok]), self.grid.shape)
         stamp, temperature = self._stamp.reshape(-1), self._temperature.reshape(-1)
         newer = stamp[cells] < scan.stamp_s
-        cells = cells[newer]
-        temperature[cells] = values[newer]
+        # Whole scans are the rule (a neighbour's disc of cells is all newer, or all of
+        # this step's already): no per-cell selection then. (count_nonzero: a fraction of
+        # the cost of ndarray.all and .any.)
+        taken = np.count_nonzero(newer)
+        if taken == 0:
+            return 0
+        if taken < cells.size:
+            cells, values = cells[newer], values[newer]
+        temperature[cells] = values
         stamp[cells] = scan.stamp_s
         return int(cells.size)
 
