@@ -98,6 +98,7 @@ def scan_disc(grid: Grid, temperature: np.ndarray, x: float, y: float, radius_m:
     dy = grid.y_centres[rows] - y
     inside = dy[:, None] ** 2 + dx[None, :] ** 2 <= radius_m * radius_m
     r, c = np.nonzero(inside)
-    r = r + rows.start
-    c = c + cols.start
-    return ThermalScan(float(stamp_s), r, c, temperature[r, c].astype(float))
+    r += rows.start
+    c += cols.start
+    # The gather is a new array already: no second copy for a float field.
+    return ThermalScan(float(stamp_s), r, c, np.asarray(temperature[r, c], dtype=float))

@@ -25,6 +25,7 @@ parameter. Shipped scenarios are looked up by name (``paper``) in this package's
 from __future__ import annotations
 
 import dataclasses
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -89,8 +90,10 @@ class Scenario:
         if self.fire.wind_field_file:
             self.wind()   # load and check the file now, not mid-run
 
-    @property
+    @cached_property
     def grid(self) -> Grid:
+        """The domain's grid, built once (a Scenario, like its Grid, never changes; the
+        batch simulator asks for it several times a step)."""
         return self.grid_params.grid()
 
     def wind(self) -> WindField:

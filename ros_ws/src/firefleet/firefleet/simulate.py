@@ -116,13 +116,14 @@ def airborne_collisions_3d(positions: np.ndarray, altitudes: np.ndarray, docked:
     """Pairs (i, j, gap) of airborne drones (neither docked nor over C) closer than the
     physical size in 3-D, at their true positions and altitudes (the flight layers are what
     the altitudes make them: a drone climbing to the transit layer meets both)."""
-    up = [i for i in range(len(positions)) if not docked[i]
-          and not scenario.charger.contains(*positions[i])]
+    # In floats: up to 45 pairs a step, where numpy's per-call cost would be most of it.
+    xy, z = np.asarray(positions, dtype=float).tolist(), np.asarray(altitudes).tolist()
+    up = [i for i, (x, y) in enumerate(xy) if not docked[i]
+          and not scenario.charger.contains(x, y)]
     pairs = []
     for a, i in enumerate(up):
         for j in up[a + 1:]:
-            gap = math.hypot(float(np.hypot(*(positions[i] - positions[j]))),
-                             float(altitudes[i] - altitudes[j]))
+            gap = math.hypot(xy[i][0] - xy[j][0], xy[i][1] - xy[j][1], z[i] - z[j])
             if gap < PHYSICAL_SIZE_M:
                 pairs.append((i, j, gap))
     return pairs

@@ -138,12 +138,13 @@ class TeamRun:
             return fixes
         return self.filter.update(fixes, self.velocity, self.scenario.run.dt_s)
 
-    def plan(self, time_s: float, measured: np.ndarray, unsafe: np.ndarray) -> None:
-        """Keep each drone's path to C (its neighbours, within d, frozen where they are).
+    def plan(self, time_s: float, measured: np.ndarray, unsafe: np.ndarray,
+             near_of: list[list[int]]) -> None:
+        """Keep each drone's path to C (its neighbours, ``near_of`` from
+        ``within_detection``, frozen where they are).
 
         Until a drone's first plan succeeds it uses the straight segment to C's centre.
         """
-        near_of = self.within_detection(measured)
         for i, planner in enumerate(self.planners):
             if self.vehicles[i].grounded:
                 continue
@@ -163,7 +164,12 @@ class TeamRun:
         if down:
             near[down, :] = False
             near[:, down] = False
-        return [np.flatnonzero(row).tolist() for row in near]
+        # One nonzero for the team and the rows split in Python: a numpy call per drone
+        # cost more than the whole test.
+        out: list[list[int]] = [[] for _ in range(self.n)]
+        for i, j in zip(*(index.tolist() for index in np.nonzero(near))):
+            out[i].append(j)
+        return out
 
     def step(self) -> list[float]:
         """Advance one control step; returns each controller call's wall time [s]."""
@@ -178,7 +184,9 @@ class TeamRun:
                              returning[i], in_transit=up[i], number=i + 1,
                              grounded=v.grounded)
                   for i, v in enumerate(self.vehicles)]
-        self.plan(t, measured, unsafe > 0.0)
+        # Whose broadcasts reach whom: the radio's part, not the controllers'.
+        near_of = self.within_detection(measured)
+        self.plan(t, measured, unsafe > 0.0, near_of)
         if self.mode == 'centralized':
             started = time.perf_counter()
             team = self.team.step(t, states, temperature, unsafe, self.paths)
@@ -193,8 +201,6 @@ class TeamRun:
             for i, m in enumerate(self.maps):
                 if not self.vehicles[i].grounded:
                     m.measure(scan_disc(self.grid, temperature, *self.position[i], d, t))
-            # Whose broadcasts reach whom: the radio's part, not the controllers'.
-            near_of = self.within_detection(measured)
             if self.mode == 'decentralized':
                 results, times = [], []
                 for i, ctl in enumerate(self.controllers):
