@@ -8,7 +8,13 @@ grid), keeps one step's inputs, and counts the instructions of K repeats of that
 callgrind counting only around the loop; a run with 0 repeats gives the switching's own cost,
 which is taken off. The rest over K is one step's (map fusion excluded).
 
+With ``--run SECONDS`` it counts a whole batch run instead: ``firefleet simulate``'s loop for
+the first SECONDS of the paper scenario with ``--drones`` decentralized drones (seed 1000),
+everything of the run included (the team's set-up, the fire, the sensing and map fusion, the
+planners, the bookkeeping), the interpreter's start and imports not.
+
     python tools/step_instructions.py [--steps K] [--json PATH]
+    python tools/step_instructions.py --run SECONDS [--drones N] [--json PATH]
 
 Needs valgrind (Debian's package). Run it from the repository with the project's venv.
 """
@@ -24,6 +30,9 @@ import shutil
 import subprocess
 import sys
 import tempfile
+
+
+RUN_SEED = 1000     # the seed of ``firefleet bench study``'s runs
 
 
 def one_step_inputs():
@@ -56,15 +65,15 @@ def instrument(state: str) -> None:
                    capture_output=True, check=True)
 
 
-def count(steps: int) -> int:
-    """Instructions of a child process that repeats the step ``steps`` times."""
+def count(*inner: str) -> int:
+    """Instructions of a child process run with ``--inner`` and ``inner``."""
     with tempfile.TemporaryDirectory() as out:
         # The venv's interpreter re-executes itself at start (ros_wheels_bootstrapper):
         # follow the child, and sum what every process collected.
         done = subprocess.run(
             ['valgrind', '--tool=callgrind', '--trace-children=yes', '--instr-atstart=no',
              f'--callgrind-out-file={out}/cg.%p', sys.executable, __file__,
-             '--inner', str(steps)], capture_output=True, text=True, check=False,
+             '--inner', *inner], capture_output=True, text=True, check=False,
             env={**os.environ, 'PYTHONHASHSEED': '0'})    # the same dict layouts each time
     totals = re.findall(r'Collected : (\d+)', done.stderr)
     if done.returncode != 0 or not totals:
@@ -76,21 +85,45 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--steps', type=int, default=200, help='repeats of the step (K)')
     parser.add_argument('--json', metavar='PATH', help='also write the figures as JSON to PATH')
-    parser.add_argument('--inner', type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument('--run', type=float, metavar='SECONDS',
+                        help='count a batch run of this many simulated seconds instead')
+    parser.add_argument('--drones', type=int, default=10, help='team size of --run (10)')
+    parser.add_argument('--inner', nargs='+', default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.inner is not None and args.inner[0] == 'run':
+        from firefleet.scenario import load_scenario
+        from firefleet.simulate import simulate
+        scenario = load_scenario('paper')
+        instrument('on')
+        simulate(scenario, 'decentralized', int(args.inner[2]), RUN_SEED,
+                 duration_s=float(args.inner[1]))
+        instrument('off')
+        return 0
     if args.inner is not None:
         controller, inputs = one_step_inputs()
         controller.step(*inputs)
         instrument('on')
-        for _ in range(args.inner):
+        for _ in range(int(args.inner[0])):
             controller.step(*inputs)
         instrument('off')
         return 0
     if args.steps < 1:
         parser.error(f'--steps must be >= 1, got {args.steps}')
+    if args.run is not None and not (args.run > 0 and args.drones >= 1):
+        parser.error(f'--run must be > 0 s and --drones >= 1, got {args.run} and {args.drones}')
     if shutil.which('valgrind') is None:
         parser.error('valgrind is not installed (apt-get install valgrind)')
-    base, repeated = count(0), count(args.steps)
+    if args.run is not None:
+        total = count('run', repr(args.run), str(args.drones))
+        print(f'decentralized batch run, {args.drones} drones, paper scenario, first '
+              f'{args.run:g} s: {total / 1e6:.1f} M instructions (callgrind, seed {RUN_SEED})')
+        if args.json:
+            with open(args.json, 'w') as f:
+                json.dump({'benchmark': 'run_instructions', 'simulated_s': args.run,
+                           'drones': args.drones, 'seed': RUN_SEED,
+                           'instructions': total}, f, indent=2)
+        return 0
+    base, repeated = count('0'), count(str(args.steps))
     per_step = (repeated - base) / args.steps
     print(f'decentralized step, 4 neighbours, paper grid: {per_step / 1e3:.1f} k instructions '
           f'per step (callgrind, {args.steps} steps)')
