@@ -704,6 +704,36 @@ def test_the_centralized_program_puts_a_climbing_drone_in_both_layers(paper):
     assert not team.same_layer(drone(), True, drone(), False)            # no altitudes
 
 
+def test_the_centralized_collision_rows_are_the_pairs_in_one_layer(paper, monkeypatch):
+    """Each pair of drones in one layer gets the row 2 (x_i − x_j)·(u_i − u_j) ≥ −α_c h_ij,
+    with d_c + δ_c between two drones at work; a pair with a docked drone gets none."""
+    from uav_density_controller.controllers import pair_radius
+    team = centralized(paper, 4)
+    cx, cy = paper.charger.center_m
+    drones = [state(0.0, 0.0), state(0.5, 0.2), state(-0.4, 0.6),
+              state(cx + 0.1, cy, docked=True, energy=0.2)]
+    seen = {}
+    solve = team.qp.solve
+
+    def keep(data, first_stage='none'):
+        seen['data'] = data
+        return solve(data, first_stage)
+    monkeypatch.setattr(team.qp, 'solve', keep)
+    paths = [np.array([paper.charger.center_m])] * 4
+    team.step(0.0, drones, np.full(paper.grid.shape, AMBIENT), np.zeros(paper.grid.shape),
+              paths)
+    data, p = seen['data'], paper.controller
+    at_work = pair_radius(p, True, True)
+    for k, (i, j) in enumerate(team.pairs):
+        if 3 in (i, j):
+            assert data.collision_rhs[k] == math.inf and np.all(data.collision_d[k] == 0.0)
+            continue
+        gap = drones[i].position_m - drones[j].position_m
+        assert np.array_equal(data.collision_d[k], 2.0 * gap)
+        assert data.collision_rhs[k] == pytest.approx(
+            p.alpha_collision * (gap @ gap - at_work ** 2), rel=1e-12)
+
+
 def test_a_drone_taking_off_from_the_charger_avoids_the_drones_outside_it(paper):
     """Over C a drone flying home descends to its pad and avoids no one; one that is not
     flying home is taking off into the traffic outside C, which takes it to be on the pads,

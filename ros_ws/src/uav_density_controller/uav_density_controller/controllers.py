@@ -220,10 +220,17 @@ class _Program:
         its climb is held (``a_held``, ``b_held``: ``climb_held``). A drone taking off from
         C (over C, not flying home: ``landing``) is in the traffic.
         """
-        if self.landing(a, a_returning) or self.landing(b, b_returning):
-            return False
-        return share_layer(air_layers(a_returning, a.in_transit, a_held),
-                           air_layers(b_returning, b.in_transit, b_held))
+        a_layers = self.traffic_layers(a, a_returning, a_held)
+        b_layers = self.traffic_layers(b, b_returning, b_held)
+        return a_layers is not None and b_layers is not None and share_layer(a_layers, b_layers)
+
+    def traffic_layers(self, state: DroneState, returning: bool, held: bool = False
+                       ) -> tuple[bool, bool] | None:
+        """The ``air_layers`` a drone occupies among the traffic (``same_layer``), or None for
+        one on or down to its pad (``landing``), which avoids no one."""
+        if self.landing(state, returning):
+            return None
+        return air_layers(returning, state.in_transit, held)
 
     def climb_held(self, own: DroneState, returning: bool, positions: list[list[float]],
                    layers: list[tuple[bool, bool]]) -> bool:
@@ -745,6 +752,7 @@ class CentralizedController(_Program):
             raise ValueError(f'a team needs at least one drone, got {n}')
         self.n = n
         self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+        self._pair_index = np.array(self.pairs, dtype=np.intp).reshape(-1, 2).T   # (2, pairs)
         self.qp = TeamQP(n, self.pairs, self.settings)
         self.region = Region.whole(self.grid)
         self.returning = [False] * n   # per drone (see ``return_velocity``)
@@ -820,14 +828,23 @@ class CentralizedController(_Program):
         xy = positions.tolist()
         below = [self.climb_held(d, bool(homing[i]), xy[:i] + xy[i + 1:],
                                  layers[:i] + layers[i + 1:]) for i, d in enumerate(drones)]
+        # Each drone's layers once (``same_layer`` per pair, drone by drone), then the rows of
+        # the pairs that share one in one array operation: N(N−1)/2 pairs, and numpy's
+        # per-call cost was most of a pair's row.
+        traffic = [None if reasons[i] else self.traffic_layers(d, bool(homing[i]), below[i])
+                   for i, d in enumerate(drones)]
+        working = [at_work(bool(h), layer) for h, layer in zip(homing, layers)]
+        rows, pair_radii = [], []
         for k, (i, j) in enumerate(self.pairs):
-            if reasons[i] or reasons[j] or not self.same_layer(
-                    drones[i], bool(homing[i]), drones[j], bool(homing[j]), below[i], below[j]):
-                continue
-            coll_d[k] = collision_gradient(positions[i], positions[j])
-            radius = pair_radius(p, at_work(bool(homing[i]), layers[i]),
-                                 at_work(bool(homing[j]), layers[j]))
-            coll_rhs[k] = p.alpha_collision * collision_value(positions[i], positions[j], radius)
+            if traffic[i] is not None and traffic[j] is not None and \
+                    share_layer(traffic[i], traffic[j]):
+                rows.append(k)
+                pair_radii.append(pair_radius(p, working[i], working[j]))
+        if rows:
+            first_of, second_of = self._pair_index[:, rows]
+            coll_d[rows] = collision_gradient(positions[first_of], positions[second_of])
+            coll_rhs[rows] = p.alpha_collision * collision_value(
+                positions[first_of], positions[second_of], np.array(pair_radii))
         max_flow = np.array([0.0 if h else self.max_flow(w) for h, w in zip(held, waters)])
         # A drone flying home does no work for the team's CLF.
         flying_home = np.array([bool(h) for h in homing])
