@@ -466,8 +466,8 @@ class ChargerPlanner:
         if params.goal_margin_m >= charger.radius_m:
             raise ParameterError(f'planner.goal_margin_m ({params.goal_margin_m}) must be '
                                  f'below charger.radius_m ({charger.radius_m})')
-        seed_ompl(seed)
-        # Each plan's random numbers: (seed, drone, the plan's number) (``plan_seed``).
+        # Each plan's random numbers: (seed, drone, the plan's number) (``plan_seed``); each
+        # plan reseeds OMPL and silences its log, so no process-wide seed (``seed_ompl``).
         self.seed, self.drone, self.plans = int(seed), int(drone), 0
         self.grid, self.charger, self.params = grid, charger, params
         self.sigma_m, self.epsilon, self.margin_m = sigma_m, epsilon, margin_m
