@@ -410,4 +410,7 @@ def test_a_killed_launcher_takes_every_node_with_it_and_the_records_close(tmp_pa
     assert processes_on_domain(196) == []
     partial = json.loads((out / 'monitor_summary.json').read_text())
     assert partial['interrupted'] is True and partial['duration_s'] > 1.0
-    assert fault_report.recording_readable(out / 'mission.rrd') == []
+    # Closed, not just readable: the ground station, sent SIGTERM, wrote rerun's footer.
+    state = fault_report.recording_state(out / 'mission.rrd')
+    assert state['closed'] and state['chunks'] > 0, state
+    assert fault_report.recording_problems(state) == []

@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rerun.chunk import RrdReader
 
 from fire_env import messages as m
+from firefleet import fault_report
 from firefleet.cli import main
 from firefleet.mission_config import GroundStationSpec, NodeSpec
 from firefleet.record_run import RunRecording, map_scene
@@ -151,6 +152,29 @@ def test_a_fire_only_run_and_a_drone_with_no_path_or_no_pose_are_recorded(tmp_pa
     assert strips == [[], [], []]                       # no path: nothing drawn
     _, labels = column(tmp_path / 'team.rrd', '/map/drones', 'Points2D:labels')
     assert labels[0] == ['uav1 E 0.70 w 1.00']
+
+
+def test_a_recording_says_whether_its_recorder_closed_it(tmp_path, paper):
+    """A recorder that flushed but never closed (as one killed by SIGKILL) leaves a file that
+    reads whole but has no footer; the fault suite requires the footer of a ground station
+    it did not kill."""
+    path = tmp_path / 'open.rrd'
+    recorder = Recorder(map_scene(paper), ['uav1'], Sinks(path=str(path)))
+    t = np.full(paper.grid.shape, paper.fire.ambient_temperature_K)
+    for k in range(3):
+        recorder.log(MissionFrame(0.05 * k, t, 0.0, (DroneView('uav1', np.array([0.5, 0.5])),)))
+    recorder.rec.flush()
+    state = fault_report.recording_state(path)
+    assert state['chunks'] > 0 and state['closed'] is False
+    assert fault_report.recording_problems(state, must_close=False) == []
+    assert fault_report.recording_problems(state) == [
+        f'recording {path} was not closed (no footer)']
+    recorder.close()
+    state = fault_report.recording_state(path)
+    assert state['closed'] is True and fault_report.recording_problems(state) == []
+    missing = fault_report.recording_state(tmp_path / 'none.rrd')
+    assert fault_report.recording_problems(missing)[0].startswith('recording ')
+    assert 'unreadable' in fault_report.recording_problems(missing)[0]
 
 
 def test_frames_reach_the_sink_in_columns_one_entity_a_frame_and_none_is_lost(tmp_path,

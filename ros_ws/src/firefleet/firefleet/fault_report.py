@@ -15,6 +15,7 @@ import contextlib
 import dataclasses
 import json
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable
 
@@ -44,6 +45,10 @@ class Case:
 
     def parsed(self) -> list[Fault]:
         return [parse_fault(text) for text in self.faults]
+
+    def kills(self, node: str) -> bool:
+        """Whether a fault of the case SIGKILLs ``node`` (which then closes nothing)."""
+        return any(f.kind == 'kill' and f.target == node for f in self.parsed())
 
 
 # -- checks: each returns what failed ('' list when it held) ---------------------------------------
@@ -197,7 +202,8 @@ def run_case(case: Case, out_dir: Path, domain_id: int | None = None,
     failed = [f'mission failed: {summary["mission_failed"]}'] if 'mission_failed' in summary \
         else [text for check in case.checks for text in check(summary, case)]
     if case.record and 'mission_failed' not in summary:
-        failed += recording_readable(out_dir / 'mission.rrd')
+        state = summary['recording'] = recording_state(out_dir / 'mission.rrd')
+        failed += recording_problems(state, must_close=not case.kills('ground_station'))
     summary['checks_failed'] = failed
     # The whole summary beside the case's logs, for a look afterwards.
     with contextlib.suppress(OSError, TypeError, ValueError):
@@ -205,14 +211,45 @@ def run_case(case: Case, out_dir: Path, domain_id: int | None = None,
     return summary
 
 
-def recording_readable(path: Path) -> list[str]:
-    """The .rrd opens and holds data (a killed ground station must leave a usable file)."""
+def recording_state(path: Path) -> dict[str, Any]:
+    """What a ground station's .rrd holds: ``{'path', 'chunks', 'closed'}``, or
+    ``{'path', 'error'}`` when it cannot be read.
+
+    ``closed``: the file ends with rerun's footer (its index of the file), which the recorder
+    writes as it closes. A recorder killed by SIGKILL cannot write one; its file is still
+    read whole, by a scan from the start (``stream``), which is what the check needs.
+    """
+    from rerun.chunk import RrdReader
+
     try:
-        from rerun.chunk import RrdReader
-        chunks = sum(1 for _ in RrdReader(path).stream())
+        with warnings.catch_warnings():
+            # rerun warns that a file without a footer is a legacy one: here that is the
+            # finding ``closed: False``, not something to print. (By its text: rerun does
+            # not export the warning's class.)
+            warnings.filterwarnings('ignore', message='RRD file has no footer')
+            reader = RrdReader(path)
+        try:
+            reader.store()          # the indexed read: only a file with its footer
+            closed = True
+        except RuntimeError:
+            closed = False
+        chunks = sum(1 for _ in reader.stream())
     except Exception as exc:      # any failure to read is the finding
-        return [f'recording {path} unreadable: {exc}']
-    return [] if chunks else [f'recording {path} holds no data']
+        return {'path': str(path), 'error': str(exc)}
+    return {'path': str(path), 'chunks': chunks, 'closed': closed}
+
+
+def recording_problems(state: dict[str, Any], must_close: bool = True) -> list[str]:
+    """What is wrong with a recording (``recording_state``): unreadable, empty, or, where
+    its ground station was stopped rather than killed, not closed."""
+    path = state['path']
+    if 'error' in state:
+        return [f'recording {path} unreadable: {state["error"]}']
+    if not state['chunks']:
+        return [f'recording {path} holds no data']
+    if must_close and not state['closed']:
+        return [f'recording {path} was not closed (no footer)']
+    return []
 
 
 def fault_outcome_text(fault: dict[str, Any]) -> str:
@@ -268,6 +305,8 @@ def lost_text(summary: dict[str, Any]) -> str:
                 again = fault.get('steps_again_after_s')
                 down = fault['end_s'] - fault['start_s'] + (again or 0.0)
                 parts.append(f'{fault["target"]} for {down:.1f} s')
+    if summary.get('recording', {}).get('closed') is False:
+        parts.append("the recording's footer (the file read by a scan)")
     if summary.get('fire_silent_steps'):
         parts.append(f'{summary["fire_silent_steps"] * summary.get("dt_s", 0.05):.1f} s of fire '
                      f'figures')
