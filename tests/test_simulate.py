@@ -1,8 +1,12 @@
 """The batch simulator with a team in the loop, and the study built on it."""
 
+import csv
 import dataclasses
 import json
+import math
+import types
 
+import numpy as np
 import pytest
 
 from fire_env.fire_model import FireField
@@ -10,6 +14,7 @@ from fire_env.params import ParameterError
 from fire_env.regions import fire_area_m2
 from firefleet import study
 from firefleet.cli import main
+from firefleet.run_trace import COLUMNS, home_cut
 from firefleet.simulate import TeamTimeline, _team_summary, airborne_collisions_3d, simulate
 
 SHORT_S = 2.0
@@ -66,7 +71,6 @@ def test_a_short_two_drone_run_holds_the_fire_back_safely(paper):
 
 
 def test_collisions_are_counted_in_3d_among_drones_in_the_air(paper):
-    import numpy as np
     xy = np.array([[1.0, 1.0], [1.0, 1.0], [1.3, 1.0], [-1.2, -1.2], [-1.1, -1.2]])
     z = np.array([2.0, 3.0, 2.1, 0.0, 0.0])
     pairs = airborne_collisions_3d(xy, z, [False] * 5, paper)
@@ -94,7 +98,6 @@ def test_a_drone_flying_home_under_a_teammate_in_transit_flies_on_beneath_it(pap
     home right under a teammate in the transit layer does not climb while that teammate is
     within d_c (the gate), is not pushed out from under it, and flies on home beneath it,
     a layer apart; the two never meet in 3-D and both reach C."""
-    import numpy as np
     from firefleet.team import TeamRun
     from uav_density_controller.energy import VehicleEnergy
     from uav_density_controller.layers import TRANSIT_ALTITUDE_M, WORKING_ALTITUDE_M
@@ -130,7 +133,6 @@ def test_two_drones_docked_side_by_side_take_off_one_at_a_time(paper, controller
     """Two drones that dock together (out of water, one flying home beneath the other) sit
     still on their pads, and leave them one at a time: the second waits until the first has
     flown d_c clear, so the two never meet rising out of C."""
-    import numpy as np
     from firefleet.team import TeamRun
     from uav_density_controller.energy import VehicleEnergy
     from uav_density_controller.layers import TRANSIT_ALTITUDE_M
@@ -180,6 +182,61 @@ def test_the_summary_says_how_much_planning_the_run_did(paper):
     row = result['rows'][0]
     assert row['planner_plans'] >= 2 and 'plan s' in printed
     assert f'{row["planner_s_total"]:.2f}' in printed
+
+
+def test_the_trace_has_a_row_per_drone_and_step_that_matches_the_summary(tmp_path, capsys):
+    """``simulate --trace``: what each drone was, believed and decided, every step; the same
+    run as without it (the observer reads, it does not act)."""
+    trace, report = tmp_path / 'run.csv', tmp_path / 'run.json'
+    args = ['simulate', '--controller', 'decentralized', '--drones', '2', '--seed', '5',
+            '--duration', '3']
+    assert main(args + ['--trace', str(trace), '--json', str(report)]) == 0
+    assert f'{trace} (122 rows)' in capsys.readouterr().out
+    with open(trace, newline='') as f:
+        rows = list(csv.DictReader(f))
+    summary = json.loads(report.read_text())
+    assert tuple(rows[0]) == COLUMNS and len(rows) == 2 * 61 == summary['trace']['rows']
+    assert [r['time_s'] for r in rows[:4]] == ['0.00', '0.00', '0.05', '0.05']
+    assert rows[0]['status'] == '' and rows[2]['status'] != ''    # no decision at launch
+    assert {r['home_cut'] for r in rows} == {'0'}                  # a small fire, far off
+    energies = [float(r['energy']) for r in rows]
+    assert min(energies) == pytest.approx(summary['min_battery'], abs=1e-6)
+    # True and estimated positions differ by the localisation error, a few sigma at most.
+    gaps = [math.hypot(float(r['x_m']) - float(r['x_est_m']),
+                       float(r['y_m']) - float(r['y_est_m'])) for r in rows[2:]]
+    assert 0.0 < max(gaps) < 5 * 0.15
+    # Docked drones have no h_E (nan inside C): an empty cell, never the text 'nan'.
+    assert all(r['h_energy'] == '' for r in rows if r['docked'] == '1')
+    assert not any('nan' in value for r in rows for value in r.values())
+    assert main(args + ['--json', str(tmp_path / 'plain.json')]) == 0
+    plain = json.loads((tmp_path / 'plain.json').read_text())
+    summary.pop('trace')
+    assert without_timings(plain) == without_timings(summary)
+    sampled = tmp_path / 'sampled.csv'
+    assert main(args + ['--trace', str(sampled), '--trace-every', '0.5']) == 0
+    with open(sampled, newline='') as f:
+        times = sorted({r['time_s'] for r in csv.DictReader(f)}, key=float)
+    assert times == ['0.00', '0.50', '1.00', '1.50', '2.00', '2.50', '3.00']
+    assert main(args + ['--trace', str(sampled), '--trace-every', '0']) == 2
+    assert '--trace-every must be finite and > 0' in capsys.readouterr().err
+
+
+def test_the_trace_says_when_the_fire_has_cut_a_drone_off_from_the_charger(paper):
+    """``home_cut``: A separates the drone from C's centre (a ring of fire round C), and
+    nothing else does (a fire beside the way home, no fire)."""
+    g, (cx, cy) = paper.grid, paper.charger.center_m
+    xs, ys = np.meshgrid(g.x_centres, g.y_centres)
+    r = np.hypot(xs - cx, ys - cy)
+    temperature = np.full(g.shape, paper.fire.ambient_temperature_K)
+    ring = temperature.copy()
+    ring[(r > 0.9) & (r < 1.1)] = 1000.0
+    run = types.SimpleNamespace(scenario=paper,
+                                position=np.array([[cx + 0.3, cy], [cx + 1.5, cy + 0.2]]))
+    assert home_cut(run, types.SimpleNamespace(temperature=ring)) == [False, True]
+    assert home_cut(run, types.SimpleNamespace(temperature=temperature)) == [False, False]
+    beside = temperature.copy()
+    beside[(r > 0.9) & (r < 1.1) & (ys > cy + 0.5)] = 1000.0        # a quarter of the ring
+    assert home_cut(run, types.SimpleNamespace(temperature=beside)) == [False, False]
 
 
 def test_bad_simulate_arguments_are_refused(paper, capsys):

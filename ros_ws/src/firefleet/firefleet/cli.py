@@ -299,20 +299,29 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                 title=f'{scenario.run.name}, {args.controller}')
         except ValueError as exc:
             raise ParameterError(str(exc)) from exc
+    trace = None
+    if args.trace:
+        from firefleet.run_trace import RunTrace
+        trace = RunTrace(args.trace, args.trace_every, scenario.run.dt_s)
+    observers = [o for o in (recording, trace) if o is not None]
     try:
         summary = simulate(scenario, controller=args.controller, drones=args.drones,
-                           seed=args.seed, duration_s=args.duration,
-                           observers=[recording] if recording else ())
+                           seed=args.seed, duration_s=args.duration, observers=observers)
     except ValueError as exc:
         raise ParameterError(str(exc)) from exc
     finally:
-        if recording is not None:
-            recording.close()
+        for observer in observers:
+            observer.close()
     if recording is not None:
         summary['recording'] = {'rrd': args.record, 'frames': len(recording.log_s),
                                 'snapshots': [str(p) for p in recording.written]}
-    if _report_run(args, summary) and recording is not None:
-        _print_recording(summary['recording'])
+    if trace is not None:
+        summary['trace'] = {'csv': str(trace.path), 'rows': trace.rows}
+    if _report_run(args, summary):
+        if recording is not None:
+            _print_recording(summary['recording'])
+        if trace is not None:
+            print(f'  trace                       {trace.path} ({trace.rows} rows)')
     return 0
 
 
@@ -567,6 +576,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help='team controller (none: the fire alone, the no-drone baseline)')
     _add_run(p)
     _add_pictures(p)
+    p.add_argument('--trace', metavar='CSV',
+                   help='write each drone\'s state, decision and path home as CSV rows '
+                        '(firefleet.run_trace; what docs/results.md traces are read from)')
+    p.add_argument('--trace-every', type=float, default=0.05, metavar='S',
+                   help='run time between two traced steps [s] (default 0.05: every step)')
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser('mission', help='run a mission over DDS: every node its own process '
