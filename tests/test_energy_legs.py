@@ -1,0 +1,67 @@
+"""The leg-home reader (tools/energy_legs.py) finds the flight that ended below E_min."""
+
+import csv
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from firefleet.cli import main
+from firefleet.run_trace import COLUMNS
+
+TOOL = Path(__file__).resolve().parents[1] / 'tools' / 'energy_legs.py'
+
+
+def load_tool():
+    spec = importlib.util.spec_from_file_location('energy_legs', TOOL)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def row(t, drone, x, energy, returning, planner='ok', cut=0, grounded=0, path=1.0):
+    values = dict.fromkeys(COLUMNS, '')
+    values.update(time_s=f'{t:.2f}', drone=drone, x_m=x, y_m=0.0, energy=energy,
+                  grounded=grounded, returning=returning, planner=planner, home_cut=cut,
+                  path_m=path)
+    return {k: str(v) for k, v in values.items()}
+
+
+def test_the_leg_runs_from_the_commitment_to_the_first_step_below_e_min():
+    legs = load_tool()
+    rows = []
+    for k in range(30):
+        t = 0.05 * k
+        # Drone 1 works on; drone 2 commits at step 5 (path 2 m) and falls below at step 25,
+        # its start refused from step 10 and cut off from step 20 (two steps of the leg). A grounded drone below
+        # E_min is the failsafe's, not the leg's end.
+        rows.append(row(t, 1, 0.0, 0.5, 0, grounded=0))
+        rows.append(row(t, 2, 0.1 * k, 0.305 - 0.01 * k, int(k >= 5),
+                        'start_unsafe' if k >= 10 else 'ok', int(20 <= k < 25),
+                        path=2.0 if k == 5 else 1.0))
+        rows.append(row(t, 3, 0.0, 0.04, 0, grounded=1))
+    leg = legs.leg_below(rows, 0.1)
+    assert leg['drone'] == 2 and leg['committed_s'] == 0.25 and leg['committed_path_m'] == 2.0
+    assert leg['below_s'] == pytest.approx(0.05 * 21)      # 0.305 - 0.01 k < 0.1 from k = 21
+    assert leg['steps'] == 17 and leg['start_refused_steps'] == 12 and leg['cut_off_steps'] == 2
+    assert leg['flown_m'] == pytest.approx(0.1 * 16)
+    assert legs.leg_below([r for r in rows if r['drone'] != '2'], 0.1) is None
+
+
+def test_it_reads_a_real_trace_and_refuses_what_is_not_one(tmp_path):
+    trace = tmp_path / 'run.csv'
+    assert main(['simulate', '--controller', 'decentralized', '--drones', '2', '--duration',
+                 '2', '--trace', str(trace)]) == 0
+    out = subprocess.run([sys.executable, str(TOOL), str(trace), '--json',
+                          str(tmp_path / 'legs.json')], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == 'run: no drone below E_min\n'
+    assert json.loads((tmp_path / 'legs.json').read_text()) == {'run': None}
+    bad = tmp_path / 'bad.csv'
+    with open(bad, 'w', newline='') as f:
+        csv.writer(f).writerows([['time_s', 'energy'], ['0.0', '0.05']])
+    out = subprocess.run([sys.executable, str(TOOL), str(bad)], capture_output=True, text=True)
+    assert out.returncode == 2 and 'not a trace of firefleet simulate --trace' in out.stderr
