@@ -219,6 +219,8 @@ def test_the_trace_has_a_row_per_drone_and_step_that_matches_the_summary(tmp_pat
     assert times == ['0.00', '0.50', '1.00', '1.50', '2.00', '2.50', '3.00']
     assert main(args + ['--trace', str(sampled), '--trace-every', '0']) == 2
     assert '--trace-every must be finite and > 0' in capsys.readouterr().err
+    assert main(args + ['--trace', str(report / 'run.csv')]) == 2     # a file, not a folder
+    assert f"--trace '{report / 'run.csv'}': cannot write it" in capsys.readouterr().err
 
 
 def test_the_trace_says_when_the_fire_has_cut_a_drone_off_from_the_charger(paper):

@@ -45,8 +45,12 @@ class RunTrace:
         self.every_steps = max(1, round(every_s / dt_s))
         self.rows = 0
         self._step = 0
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, 'w', newline='')
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, 'w', newline='')
+        except OSError as exc:
+            raise ParameterError(f'--trace {str(path)!r}: cannot write it ({exc.strerror})') \
+                from exc
         self._csv = csv.writer(self._file)
         self._csv.writerow(COLUMNS)
 
