@@ -97,8 +97,12 @@
       deviation_tolerance_m: 0.3
       corridor_m: 0.4
       reached_m: 0.15
-      # Off: planning from the nearest valid point cost fire and energy (docs/planner.md).
-      escape_m: 0.0
+      # A drone riding its barrier at A's edge lies inside the planner's margin of one fine
+      # cell, and its plans were refused there: it budgeted and flew an older path, one the
+      # fire had crossed (most of the study's runs below E_min, docs/results.md). Within
+      # 0.1 m it is joined to the nearest valid point and planned from there; a wider escape
+      # (0.3 m) planned drones deep inside the margin and cost fire (docs/planner.md).
+      escape_m: 0.1
       # Off: planning against the fire's spread saved a pair of drones on one side of the
       # fire, not the 10-drone teams, and cost fire with 4 drones (docs/planner.md).
       front_reach: 0.0
