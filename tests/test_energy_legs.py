@@ -1,25 +1,17 @@
 """The leg-home reader (tools/energy_legs.py) finds the flight that ended below E_min."""
 
 import csv
-import importlib.util
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from firefleet.cli import main
 from firefleet.run_trace import COLUMNS
+from tests.tool_kit import TOOLS, load_tool
 
-TOOL = Path(__file__).resolve().parents[1] / 'tools' / 'energy_legs.py'
-
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location('energy_legs', TOOL)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+TOOL = TOOLS / 'energy_legs.py'
 
 
 def row(t, drone, x, energy, returning, planner='ok', cut=0, grounded=0, path=1.0):
@@ -31,7 +23,7 @@ def row(t, drone, x, energy, returning, planner='ok', cut=0, grounded=0, path=1.
 
 
 def test_the_leg_runs_from_the_commitment_to_the_first_step_below_e_min():
-    legs = load_tool()
+    legs = load_tool('energy_legs')
     rows = []
     for k in range(30):
         t = 0.05 * k

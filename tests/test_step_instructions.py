@@ -1,24 +1,17 @@
 """The instruction-count harness (tools/step_instructions.py) counts what it says it counts."""
 
-import importlib.util
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 
-TOOL = Path(__file__).resolve().parents[1] / 'tools' / 'step_instructions.py'
+from tests.tool_kit import TOOLS, load_tool
 
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location('step_instructions', TOOL)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+TOOL = TOOLS / 'step_instructions.py'
 
 
 def test_the_kept_step_has_four_neighbours_and_repeats_to_the_same_command():
-    controller, inputs = load_tool().one_step_inputs()
+    controller, inputs = load_tool('step_instructions').one_step_inputs()
     assert len(inputs[2]) == 4
     first = controller.step(*inputs)
     assert first.neighbours == 4 and first.status == 'ok' and first.solver == 'clarabel'
