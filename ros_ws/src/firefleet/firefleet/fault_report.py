@@ -219,9 +219,8 @@ def recording_state(path: Path) -> dict[str, Any]:
     writes as it closes. A recorder killed by SIGKILL cannot write one; its file is still
     read whole, by a scan from the start (``stream``), which is what the check needs.
     """
-    from rerun.chunk import RrdReader
-
     try:
+        from rerun.chunk import RrdReader
         with warnings.catch_warnings():
             # rerun warns that a file without a footer is a legacy one: here that is the
             # finding ``closed: False``, not something to print. (By its text: rerun does
