@@ -27,9 +27,9 @@ def test_the_leg_runs_from_the_commitment_to_the_first_step_below_e_min():
     rows = []
     for k in range(30):
         t = 0.05 * k
-        # Drone 1 works on; drone 2 commits at step 5 (path 2 m) and falls below at step 25,
-        # its start refused from step 10 and cut off from step 20 (two steps of the leg). A grounded drone below
-        # E_min is the failsafe's, not the leg's end.
+        # Drone 1 works on; drone 2 commits at step 5 (path 2 m) and falls below E_min at
+        # step 21, its start refused from step 10 and cut off from step 20 (two steps of the
+        # leg). A grounded drone below E_min is the failsafe's, not the leg's end.
         rows.append(row(t, 1, 0.0, 0.5, 0, grounded=0))
         rows.append(row(t, 2, 0.1 * k, 0.305 - 0.01 * k, int(k >= 5),
                         'start_unsafe' if k >= 10 else 'ok', int(20 <= k < 25),
