@@ -104,7 +104,8 @@
       # (0.3 m) planned drones deep inside the margin and cost fire (docs/planner.md).
       escape_m: 0.1
       # Off: planning against the fire's spread saved a pair of drones on one side of the
-      # fire, not the 10-drone teams, and cost fire with 4 drones (docs/planner.md).
+      # fire, not the 10-drone teams, and cost fire with 4 drones; with the escape on, the
+      # paper's teams of 2 and 4 had more runs below E_min with it, not fewer (docs/planner.md).
       front_reach: 0.0
       front_horizon_m: 0.5
     team:
