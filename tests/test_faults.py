@@ -129,7 +129,7 @@ def _decoders(grid):
 
 @pytest.mark.parametrize('kind', CORRUPTIONS)
 @pytest.mark.parametrize('type_name', sorted(set(TYPES) - {
-    'diagnostic_msgs/msg/DiagnosticArray'}))
+    'diagnostic_msgs/msg/DiagnosticArray', 'std_msgs/msg/Bool'}))
 def test_every_corrupt_message_is_refused_or_harmless_to_its_reader(type_name, kind):
     grid = Grid.square(4.0, 0.1)
     message = corrupt_message(type_name, kind, 100.0, grid, '/uav1/x')

@@ -47,6 +47,7 @@ def garbage(now, grid):
                                                     'temperature': [400.0]}))[:40]
     return [
         ('/uav1/diagnostics', DiagnosticArray, m.RECORD_QOS, cut_status),   # to the planner
+        ('/uav1/planner_diagnostics', DiagnosticArray, m.RECORD_QOS, cut_status),  # controller
         ('/uav1/thermal', PointCloud2, stream, cut_scan),
         ('/uav1/pose', PoseStamped, stream, nan_pose),
         ('/uav1/pose', PoseStamped, stream, odom_pose),

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from scipy import ndimage
 
 from fire_env.grid import Grid
 from fire_env.params import ParameterError, param, require_positive, require_range
@@ -75,6 +76,19 @@ def unsafe_weight(temperature: np.ndarray, thr: RegionThresholds) -> np.ndarray:
         return (temperature >= thr.unsafe_K).astype(float)
     return np.clip((temperature - (thr.unsafe_K - thr.unsafe_ramp_K)) / thr.unsafe_ramp_K,
                    0.0, 1.0)
+
+
+def separated(unsafe: np.ndarray, grid: Grid, points: np.ndarray,
+              goal: tuple[float, float]) -> list[bool]:
+    """For each of ``points`` (n, 2), whether the mask ``unsafe`` (A) separates it from
+    ``goal``: the two lie in different 4-connected components of the cells outside A (a
+    point in A or outside the domain, or a goal in A, counts as separated)."""
+    free, _ = ndimage.label(~np.asarray(unsafe, dtype=bool))
+    home = free[grid.index_of(*goal)] if grid.contains(*goal) else 0
+    out = []
+    for x, y in np.asarray(points, dtype=float).reshape(-1, 2).tolist():
+        out.append(home == 0 or not grid.contains(x, y) or free[grid.index_of(x, y)] != home)
+    return out
 
 
 def active_fire(temperature: np.ndarray, thr: RegionThresholds) -> np.ndarray:

@@ -29,7 +29,7 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import BatteryState, PointCloud2
-from std_msgs.msg import Float32
+from std_msgs.msg import Bool, Float32
 
 from fire_env import messages as msg
 from fire_env import wire
@@ -184,6 +184,11 @@ class Inputs:
         """A flow rate (``flow_cmd``, ``spray``): finite and >= 0."""
         self.subscribe(key, Float32, topic,
                        lambda m: (self.now_s(), msg.fraction(m.data, key)), msg.STREAM_QOS)
+
+    def flag(self, key: str, topic: str) -> None:
+        """A std_msgs/Bool request (``land_cmd``), stamped on arrival."""
+        self.subscribe(key, Bool, topic, lambda m: (self.now_s(), bool(m.data)),
+                       msg.STREAM_QOS)
 
     def battery(self, key: str, topic: str) -> None:
         def decode(m: BatteryState):

@@ -208,9 +208,20 @@ def _print_summary(summary: dict[str, Any]) -> None:
             f'{d["position_m"][1]:.2f}) m, battery {d["battery"]:.3f}, '
             + ('not reached by A' if d['engulfed_s'] is None
                else f'reached by A at {d["engulfed_s"]:.2f} s') for d in value)
+
+    def waits(value: list[dict[str, Any]]) -> str:
+        if not value:
+            return 'none'
+        return '; '.join(
+            f'uav{d["drone"]} at {d["time_s"]:.2f} s, ({d["position_m"][0]:.2f}, '
+            f'{d["position_m"][1]:.2f}) m, battery {d["battery"]:.3f}, down '
+            f'{d["waited_s"]:.2f} s' + (f', reached by A at {d["engulfed_s"]:.2f} s'
+                                        if d.get('engulfed_s') is not None else '')
+            for d in value)
     keys = ('scenario', 'controller', 'drones', 'seed', 'duration_s', 'extinction_time_s',
             'peak_fire_area_m2', 'peak_time_s', 'burned_fraction', 'min_battery',
-            'energy_violations', 'forced_landings', 'charge_visits', 'safety_min_h_true',
+            'energy_violations', 'forced_landings', 'field_waits', 'charge_visits',
+            'safety_min_h_true',
             'safety_violations',
             'safety_min_h_measured', 'safety_violations_measured', 'a_entries', 'collisions',
             'water_used', 'infeasible_steps', 'controller_ms_median', 'controller_ms_p95',
@@ -222,6 +233,8 @@ def _print_summary(summary: dict[str, Any]) -> None:
                 text = 'none (the fire outlived the run)'
             if key == 'forced_landings':
                 text = landings(summary[key])
+            if key == 'field_waits':
+                text = waits(summary[key])
             print(f'  {key:<27} {text}')
 
 

@@ -12,6 +12,10 @@ wrong in the way ``kind`` says:
 * ``absurd`` finite but impossible values: a position 10⁶ m away, a battery of 700 %, a
   velocity of 10⁴ m/s, a temperature below 0 K.
 
+A Bool (``land_cmd``) cannot be malformed: every kind is a spurious request to land, which
+the vehicles must survive (a flying drone touches down only after its descent; the bridge
+lands only on a request held for ``bridge_node.LAND_REQUEST_S``).
+
 Every kind of every type is what a reader must refuse or survive (tests/test_faults.py
 decodes each with ``fire_env.messages`` and checks it is refused or harmless).
 """
@@ -25,7 +29,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from sensor_msgs.msg import BatteryState, Image, PointCloud2
-from std_msgs.msg import Float32, Header
+from std_msgs.msg import Bool, Float32, Header
 
 from fire_env import messages as m
 from fire_env.grid import Grid
@@ -44,6 +48,7 @@ TYPES = {
     'nav_msgs/msg/OccupancyGrid': OccupancyGrid,
     'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
     'std_msgs/msg/Header': Header,
+    'std_msgs/msg/Bool': Bool,
 }
 
 
@@ -183,6 +188,10 @@ def _header(kind, now, grid, topic):
     return message
 
 
+def _bool(kind, now, grid, topic):
+    return Bool(data=True)
+
+
 _BUILDERS = {PoseStamped: _pose, TwistStamped: _twist, Float32: _float, BatteryState: _battery,
              PointCloud2: _cloud, Path: _path, Image: _image, OccupancyGrid: _occupancy,
-             DiagnosticArray: _diagnostics, Header: _header}
+             DiagnosticArray: _diagnostics, Header: _header, Bool: _bool}

@@ -177,6 +177,7 @@ FLOAT, CLOUD = 'std_msgs/msg/Float32', 'sensor_msgs/msg/PointCloud2'
 BATTERY, PATH = 'sensor_msgs/msg/BatteryState', 'nav_msgs/msg/Path'
 IMAGE, OCCUPANCY = 'sensor_msgs/msg/Image', 'nav_msgs/msg/OccupancyGrid'
 DIAGNOSTICS, HEADER = 'diagnostic_msgs/msg/DiagnosticArray', 'std_msgs/msg/Header'
+BOOL = 'std_msgs/msg/Bool'
 
 
 def mission_topics(n: int, controller: str = 'decentralized', backend: str = 'sim',
@@ -201,10 +202,12 @@ def mission_topics(n: int, controller: str = 'decentralized', backend: str = 'si
         planner = f'{ns}_charger_planner'
         add(f'/{ns}/cmd_vel', TWIST, 'stream', command)
         add(f'/{ns}/flow_cmd', FLOAT, 'stream', command)
+        add(f'/{ns}/land_cmd', BOOL, 'stream', command)
         # The planner flies the drone home when its controller falls silent (fallback pilot).
         add(f'/{ns}/fallback_cmd_vel', TWIST, 'stream', planner)
         add(f'/{ns}/thermal', CLOUD, 'stream', 'fire_env')
         add(f'/{ns}/charge_path', PATH, 'latched', planner)
+        add(f'/{ns}/planner_diagnostics', DIAGNOSTICS, 'record', planner)
         diagnostics = [command] + {'sim': [], 'mavlink': [f'{ns}_bridge', f'{ns}_px4'],
                                    'px4': [f'{ns}_bridge']}[backend]
         add(f'/{ns}/diagnostics', DIAGNOSTICS, 'record', *diagnostics)

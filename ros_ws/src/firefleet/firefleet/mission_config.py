@@ -229,10 +229,30 @@ def with_landing_reserve(scenario: Scenario) -> Scenario:
         energy, landing_reserve=round(reserve, 6)))
 
 
+# A drone of the MAVLink backends waiting on the ground takes off through the bridge's start
+# sequence (1.2 s of setpoints before OFFBOARD, then the mode and arming, about 2 s), while
+# the paper's front (~0.12 m/s) advances some 0.25 m past where the planner refuses its start
+# (~0.3 m from A): it waits only this far from A [m]. The built-in vehicles take off at once.
+PX4_WAIT_CLEARANCE_M = 0.5
+
+
+def with_wait_clearance(scenario: Scenario) -> Scenario:
+    """The scenario for the MAVLink backends: ``energy.wait_clearance_m`` at least
+    ``PX4_WAIT_CLEARANCE_M`` (docs/controller.md, Waiting on the ground)."""
+    energy = scenario.energy
+    if energy.wait_clearance_m >= PX4_WAIT_CLEARANCE_M:
+        return scenario
+    return dataclasses.replace(scenario, energy=dataclasses.replace(
+        energy, wait_clearance_m=PX4_WAIT_CLEARANCE_M))
+
+
 def backend_scenario(scenario: Scenario, backend: str) -> Scenario:
     """The scenario as the nodes of a ``backend`` mission read it: vehicles that land on
-    the pad (mavlink, px4) get their descent budgeted (``with_landing_reserve``)."""
-    return with_landing_reserve(scenario) if backend in ('mavlink', 'px4') else scenario
+    the pad (mavlink, px4) get their descent budgeted (``with_landing_reserve``) and wait on
+    the ground only where they have time to take off (``with_wait_clearance``)."""
+    if backend not in ('mavlink', 'px4'):
+        return scenario
+    return with_wait_clearance(with_landing_reserve(scenario))
 
 
 def parameters_document(scenario: Scenario) -> dict[str, Any]:

@@ -45,10 +45,13 @@ from fire_env.ros_inputs import Inputs
 from fire_env.ros_node import (NODE_OPTIONS, FleetNode, read_param, read_sections, read_team_size,
                              run_node)
 from firefleet.scenario import SECTIONS, Scenario
-from firefleet.simulate import (FireTimeline, TeamTimeline, _team_safety, _team_summary,
-                                airborne_collisions_3d, record_forced_landings)
+from firefleet.simulate import (UNSOLVED, FireTimeline, TeamTimeline, _team_safety,
+                                _team_summary,
+                                airborne_collisions_3d, record_field_waits,
+                                record_forced_landings)
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import VehicleEnergy
+from uav_density_controller.home_status import landed_outside
 
 CONTROLLERS = ('decentralized', 'centralized')
 # How long the monitor, done, waits for the ground station to record the last step [s].
@@ -92,6 +95,7 @@ class MissionMonitor(FleetNode):
         self.grounded = [False] * n        # down outside C by the battery failsafe
         self.water = np.full(n, np.nan)
         self.returning = [False] * n
+        self.waiting = [False] * n          # its controller waits on the ground, way home shut
         self.heard = {key: [False] * n for key in ('vehicle', 'controller', 'planner')}
         self.temperature: np.ndarray | None = None
         self.fire_heard = False
@@ -213,6 +217,7 @@ class MissionMonitor(FleetNode):
             self.neighbour_ids[i] = _ids(values.get('neighbour_ids', ''))
             self.lost_ids[i] = _ids(values.get('lost_ids', ''))
             self.returning[i] = values.get('returning') == 'True'
+            self.waiting[i] = values.get('status') == 'waiting'
             self.energy_barrier[i] = msg.diagnostic_number(values, 'energy_value')
             if self.started_at is None:
                 continue
@@ -272,8 +277,15 @@ class MissionMonitor(FleetNode):
     # -- recording ------------------------------------------------------------------------------
 
     def vehicles(self) -> list[VehicleEnergy]:
-        return [VehicleEnergy(float(e), float(w), bool(d), bool(g))
-                for e, w, d, g in zip(self.battery, self.water, self.docked, self.grounded)]
+        # Waiting on the ground outside C: its controller says so, and its true pose is
+        # there (a drone on the ground before its take-off is not waiting).
+        charger = self.scenario.charger
+        return [VehicleEnergy(float(e), float(w), bool(d), bool(g),
+                              landed=wait and not g and bool(np.isfinite(xy).all())
+                              and landed_outside(charger, xy, float(z), bool(d)))
+                for e, w, d, g, wait, xy, z in zip(self.battery, self.water, self.docked,
+                                                   self.grounded, self.waiting, self.true_pos,
+                                                   self.altitude)]
 
     def _on_fire(self, m: DiagnosticArray) -> None:
         self.fire_heard = True
@@ -354,7 +366,7 @@ class MissionMonitor(FleetNode):
         step_ms = [s for s in step_ms if math.isfinite(s)]
         team.call_ms.extend(step_ms)
         team.controller_ms.append(statistics.median(step_ms) if step_ms else 0.0)
-        on_ground = [d or g for d, g in zip(self.docked, self.grounded)]
+        on_ground = [v.docked or v.grounded or v.landed for v in vehicles]
         pairs = airborne_collisions_3d(positions, self.altitude, on_ground, sc)
         team.collisions += bool(pairs)
         for i, j, gap in pairs:
@@ -375,6 +387,8 @@ class MissionMonitor(FleetNode):
         if self.before is not None:
             record_forced_landings(team, self.fire.time_s[-1], positions, self.before,
                                    vehicles, in_unsafe)
+            record_field_waits(team, self.fire.time_s[-1], sc.run.dt_s, positions,
+                               self.before, vehicles, in_unsafe)
             for i, (old, new) in enumerate(zip(self.before, vehicles)):
                 if new.docked and not old.docked and old.energy < sc.energy.dock_energy:
                     team.charge_visits[i] += 1
@@ -388,14 +402,14 @@ class MissionMonitor(FleetNode):
         if self.mode == 'centralized':
             steps: dict[int, set[str]] = {}
             for _, step, values in calls:
-                if values.get('status') in ('docked', 'hover'):
+                if values.get('status') in UNSOLVED:
                     continue
                 relaxed = {r for r in values.get('relaxed', '').split(',') if r}
                 steps.setdefault(step, set()).update(relaxed)
             groups = list(steps.values())
         else:
             groups = [{r for r in v.get('relaxed', '').split(',') if r} for _, _, v in calls
-                      if v.get('status') not in ('docked', 'hover')]
+                      if v.get('status') not in UNSOLVED]
         for relaxed in groups:
             team.solved += 1
             if relaxed:

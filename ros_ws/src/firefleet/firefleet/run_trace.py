@@ -1,7 +1,8 @@
 """A batch run's per-drone trace as CSV (``firefleet simulate --trace``).
 
 One row per drone per sampled step: where the drone truly was and where its controller
-believed it was, its battery, tank and layer, whether it was committed to flying home, what
+believed it was, its battery, tank and layer, whether it was on the ground waiting
+(``landed``: its way home closed) or committed to flying home, what
 its controller decided (status, the constraints that gave way, h_E, h_s) and what its planner
 said (the last plan's status, the length of the path home it kept). This is the table the
 traces of docs/results.md are read from: why a drone fell below E_min, which path it budgeted,
@@ -21,16 +22,14 @@ import math
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
-from scipy import ndimage
-
 from charger_planner.planner import path_length
 from fire_env.fire_model import FireField
 from fire_env.params import ParameterError
-from fire_env.regions import unsafe_region
+from fire_env.regions import separated, unsafe_region
 
 COLUMNS = ('time_s', 'drone', 'x_m', 'y_m', 'x_est_m', 'y_est_m', 'altitude_m', 'energy',
-           'water', 'docked', 'grounded', 'returning', 'status', 'relaxed', 'h_energy',
+           'water', 'docked', 'grounded', 'landed', 'returning', 'status', 'relaxed',
+           'h_energy',
            'h_safety', 'planner', 'path_m', 'home_cut', 'fire_area_m2', 'team_h_true')
 
 
@@ -69,7 +68,8 @@ class RunTrace:
                 _num(run.position[i, 0]), _num(run.position[i, 1]),
                 _num(run.measured[i, 0]), _num(run.measured[i, 1]),
                 _num(run.altitude[i]), _num(vehicle.energy), _num(vehicle.water),
-                int(vehicle.docked), int(vehicle.grounded), int(bool(run.returning[i])),
+                int(vehicle.docked), int(vehicle.grounded), int(vehicle.landed),
+                int(bool(run.returning[i])),
                 result.status if result else '', '+'.join(result.relaxed) if result else '',
                 _num(result.energy_value) if result else '',
                 _num(result.safety_value) if result else '',
@@ -87,13 +87,8 @@ def home_cut(run, field: FireField) -> list[bool]:
     in different 4-connected components of the cells outside A (a drone over A itself, or
     outside the domain, counts as cut)."""
     sc = run.scenario
-    free, _ = ndimage.label(~unsafe_region(field.temperature, sc.regions))
-    home = free[sc.grid.index_of(*sc.charger.center_m)]
-    out = []
-    for x, y in np.asarray(run.position, dtype=float):
-        inside = sc.grid.contains(x, y)
-        out.append(not inside or home == 0 or free[sc.grid.index_of(x, y)] != home)
-    return out
+    return separated(unsafe_region(field.temperature, sc.regions), sc.grid, run.position,
+                     sc.charger.center_m)
 
 
 def _num(value: float) -> str:

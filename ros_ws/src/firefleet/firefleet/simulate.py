@@ -16,6 +16,10 @@ charge_visits             per drone: landings in C with the battery below ``dock
 forced_landings           landings by the vehicles' battery failsafe (E ≤ E_em outside C):
                           drone (1-based), time, true position, battery, and
                           ``engulfed_s``, when A first covered the grounded drone (None: never)
+field_waits               landings outside C to wait, the way home closed
+                          (``energy.wait_when_cut_off``): drone, time, true position, battery,
+                          ``waited_s`` on the ground (to the run's end if it never left), and
+                          ``engulfed_s``, when A first covered it there (None: never)
 safety_min_h_true         min over steps of h = ε − ∫_A ρ² at the TRUE positions (team)
 safety_min_h_measured     the same at the positions the controllers were given
 safety_violations         steps with h < 0 on the true positions (``..._measured``: on the
@@ -52,6 +56,8 @@ from uav_density_controller.coefficients import safety_value
 from uav_density_controller.densities import Region
 
 CONTROLLERS = ('none', 'decentralized', 'centralized', 'clustered')
+# Controller statuses of steps that solved no program.
+UNSOLVED = ('docked', 'hover', 'grounded', 'waiting')
 # Tip-to-tip size of a quadcopter (the paper's experiment): closer than this is a collision.
 PHYSICAL_SIZE_M = 0.5
 
@@ -102,6 +108,7 @@ class TeamTimeline:
         default_factory=lambda: {'total': 0, 'energy': 0, 'safety': 0, 'collision': 0})
     charge_visits: list[int] = dataclasses.field(default_factory=list)
     forced_landings: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    field_waits: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     water_used: float = 0.0
 
 
@@ -245,7 +252,7 @@ def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float
     team.h_measured.append(_team_safety(region, unsafe, run.measured, scenario))
     team.call_ms.extend(t * 1e3 for t in call_s)
     team.controller_ms.append(float(np.median(call_s)) * 1e3 if call_s else 0.0)
-    on_ground = [v.docked or v.grounded for v in run.vehicles]
+    on_ground = [v.docked or v.grounded or v.landed for v in run.vehicles]
     team.collisions += bool(airborne_collisions_3d(run.position, run.altitude, on_ground,
                                                    scenario))
     in_unsafe = [scenario.grid.contains(*p) and bool(unsafe[scenario.grid.index_of(*p)])
@@ -253,9 +260,11 @@ def _record_team(team: TeamTimeline, run, scenario: Scenario, call_s: list[float
     team.a_entries += any(inside and not v.grounded
                           for inside, v in zip(in_unsafe, run.vehicles))
     record_forced_landings(team, run.time_s, run.position, before, run.vehicles, in_unsafe)
+    record_field_waits(team, run.time_s, scenario.run.dt_s, run.position, before, run.vehicles,
+                       in_unsafe)
     calls = run.last_team if run.mode == 'centralized' else run.last
     for result in calls:
-        if result is None or getattr(result, 'status', 'ok') in ('docked', 'hover', 'grounded'):
+        if result is None or getattr(result, 'status', 'ok') in UNSOLVED:
             continue
         team.solved += 1
         if result.relaxed:
@@ -284,6 +293,26 @@ def record_forced_landings(team: TeamTimeline, time_s: float, positions: np.ndar
             landing['engulfed_s'] = round(time_s, 9)
 
 
+def record_field_waits(team: TeamTimeline, time_s: float, dt: float, positions: np.ndarray,
+                       before: Sequence, after: Sequence, in_unsafe: Sequence[bool]) -> None:
+    """Note each drone that landed outside C to wait in the step from ``before`` to
+    ``after`` (VehicleEnergy per drone), the time the waiting ones spend down, and when A
+    reaches one on the ground."""
+    for i, (old, new) in enumerate(zip(before, after)):
+        if not new.landed:
+            continue
+        wait = next((w for w in reversed(team.field_waits) if w['drone'] == i + 1), None)
+        if wait is None or not old.landed:
+            wait = {'drone': i + 1, 'time_s': round(time_s, 9),
+                    'position_m': [round(float(v), 4) for v in positions[i]],
+                    'battery': round(new.energy, 6), 'waited_s': 0.0, 'engulfed_s': None}
+            team.field_waits.append(wait)
+        else:
+            wait['waited_s'] = round(wait['waited_s'] + dt, 9)
+        if in_unsafe[i] and wait['engulfed_s'] is None:
+            wait['engulfed_s'] = round(time_s, 9)
+
+
 def _team_summary(team: TeamTimeline, scenario: Scenario) -> dict[str, Any]:
     battery = np.array(team.battery, dtype=float)
     # Over DDS the monitor has no battery of a drone until its first message (NaN): the
@@ -297,6 +326,7 @@ def _team_summary(team: TeamTimeline, scenario: Scenario) -> dict[str, Any]:
         'energy_violations': int(np.count_nonzero((battery < e_min).any(axis=1))),
         'charge_visits': list(team.charge_visits),
         'forced_landings': list(team.forced_landings),
+        'field_waits': list(team.field_waits),
         'safety_min_h_true': float(h_true.min()),
         'safety_min_h_measured': float(min(team.h_measured)),
         'safety_violations': int(np.count_nonzero(h_true < 0.0)),

@@ -37,7 +37,8 @@ CONTROLLERS = ('decentralized', 'centralized', 'clustered')
 DEFAULT_CONTROLLERS = ('decentralized', 'centralized')
 CSV_FIELDS = ('controller', 'drones', 'seed', 'extinction_time_s', 'peak_fire_area_m2',
               'peak_time_s', 'burned_fraction', 'min_battery', 'energy_violations',
-              'min_charge_visits', 'forced_landings', 'safety_min_h_true', 'safety_violations',
+              'min_charge_visits', 'forced_landings', 'field_waits', 'field_wait_s',
+              'safety_min_h_true', 'safety_violations',
               'safety_violations_measured', 'a_entries', 'collisions', 'water_used',
               'infeasible_share', 'infeasible_energy', 'infeasible_safety',
               'infeasible_collision', 'solved_steps', 'controller_ms_median',
@@ -153,6 +154,9 @@ def _row(run: dict[str, Any]) -> dict[str, Any]:
     visits = run.get('charge_visits')
     row['min_charge_visits'] = min(visits) if visits else None
     row['forced_landings'] = len(run.get('forced_landings') or ())
+    waits = run.get('field_waits') or ()
+    row['field_waits'] = len(waits)
+    row['field_wait_s'] = round(sum(w['waited_s'] for w in waits), 6)
     return row
 
 
@@ -211,6 +215,10 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             'forced_landing_runs': sum(bool(r.get('forced_landings')) for r in members),
             'engulfed_landings': sum(landing['engulfed_s'] is not None for r in members
                                      for landing in r.get('forced_landings') or ()),
+            # Runs made before waiting on the ground have no such key: none.
+            'field_wait_runs': sum(bool(r.get('field_waits')) for r in members),
+            'engulfed_waits': sum(wait.get('engulfed_s') is not None for r in members
+                                  for wait in r.get('field_waits') or ()),
             'safety_min_h_true': min(r['safety_min_h_true'] for r in members),
             'safety_violation_runs': sum(r['safety_violations'] > 0 for r in members),
             'safety_violation_runs_measured': sum(r['safety_violations_measured'] > 0
@@ -321,6 +329,11 @@ def claims_table(summary: dict[str, Any]) -> str:
         'later reached by A', f'{down} runs with a forced landing, {engulfed} of the '
         f'grounded drones reached by A; lowest battery {lowest:.3f}',
         lowest > 0.0 and engulfed == 0)
+    waits = sum(g.get('field_wait_runs', 0) for g in everyone)
+    reached = sum(g.get('engulfed_waits', 0) for g in everyone)
+    add('(ours) a drone waiting on the ground while its way home is closed is never reached '
+        'by A', 'no drone landed to wait (energy.wait_when_cut_off) in A while down',
+        f'{waits} runs with a wait, {reached} waiting drones reached by A', reached == 0)
     _clustered_claims(summary, sizes, add)
     return '\n'.join(lines) + '\n'
 
@@ -436,7 +449,8 @@ def format_summary_table(summary: dict[str, Any]) -> str:
         lines.append(f'baseline (no drones): peak {base["peak_fire_area_m2"]:.2f} m², '
                      f'extinction {base["extinction_time_s"]} s')
     lines.append(f'{"controller":>13} {"N":>3} {"runs":>4} {"peak m2":>8} {"ext s":>6} '
-                 f'{"out":>4} {"min E":>6} {"E-runs":>6} {"down":>4} {"visits":>6} '
+                 f'{"out":>4} {"min E":>6} {"E-runs":>6} {"down":>4} {"wait":>4} '
+                 f'{"visits":>6} '
                  f'{"h<0 runs":>8} {"coll":>4} {"infeas %":>8} {"ms":>6} {"sim s":>6}')
     for g in summary['groups']:
         lines.append(
@@ -444,13 +458,14 @@ def format_summary_table(summary: dict[str, Any]) -> str:
             f'{g["peak_fire_area_m2"]["mean"]:>8.2f} {g["extinction_time_s"]["median"]:>6.1f} '
             f'{g["extinguished_runs"]:>4} {g["min_battery"]:>6.3f} '
             f'{g["energy_violation_runs"]:>6} {g["forced_landing_runs"]:>4} '
-            f'{g["min_charge_visits"]:>6} '
+            f'{g.get("field_wait_runs", 0):>4} {g["min_charge_visits"]:>6} '
             f'{g["safety_violation_runs"]:>8} {g["collision_runs"]:>4} '
             f'{100 * g["infeasible_share"]:>8.2f} {g["controller_ms_median"]:>6.2f} '
             f'{g["wall_time_s"]["mean"]:>6.1f}')
     lines.append('(ext s: median extinction, unextinguished runs count as the run length; '
                  'out: runs extinguished; E-runs: runs with E < E_min; down: runs with a '
-                 'landing by the battery failsafe; visits: fewest charging '
+                 'landing by the battery failsafe; wait: runs where a drone waited on the '
+                 'ground, its way home closed; visits: fewest charging '
                  'visits of a drone; h<0 runs: true positions; coll: runs with a collision)')
     return '\n'.join(lines)
 

@@ -9,7 +9,8 @@ Per step t_k (SPEC §2.10):
    scans (one hop, neighbours by measured distance ≤ d);
 4. the controllers compute (u_i, f_i) from what each is allowed to know;
 5. x_i ← x_i + u_i dt + √(2 D_m dt) ξ; battery, tank, docking and the battery failsafe
-   advance (``energy.step_energy``: a grounded drone is out of the team for good); each drone
+   advance (``energy.step_energy``: a grounded drone is out of the team for good; one whose
+   controller asks to land, its way home closed, descends and waits on the ground); each drone
    climbs or descends towards its flight layer (``uav_density_controller.layers``) as the
    vehicles over DDS do, so a drone that commits to flying home is between the layers for
    a while, and waits below a teammate in transit;
@@ -41,8 +42,8 @@ from uav_density_controller.clustered import ClusteredController
 from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
                                                 DroneState, StepResult)
 from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
-from uav_density_controller.layers import (WORKING_ALTITUDE_M, climb_rate, in_transit,
-                                           transit_clear)
+from uav_density_controller.layers import (MAX_CLIMB_MPS, WORKING_ALTITUDE_M, climb_rate,
+                                           in_transit, transit_clear)
 from uav_density_controller.local_map import LocalMap
 from uav_density_controller.localiser import PositionFilter
 
@@ -180,13 +181,15 @@ class TeamRun:
         measured = self.measured = self.measure()
         returning = self.returning
         up = [in_transit(z) for z in self.altitude]
-        states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
-                             returning[i], in_transit=up[i], number=i + 1,
-                             grounded=v.grounded)
-                  for i, v in enumerate(self.vehicles)]
         # Whose broadcasts reach whom: the radio's part, not the controllers'.
         near_of = self.within_detection(measured)
         self.plan(t, measured, unsafe > 0.0, near_of)
+        # The way home is closed where this step's plan (or the last one) found no path.
+        closed = [p.last is not None and p.last.status == 'no_path' for p in self.planners]
+        states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
+                             returning[i], in_transit=up[i], number=i + 1,
+                             grounded=v.grounded, home_closed=closed[i], landed=v.landed)
+                  for i, v in enumerate(self.vehicles)]
         if self.mode == 'centralized':
             started = time.perf_counter()
             team = self.team.step(t, states, temperature, unsafe, self.paths)
@@ -223,12 +226,16 @@ class TeamRun:
         # The tank gives at most what it holds.
         flows = np.array([min(r.flow_ps, v.water / dt) for r, v in zip(results, self.vehicles)])
         sprays = np.column_stack([self.position, flows])
+        # A drone asked to land touches down once its descent has brought it to the ground
+        # (``climb``); until then it hovers where it is, on its battery.
         self.vehicles = [step_energy(v, velocity[i], flows[i], dt,
-                                     sc.charger.contains(*self.position[i]), sc.energy)
+                                     sc.charger.contains(*self.position[i]), sc.energy,
+                                     land=results[i].land and self.altitude[i] <= 0.0)
                          for i, v in enumerate(self.vehicles)]
         noise = self.rng.normal(size=self.position.shape) * math.sqrt(2 * self.diffusion * dt)
-        # Motion noise is the hover's; a drone on its pad, or grounded, stays where it landed.
-        noise[[v.docked or v.grounded for v in self.vehicles]] = 0.0
+        # Motion noise is the hover's; a drone on its pad, grounded or waiting on the ground
+        # stays where it landed (a controller asks to land with zero velocity: ``hover``).
+        noise[[v.docked or v.grounded or v.landed for v in self.vehicles]] = 0.0
         self.position = self.position + velocity * dt + noise
         self.velocity = velocity
         self.altitude = self.climb(measured, up, dt)
@@ -239,16 +246,18 @@ class TeamRun:
     def climb(self, measured: np.ndarray, up: list[bool], dt: float) -> np.ndarray:
         """Altitudes after one step: each drone towards its layer (``layers.climb_rate``),
         climbing to the transit layer only where no teammate there is within d_c; 0 on a
-        pad. As the vehicles over DDS (``px4_bridge.sim_vehicle``)."""
+        pad or waiting on the ground; a drone asked to land (``StepResult.land``) descends at
+        the climb limit. As the vehicles over DDS (``px4_bridge.sim_vehicle``)."""
         radius = self.scenario.controller.collision_radius_m
         returning = self.returning
         altitude = self.altitude.copy()
         for i, vehicle in enumerate(self.vehicles):
-            if vehicle.docked or vehicle.grounded:
+            if vehicle.docked or vehicle.grounded or vehicle.landed:
                 altitude[i] = 0.0
                 continue
             clear = transit_clear(measured[i], [(measured[j], up[j]) for j in range(self.n)
                                                 if j != i], radius)
-            rate = climb_rate(float(altitude[i]), returning[i], clear)
+            rate = (-MAX_CLIMB_MPS if self.last and self.last[i].land
+                    else climb_rate(float(altitude[i]), returning[i], clear))
             altitude[i] = max(0.0, altitude[i] + rate * dt)
         return altitude

@@ -11,7 +11,12 @@ Services (std_srvs/Trigger): ``start`` (stream, OFFBOARD, arm), ``hold`` (PX4 Ho
 ``land``. With ``autostart`` the mission's ``/mission/start`` starts it as well. It docks
 like the built-in simulator's vehicle (``energy.docks``): in C and low on battery, out of
 water or idle, it lands on its pad (NAV_LAND; PX4 disarms on the ground), and once charged
-and commanded to move it runs the start sequence again. When the autopilot's battery
+and commanded to move it runs the start sequence again. It waits on the ground the same way
+outside C: once its controller's ``land_cmd`` (std_msgs/Bool) has said true for
+``LAND_REQUEST_S`` (a lone or corrupt message lands no drone) and cmd_vel's descent has
+brought the drone below ``LAND_BELOW_M``, it lands where it is (NAV_LAND), and once the
+request is withdrawn and it is commanded to move it takes off again (the start sequence).
+When the autopilot's battery
 failsafe lands the drone outside C (AUTO.LAND at BAT_EMERGEN_THR, ``COM_LOW_BAT_ACT`` 2 or
 3: the bridge reads both and warns when PX4's default 0, a warning only, is set), the bridge
 stands down for good and its ``battery`` says NOT_CHARGING (grounded). A cmd_vel
@@ -61,6 +66,12 @@ from uav_density_controller.params import ChargerParams, ControllerParams, Energ
 
 # The bridge's own tick: faster than the setpoint stream, so that a stream of 20 Hz is kept.
 TICK_HZ = 50.0
+# A land_cmd must say true this long before the bridge lands the drone [s]: six of the
+# controller's 20 Hz requests, so that a lone or corrupt one (a Bool has no stamp) lands none.
+LAND_REQUEST_S = 0.3
+# Asked to land outside C, the controller's cmd_vel descends the drone in OFFBOARD, flying its
+# program on the way; the bridge hands the last of the descent to PX4 below this [m].
+LAND_BELOW_M = 0.5
 
 
 class BridgeNode(FleetNode):
@@ -122,6 +133,8 @@ class BridgeNode(FleetNode):
         self.reported = 0
         self.docking = False                   # landed (or landing) on the pad to charge
         self.grounded = False                  # landed outside C by the battery failsafe
+        self.waiting = False                   # landed (or landing) outside C to wait
+        self.land_asked_s = math.inf           # since when land_cmd has said true
         self.mission_started = False
 
         self.pub_pose = self.create_publisher(PoseStamped, 'pose', msg.STREAM_QOS)
@@ -133,6 +146,7 @@ class BridgeNode(FleetNode):
             self.pub_spray = self.create_publisher(Float32, 'spray', msg.STREAM_QOS)
         self.inputs = Inputs(self)
         self.inputs.rate('flow_cmd', 'flow_cmd')
+        self.inputs.flag('land_cmd', 'land_cmd')
         # cmd_vel is forwarded the moment it arrives (one callback per command; taking it on
         # the next tick would add up to 20 ms before it reaches PX4).
         self.create_subscription(TwistStamped, 'cmd_vel', self._on_cmd, msg.STREAM_QOS)
@@ -187,6 +201,7 @@ class BridgeNode(FleetNode):
         self._update_tank(now)
         self._failsafe(now)
         self._dock(now)
+        self._wait(now)
         self._publish(now)
 
     def map_position(self) -> np.ndarray:
@@ -223,7 +238,7 @@ class BridgeNode(FleetNode):
         """The autopilot's battery failsafe took the drone down outside C: the bridge stands
         down for good (no more OFFBOARD requests), and the drone is grounded."""
         c, t = self.client, self.client.telemetry
-        if self.grounded or self.docking or not math.isfinite(t.battery) \
+        if self.grounded or self.docking or self.waiting or not math.isfinite(t.battery) \
                 or t.battery > self.emergency_level():
             return
         landing = t.mode == custom_mode(MainMode.AUTO, AutoMode.LAND)
@@ -258,6 +273,31 @@ class BridgeNode(FleetNode):
                 and ready(t.battery, water, self.energy) and np.hypot(*command) > 0.01:
             c.report('charged: taking off')
             self.docking = False
+            c.start(now)
+
+    def _wait(self, now: float) -> None:
+        """Waiting on the ground outside C (``land_cmd``, the way home closed): land where
+        it is; withdrawn and commanded to move, take off again. Its battery failsafe still
+        has the last word (``_failsafe``: a drone at the emergency level stays down)."""
+        c, t = self.client, self.client.telemetry
+        if self.grounded or self.docking or not np.isfinite(t.position_enu).all():
+            return
+        request = self.inputs.get('land_cmd', now, c.p.command_timeout_s)
+        asked = request is not None and request.value
+        self.land_asked_s = min(self.land_asked_s, now) if asked else math.inf
+        land = asked and now - self.land_asked_s >= LAND_REQUEST_S
+        fresh = c.command is not None and now - c.command_s <= c.p.command_timeout_s
+        moving = fresh and float(np.hypot(*c.command)) > 0.01
+        x, y, z = self.map_position()
+        if c.phase == 'offboard' and land and z < LAND_BELOW_M \
+                and not self.charger.contains(x, y):
+            c.report(f'no safe way home: landing at ({x:.2f}, {y:.2f}) to wait, battery '
+                     f'{t.battery:.2f}')
+            c.land(now)
+            self.waiting = True
+        elif self.waiting and t.landed and not t.armed and not asked and moving:
+            c.report('a way home: taking off')
+            self.waiting = False
             c.start(now)
 
     def _publish(self, now: float) -> None:
@@ -302,7 +342,7 @@ class BridgeNode(FleetNode):
              'offboard_loss_action': _or_minus_one(c.params.value(OFFBOARD_LOSS_ACTION)),
              'low_battery_action': _or_minus_one(c.params.value(LOW_BATTERY_ACTION)),
              'emergency_battery': _or_minus_one(c.params.value(EMERGENCY_BATTERY)),
-             'grounded': self.grounded}))
+             'grounded': self.grounded, 'waiting': self.waiting}))
 
     def close(self) -> None:
         self.client.close()

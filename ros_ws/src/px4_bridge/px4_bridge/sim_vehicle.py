@@ -9,8 +9,11 @@ position it reports is a fresh fix N(x, σ_l² I) through the vehicle's Kalman f
 
 Publishes (in its namespace): ``pose``, ``battery``, ``water``; and for the world only
 ``true_pose`` and ``spray`` (the flow really released: no more than the tank holds, none on a
-pad). Takes ``cmd_vel`` and ``flow_cmd``; a command older than ``cmd_timeout_s`` is replaced
-by hover (zero velocity, no spray), as PX4 does with a lost offboard stream. Holds still,
+pad). Takes ``cmd_vel``, ``flow_cmd`` and ``land_cmd`` (true: land where it is and wait,
+outside C: it touches down once cmd_vel's descent has brought it to the ground, then motors
+off, battery kept, until commanded to move: ``energy.step_energy``); a
+command older than ``cmd_timeout_s`` is replaced by hover (zero velocity, no spray, no
+landing), as PX4 does with a lost offboard stream. Holds still,
 battery untouched, until ``/mission/start``. Ticks at a phase of its own within the period
 (``ros_node.vehicle_phase_s``: drone i of N at i / (N + 1) of it, the fire at 0).
 
@@ -104,6 +107,7 @@ class SimVehicle(FleetNode):
         self.inputs.velocity('cmd_vel', 'cmd_vel', True, self.p.max_speed_mps)
         self.inputs.velocity('fallback', 'fallback_cmd_vel', True, self.p.max_speed_mps)
         self.inputs.rate('flow_cmd', 'flow_cmd')
+        self.inputs.flag('land_cmd', 'land_cmd')
         self.create_subscription(Header, '/mission/start', self._on_start, msg.LATCHED_QOS)
         # Each vehicle ticks at a phase of its own (AlignedTimer): so do a real team's.
         self.timer = AlignedTimer(self, self.run.dt_s, self._tick, phase_s=vehicle_phase_s(
@@ -140,20 +144,30 @@ class SimVehicle(FleetNode):
     def advance(self, now: float, dt: float) -> float:
         """One step of the vehicle's physics; returns the flow released [1/s]."""
         u, vz, f = self.commanded(now)
+        land = self.inputs.get('land_cmd', now, self.cmd_timeout)
+        # Touch-down: asked to land and on the ground (the controller's descent got it there).
+        land = land is not None and land.value and self.altitude <= 0.0
         was_grounded = self.state.grounded
         released = (min(f, self.state.water / dt)
-                    if not (self.state.docked or was_grounded) else 0.0)
+                    if not (self.state.docked or was_grounded or land) else 0.0)
+        was_landed = self.state.landed
         self.state = step_energy(self.state, u, released, dt,
-                                 self.charger.contains(*self.position), self.energy)
-        on_ground = self.state.docked or self.state.grounded
+                                 self.charger.contains(*self.position), self.energy, land=land)
+        if self.state.landed != was_landed:
+            x, y = self.position
+            self.get_logger().info(f'landed at ({x:.2f}, {y:.2f}) to wait, battery '
+                                   f'{self.state.energy:.3f}' if self.state.landed
+                                   else f'taking off from ({x:.2f}, {y:.2f})')
+        on_ground = self.state.docked or self.state.grounded or self.state.landed
         if self.state.grounded and not was_grounded:
             self.get_logger().error(
                 f'battery failsafe: E = {self.state.energy:.3f} <= energy.emergency_energy '
                 f'({self.energy.emergency_energy}) outside the charger: landed at '
                 f'({self.position[0]:.2f}, {self.position[1]:.2f}), down for the rest of the '
                 f'mission')
-        # Docking lands at once; the step that grounds a drone was flown (and sprayed).
-        if self.state.docked or was_grounded:
+        # Docking and landing to wait land at once; the step that grounds a drone was flown
+        # (and sprayed).
+        if self.state.docked or self.state.landed or was_grounded:
             u, released = np.zeros(2), 0.0
         noise = self.rng.normal(size=2) * math.sqrt(2.0 * self.p.motion_diffusion_m2ps * dt)
         if on_ground:

@@ -1,10 +1,14 @@
 """The decentralized controller node: one per quadcopter, the paper's program (9) over DDS.
 
 Subscribes (in its namespace ``uavI``): ``pose``, ``battery``, ``water``, ``thermal``,
-``charge_path``; ``/fire/unsafe_region``; and every teammate's ``pose``, ``cmd_vel``,
-``water``, ``battery`` (docked, and ready: who leaves the pads first) and ``local_map``.
-Publishes ``cmd_vel``, ``flow_cmd``, ``local_map`` (its own scans only, merged every
-``map_share_period_s``: one-hop sharing, SPEC §2.9) and ``diagnostics``.
+``charge_path``, ``planner_diagnostics`` (the way home closed: ``home_status``);
+``/fire/unsafe_region``; and every teammate's ``pose``, ``cmd_vel``, ``water``, ``battery``
+(docked, and ready: who leaves the pads first) and ``local_map``. Publishes ``cmd_vel``,
+``flow_cmd``, ``land_cmd`` (std_msgs/Bool, every step: true while the drone is to land where
+it is and wait, its way home closed: ``controllers._Program.waits``), ``local_map`` (its own
+scans only, merged every ``map_share_period_s``: one-hop sharing, SPEC §2.9) and
+``diagnostics``. A teammate whose pose is on the ground outside C is waiting there
+(``DroneState.landed``): nobody to avoid.
 
 A step runs when the drone's own pose arrives (so a command follows its pose by the compute
 time, not by a timer's phase), in the node's control callback group; every other input is
@@ -28,7 +32,7 @@ watchdog sends the same when the pose stream stops.
 Parameters: scenario sections ``grid``, ``fire``, ``regions``, ``controller``, ``energy``,
 ``charger``, ``sensing``, ``run``; ``drone`` (1-based), ``team_size``, ``input_timeout_s``
 (own inputs), ``neighbour_timeout_s``, ``lost_timeout_s``, ``map_share_period_s``,
-``state_dir``, ``executor``.
+``plan_status_timeout_s`` (``home_status``), ``state_dir``, ``executor``.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Float32
+from std_msgs.msg import Bool, Float32
 
 from fire_env import messages as msg
 from fire_env import wire
@@ -57,7 +61,10 @@ from uav_density_controller import checkpoint
 from uav_density_controller.controllers import DecentralizedController, DroneState, StepResult, \
     hover
 from uav_density_controller.energy import straight_path
-from uav_density_controller.layers import climb_rate, in_transit, on_pad, transit_clear
+from uav_density_controller.home_status import (DEFAULT_PLAN_STATUS_TIMEOUT_S, HomeStatus,
+                                                landed_outside)
+from uav_density_controller.layers import (MAX_CLIMB_MPS, climb_rate, in_transit, on_pad,
+                                           transit_clear)
 from uav_density_controller.local_map import LocalMap, merge_own_scans
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 from fire_env.ros_inputs import Inputs
@@ -116,6 +123,9 @@ class ControllerNode(FleetNode):
                                        lambda v: v >= self.neighbour_timeout,
                                        f'a number >= neighbour_timeout_s '
                                        f'({self.neighbour_timeout:g})')
+        self.home = HomeStatus(self.drone, read_param(
+            self, 'plan_status_timeout_s', DEFAULT_PLAN_STATUS_TIMEOUT_S, float,
+            lambda v: v > 0, 'a number > 0'))
         fire = s['fire']
         self.controller = DecentralizedController(
             self.grid, s['regions'], fire.ambient_temperature_K, fire.spray_sigma_m, self.p,
@@ -147,6 +157,7 @@ class ControllerNode(FleetNode):
         inp.path('path', 'charge_path', self.grid)
         inp.unsafe('unsafe', self.grid)
         inp.scans('thermal', 'thermal', self.grid, None)
+        inp.records('planner', DiagnosticArray, 'planner_diagnostics', msg.RECORD_QOS)
         for j in self.teammates:
             inp.pose(f'pose{j}', f'/uav{j}/pose')
             inp.velocity(f'cmd{j}', f'/uav{j}/cmd_vel', max_speed_mps=self.p.max_speed_mps)
@@ -161,6 +172,7 @@ class ControllerNode(FleetNode):
                                  callback_group=control, raw=True)
         self.pub_cmd = self.create_publisher(TwistStamped, 'cmd_vel', msg.STREAM_QOS)
         self.pub_flow = self.create_publisher(Float32, 'flow_cmd', msg.STREAM_QOS)
+        self.pub_land = self.create_publisher(Bool, 'land_cmd', msg.STREAM_QOS)
         self.pub_map = self.create_publisher(PointCloud2, 'local_map', msg.STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', msg.RECORD_QOS)
         self.watchdog = self.create_timer(0.5 * self.input_timeout, self._watchdog,
@@ -226,9 +238,12 @@ class ControllerNode(FleetNode):
         if missing:
             return hover('stale input: ' + ', '.join(missing)), self.controller.returning
         energy, docked, grounded = battery.value
+        for m in inp.take('planner'):
+            self.home.take(now, msg.diagnostics_values(m)[1])
         own = DroneState(xy, water.value, energy, self.last_velocity, docked,
                          self.controller.returning, in_transit=in_transit(z), number=self.drone,
-                         grounded=grounded)
+                         grounded=grounded, home_closed=self.home.closed(now),
+                         landed=landed_outside(self.charger, xy, z, docked))
         for scan in inp.drain('thermal'):
             self.map.measure(scan)
             self.to_share.append(scan)
@@ -293,7 +308,8 @@ class ControllerNode(FleetNode):
             out[j] = DroneState(xj, water.value if water is not None and cmd is not None
                                 else 0.0, energy,
                                 velocity_mps=cmd.value if cmd is not None else np.zeros(2),
-                                docked=bool(docked), returning=in_transit(zj), number=j)
+                                docked=bool(docked), returning=in_transit(zj), number=j,
+                                landed=landed_outside(self.charger, xj, zj, docked))
         return out
 
     def share(self, now: float) -> None:
@@ -315,9 +331,12 @@ class ControllerNode(FleetNode):
         if not np.isfinite(velocity).all():          # never: the controllers guarantee it
             result = hover('non-finite command replaced by hover')
             velocity = np.zeros(2)
-        vz = 0.0 if z is None else climb_rate(z, returning, self.transit_clear)
+        # Asked to land (``StepResult.land``): down at the climb limit to touch-down.
+        vz = (0.0 if z is None else -MAX_CLIMB_MPS if result.land
+              else climb_rate(z, returning, self.transit_clear))
         if command:
             self.pub_cmd.publish(msg.twist_message(now, velocity, vz))
+            self.pub_land.publish(Bool(data=bool(result.land)))
             if pose_stamp is not None:
                 extra['latency_ms'] = (self.now_s() - pose_stamp) * 1e3
             self.pub_flow.publish(Float32(data=float(result.flow_ps)))

@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from fire_env.grid import Grid
-from fire_env.regions import RegionThresholds
+from fire_env.regions import RegionThresholds, separated
 from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collision_gradient,
                                                  collision_value, drone_epsilon, guard_band,
                                                  safety_share_terms, safety_terms,
@@ -53,6 +53,8 @@ FLOW_DEADBAND_PS = 1e-4
 _FAR_AWAY = np.array([1e6, 1e6])
 _PAD_BUSY = 'docked: a teammate in the air over the pad'
 GROUNDED = 'grounded: landed by the battery failsafe'
+WAITING = 'waiting on the ground: no safe path home'
+DESCENDING = 'no safe path home: descending to wait on the ground'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +89,14 @@ class DroneState:
         Landed outside C by its vehicle's battery failsafe (``energy.VehicleEnergy``), for good:
         its controller commands nothing, and to its teammates it is no neighbour (on the
         ground: nobody to avoid, no water to spray).
+    home_closed : bool
+        Its planner's last plan found no safe path to C from where it is (status
+        ``no_path``: a valid start, the way home closed by A): committed home, it waits on
+        the ground (``_Program.waits``).
+    landed : bool
+        On the ground outside C, waiting (``energy.VehicleEnergy.landed``; over DDS, a
+        teammate's altitude below ``layers.ON_PAD_BELOW_M`` outside C): below the traffic,
+        like a drone on a pad.
     """
 
     position_m: np.ndarray
@@ -98,6 +108,8 @@ class DroneState:
     in_transit: bool | None = None
     number: int | None = None
     grounded: bool = False
+    home_closed: bool = False
+    landed: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,7 +118,8 @@ class StepResult:
 
     velocity_mps: np.ndarray
     flow_ps: float
-    status: str                      # 'ok', 'relaxed', 'docked', 'hover', 'grounded'
+    status: str                      # 'ok', 'relaxed', 'docked', 'hover', 'grounded',
+    #                                  'waiting' (landed outside C: ``land``)
     reason: str                      # '' when nothing needs saying
     relaxed: tuple[str, ...] = ()    # constraints that gave way: 'energy', 'safety', 'collision'
     active: tuple[str, ...] = ()     # constraint families holding with equality
@@ -118,6 +131,7 @@ class StepResult:
     iterations: int = 0
     neighbours: int = 0
     solver: str = ''                 # 'osqp', 'clarabel', or 'nominal' (no solver call needed)
+    land: bool = False               # land where it is and wait (``_Program.waits``)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,19 +205,64 @@ class _Program:
         at its edge, each held off by the others' collision barriers, until their batteries
         run out.
         """
-        return bool(state.docked) or self.charger.contains(
+        return bool(state.docked) or bool(state.landed) or self.charger.contains(
             *np.asarray(state.position_m, dtype=float).tolist())
 
+    def waits(self, state: DroneState, returning: bool, unsafe: np.ndarray) -> bool:
+        """Whether a drone lands where it is and waits (``energy.wait_when_cut_off``):
+        committed to flying home, outside C, its planner's last plan found no safe path to C
+        from there (``home_closed``), A (``unsafe`` > 0) separates it from C's centre
+        (``regions.separated``), and no cell of A is within ``energy.wait_clearance_m`` of it.
+
+        A plan refused where A leaves a gap (the planner's margins) is not a closed way: in
+        traces on tuning seeds such a drone, stopped to descend, lost the seconds in which
+        the gap opened to a plan; pressing on, it gets through as before.
+
+        Hovering at a closed corridor spends c_2 a second of the battery the way home needs
+        once it opens; on the ground the battery is kept, and h_E with it. On the way down
+        (``StepResult.land``, the vehicle descending at the climb limit) the drone holds its
+        place within its spatial-safety, collision and geofence barriers: its program with a
+        preferred velocity of 0 instead of home and without the energy row, which budgets a
+        path that does not exist (pressing home along a closed path only rode A's edge, where
+        it could not land); once down (``DroneState.landed``) its step is the hover. It takes
+        off again when a
+        plan succeeds, or when A comes so near that its
+        start breaks the barrier (the planner's ``start_unsafe``, not ``no_path``), or within
+        the clearance: then its barriers fly it away. The clearance is for a real vehicle,
+        which needs seconds to arm and climb (the PX4 bridge's start sequence) while the front
+        advances (~0.12 m/s). Not in the paper (docs/results.md, "Waiting on the ground").
+        """
+        if not (self.energy.wait_when_cut_off and returning and state.home_closed
+                and not state.docked):
+            return False
+        x, y = np.asarray(state.position_m, dtype=float).tolist()
+        if self.charger.contains(x, y) or self.unsafe_within(unsafe, x, y,
+                                                             self.energy.wait_clearance_m):
+            return False
+        return separated(np.asarray(unsafe) > 0.0, self.grid, np.array([[x, y]]),
+                         self.charger.center_m)[0]
+
+    def unsafe_within(self, unsafe: np.ndarray, x: float, y: float, radius_m: float) -> bool:
+        """Whether a cell of A (``unsafe`` > 0) has its centre within ``radius_m`` of (x, y)."""
+        rows, cols = self.grid.window(x, y, radius_m)
+        near = np.asarray(unsafe)[rows, cols] > 0.0
+        if not near.any():
+            return False
+        dy = self.grid.y_centres[rows][:, None] - y
+        dx = self.grid.x_centres[cols][None, :] - x
+        return bool((near & (dx * dx + dy * dy <= radius_m * radius_m)).any())
+
     def landing(self, state: DroneState, returning: bool) -> bool:
-        """Docked, or over C while flying home: on or descending to its pad, it avoids no one.
+        """Docked, landed outside C (``waits``), or over C while flying home: on or
+        descending to the ground, it avoids no one.
 
         A drone over C that is not flying home is taking off (or crossing C at work): it
         climbs into the traffic outside C, which takes it to be on the pads
         (``below_traffic``), so it is the one that avoids. Exempted as well, drones leaving
         the pads together met the teammates waiting at C's rim the moment they crossed it.
         """
-        return bool(state.docked) or (bool(returning) and self.charger.contains(
-            *np.asarray(state.position_m, dtype=float).tolist()))
+        return bool(state.docked) or bool(state.landed) or (bool(returning) and (
+            self.charger.contains(*np.asarray(state.position_m, dtype=float).tolist())))
 
     def same_layer(self, a: DroneState, a_returning: bool, b: DroneState,
                    b_returning: bool, a_held: bool = False, b_held: bool = False) -> bool:
@@ -477,12 +536,17 @@ class DecentralizedController(_Program):
         if self.pad_busy(own, neighbours):
             self.returning = False
             return hover(_PAD_BUSY, status='docked')
+        descend = self.waits(own, self.returning, unsafe)
+        if descend and own.landed:
+            return hover(WAITING, status='waiting', land=True)
         x = np.asarray(own.position_m, dtype=float)
         water = min(max(float(own.water), 0.0), 1.0)
         try:
             h_energy, centre, radius_sq = self.energy_row(own, path)
         except PathError as exc:
             return hover(f'bad path to the charger: {exc}')
+        if descend:
+            radius_sq = math.inf        # no way home to budget: landing keeps the battery
 
         near = self._neighbours_of(x, neighbours)
         team = [own] + near.states
@@ -498,6 +562,8 @@ class DecentralizedController(_Program):
                         self.spray_sigma_m, p.motion_diffusion_m2ps)
         home, why = self.return_velocity(own, path, water, h_energy, self.returning)
         self.returning = home is not None
+        if descend and home is not None:
+            home = np.zeros(2)          # on the way down it holds its place (``waits``)
         if home is not None:
             notes.append(why)
             clf_a, clf_b, clf_rhs = np.zeros((1, 2)), np.zeros(1), math.inf
@@ -554,12 +620,14 @@ class DecentralizedController(_Program):
                            sol.collision_relaxation, sol.clamped)
         if relaxed:
             notes.append('gave way: ' + ', '.join(relaxed))
+        if descend:
+            notes.append(DESCENDING)
         return StepResult(
             velocity_mps=velocity, flow_ps=flow, status='relaxed' if relaxed else 'ok',
             reason='; '.join(notes), relaxed=relaxed, active=sol.active,
             clf_value=clf.value, clf_slack=sol.clf_slack, safety_value=safety.value,
             energy_value=h_energy, solve_time_s=sol.solve_time_s, iterations=sol.iterations,
-            neighbours=len(team) - 1, solver=sol.status.split(':')[0])
+            neighbours=len(team) - 1, solver=sol.status.split(':')[0], land=descend)
 
     def collision_rows(self, own: DroneState, neighbours: Sequence[DroneState],
                        returning: bool, positions: np.ndarray | None = None
@@ -594,7 +662,7 @@ class DecentralizedController(_Program):
                                 held=self.climb_held(own, returning, xy, layers))
         queue = self.transit_queue(own, own_layers, xy, layers)
         avoided = [k for k, ((px, py), other) in enumerate(zip(xy, neighbours))
-                   if not (other.docked or self.charger.contains(px, py))
+                   if not (other.docked or other.landed or self.charger.contains(px, py))
                    and share_layer(own_layers, layers[k])
                    and queue[k] <= 0][:p.max_neighbours]
         x = np.asarray(own.position_m, dtype=float)
@@ -699,7 +767,8 @@ class DecentralizedController(_Program):
         try:
             position = np.array([o.position_m for o in others], dtype=float)
             velocity = np.array([o.velocity_mps for o in others], dtype=float)
-            water = np.array([o.water for o in others], dtype=float)
+            # A teammate waiting on the ground sprays nothing, whatever its tank holds.
+            water = np.array([0.0 if o.landed else o.water for o in others], dtype=float)
             malformed = position.shape != (k, 2) or velocity.shape != (k, 2) or \
                 water.shape != (k,)
         except (TypeError, ValueError):
@@ -788,11 +857,17 @@ class CentralizedController(_Program):
                     charging[i] = 'docked: charging'
                 elif self.pad_busy(d, airborne):
                     charging[i] = _PAD_BUSY
-        held = [bool(r) or bool(c) for r, c in zip(reasons, charging)]
+        # Drones to wait on the ground: those down there are out of the program, as those on
+        # their pads; those descending fly it on their way down.
+        descend = [not (reasons[i] or charging[i] or d.docked)
+                   and self.waits(d, self.returning[i], unsafe) for i, d in enumerate(drones)]
+        waiting = [w and d.landed for w, d in zip(descend, drones)]
+        held = [bool(r) or bool(c) or w for r, c, w in zip(reasons, charging, waiting)]
         positions = np.array([_FAR_AWAY if r else np.asarray(d.position_m, dtype=float)
                               for r, d in zip(reasons, drones)])
-        waters = np.array([0.0 if r else min(max(float(d.water), 0.0), 1.0)
-                           for r, d in zip(reasons, drones)])
+        # A drone waiting on the ground sprays nothing, whatever its tank holds.
+        waters = np.array([0.0 if r or w else min(max(float(d.water), 0.0), 1.0)
+                           for r, w, d in zip(reasons, waiting, drones)])
         h_energy = np.full(n, math.nan)
         centres = np.zeros((n, 2))
         radii = np.full(n, math.inf)
@@ -817,11 +892,14 @@ class CentralizedController(_Program):
         preferred = np.zeros((n, 2))
         homing = [''] * n
         for i, (d, path) in enumerate(zip(drones, paths)):
+            if waiting[i]:
+                continue                  # still committed home
             home, why = (None, '') if held[i] else self.return_velocity(
                 d, path, waters[i], float(h_energy[i]), self.returning[i])
             self.returning[i] = home is not None
             if home is not None:
-                preferred[i], homing[i] = home, why
+                # On the way down to wait it holds its place (``waits``).
+                preferred[i], homing[i] = (np.zeros(2) if descend[i] else home), why
         coll_d = np.zeros((len(self.pairs), 2))
         coll_rhs = np.full(len(self.pairs), math.inf)
         layers = [air_layers(bool(h), d.in_transit) for h, d in zip(homing, drones)]
@@ -857,10 +935,11 @@ class CentralizedController(_Program):
             safety_rhs=p.alpha_safety * safety.value + drift
             - 2.0 * p.motion_diffusion_m2ps * float(np.sum(safety.q)),
             speed_limit=p.max_speed_mps, energy_centre=centres,
-            energy_radius_sq=np.where(np.asarray(held), math.inf, radii), geofence=fences,
+            energy_radius_sq=np.where(np.asarray(held) | np.asarray(descend), math.inf, radii),
+            geofence=fences,
             collision_d=coll_d, collision_rhs=coll_rhs, max_flow=max_flow,
             preferred=preferred)
-        first = 'energy' if np.any(radii < 0) else 'none'
+        first = 'energy' if np.any((radii < 0) & ~np.asarray(descend)) else 'none'
         sol = self.qp.solve(data, first_stage=first)
         relaxed = _relaxed(float(sol.energy_relaxation.max(initial=0.0)),
                            sol.safety_relaxation, sol.collision_relaxation, sol.clamped)
@@ -872,6 +951,8 @@ class CentralizedController(_Program):
                 results.append(hover(reasons[i], status='grounded' if d.grounded else 'hover'))
             elif charging[i]:
                 results.append(hover(charging[i], status='docked'))
+            elif waiting[i]:
+                results.append(hover(WAITING, status='waiting', land=True))
             elif takes_off and self.pad_busy(d, leaving):
                 # Of two ready side by side, the first leaves now and the second when it is
                 # clear; on its pad the second is out of every collision pair, so holding it
@@ -884,7 +965,8 @@ class CentralizedController(_Program):
                 mine = _relaxed(float(sol.energy_relaxation[i]), sol.safety_relaxation,
                                 sol.collision_relaxation, sol.clamped)
                 notes = ([homing[i]] if homing[i] else []) + \
-                    (['gave way: ' + ', '.join(mine)] if mine else [])
+                    (['gave way: ' + ', '.join(mine)] if mine else []) + \
+                    ([DESCENDING] if descend[i] else [])
                 if takes_off:
                     leaving.append(dataclasses.replace(d, docked=False))   # in the air now
                 results.append(StepResult(
@@ -893,5 +975,5 @@ class CentralizedController(_Program):
                     clf_value=clf.value, clf_slack=sol.clf_slack, safety_value=safety.value,
                     energy_value=float(h_energy[i]), solve_time_s=sol.solve_time_s,
                     iterations=sol.iterations, neighbours=n - 1,
-                    solver=sol.status.split(':')[0]))
+                    solver=sol.status.split(':')[0], land=descend[i]))
         return TeamResult(tuple(results), clf.value, safety.value, relaxed, sol.solve_time_s)

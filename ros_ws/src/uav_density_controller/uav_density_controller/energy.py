@@ -24,6 +24,13 @@ at BAT_EMERGEN_THR with COM_LOW_BAT_ACT set to Land. The energy barrier is meant
 never happen; when the barrier could not hold (a path home cut by the fire), a landing
 outside the fire beats a battery that empties in the air. With E_em = 0 the drone comes down
 where its battery runs out.
+
+Waiting on the ground (not in the paper; its controller's request, ``land``): a drone
+committed to flying home, cut off from C by A, descends and lands where it is, motors off,
+battery and tank kept (``VehicleEnergy.landed``), and takes off again when its controller
+commands it to move (a path has opened, or A comes near: the controllers' rule,
+``controllers._Program.waits``). Hovering at a closed corridor spent the battery that the
+way home needed once it opened (docs/results.md, "Waiting on the ground").
 """
 
 from __future__ import annotations
@@ -127,6 +134,7 @@ class VehicleEnergy:
     water: float             # w ∈ [0, 1]
     docked: bool
     grounded: bool = False   # down outside C by the battery failsafe, for good
+    landed: bool = False     # on the ground outside C at its controller's request, waiting
 
 
 def ready(energy: float, water: float, params: EnergyParams) -> bool:
@@ -144,18 +152,28 @@ def docks(energy: float, water: float, velocity: np.ndarray, in_charger: bool,
 
 
 def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: float,
-                in_charger: bool, params: EnergyParams) -> VehicleEnergy:
+                in_charger: bool, params: EnergyParams, land: bool = False) -> VehicleEnergy:
     """Advance battery, tank and docking by ``dt`` (the vehicle's physics, not the controller's).
 
     ``flow`` is the commanded flow rate; the tank cannot give more than it holds. A docked
     drone takes off only when it is ready and its controller commands it to move; until then
     it stays parked on its pad, so a drone with nothing to do never hovers over C, in the way
     of the drones coming to charge. A grounded drone stays as it is (``grounded``).
+
+    ``land``: its controller asks it to land where it is and wait, and it has touched down
+    (the vehicle's descent to the ground is its caller's: the built-in vehicles descend at
+    the climb limit, hovering on the battery). Outside C it is ``landed`` this step: motors
+    off, nothing drained or sprayed. Once
+    down it takes off when commanded to move (a request withdrawn with no command to move,
+    a silent controller's, keeps it down, as a parked drone on its pad). Over C the request
+    is the docking rule's (a drone over C lands on its pad by ``docks``).
     """
     if state.grounded:
         return state
     speed_sq = float(np.dot(velocity, velocity))
     idle = speed_sq < IDLE_SPEED_MPS ** 2
+    if (land or (state.landed and idle)) and not state.docked and not in_charger:
+        return VehicleEnergy(state.energy, state.water, False, landed=True)
     docked = state.docked or docks(state.energy, state.water, velocity, in_charger, params)
     if docked and not (ready(state.energy, state.water, params) and not idle):
         energy = min(1.0, state.energy + params.charge_rate_ps * dt)

@@ -147,6 +147,15 @@ class EnergyParams:
                                     'at or below this it lands where it is and stays down '
                                     "(PX4's BAT_EMERGEN_THR with COM_LOW_BAT_ACT Land); 0: "
                                     'none, it comes down where its battery runs out')
+    wait_when_cut_off: bool = param(True, '', 'a drone flying home whose planner finds no safe '
+                                    'path to C from where it is lands there and waits, '
+                                    'battery kept, until one opens or A comes near (false: '
+                                    'it hovers on, as in the paper)')
+    wait_clearance_m: float = param(0.0, 'm', 'a drone waits on the ground only where no cell '
+                                    'of A is this near, and takes off when one comes this '
+                                    'near: the front advancing while it arms and climbs '
+                                    "(0: where the planner refuses its start; the MAVLink "
+                                    'backends raise it to 0.5)')
 
     def __post_init__(self) -> None:
         s = 'energy.'
@@ -168,6 +177,7 @@ class EnergyParams:
         require_non_negative(s + 'refill_rate_ps', self.refill_rate_ps)
         require_positive(s + 'return_speed_mps', self.return_speed_mps)
         require_range(s + 'return_margin', self.return_margin, 0.0, 1.0)
+        require_non_negative(s + 'wait_clearance_m', self.wait_clearance_m)
         # The failsafe is the last line, under the barrier's E_min, never in its way.
         if not 0.0 <= self.emergency_energy < self.min_energy:
             raise ParameterError(

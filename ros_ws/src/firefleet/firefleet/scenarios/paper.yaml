@@ -83,6 +83,15 @@
       # is, for good (PX4's BAT_EMERGEN_THR default, with COM_LOW_BAT_ACT Land): where the
       # energy barrier failed, better than a battery run flat in the air (docs/controller.md).
       emergency_energy: 0.05
+      # Ours: a drone flying home whose planner finds no safe path to C from where it is
+      # lands there and waits, battery kept, until a path opens or A comes near. Hovering at
+      # a closed corridor spent what the way home needed once it opened: most of the small
+      # teams' runs below E_min (docs/results.md, "Waiting on the ground").
+      wait_when_cut_off: true
+      # The built-in vehicles take off at once: a waiting drone leaves when the planner
+      # refuses its start (~0.3 m from A). The MAVLink backends raise it to 0.5 m, the front's
+      # advance while a PX4 vehicle arms and climbs (firefleet.mission_config).
+      wait_clearance_m: 0.0
     charger:
       center_m: [-1.2, -1.2]
       radius_m: 0.5
