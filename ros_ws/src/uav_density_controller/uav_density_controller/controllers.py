@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from fire_env.grid import Grid
-from fire_env.regions import RegionThresholds, separated
+from fire_env.regions import RegionThresholds
 from uav_density_controller.coefficients import (SafetyTerms, clf_terms, collision_gradient,
                                                  collision_value, drone_epsilon, guard_band,
                                                  safety_share_terms, safety_terms,
@@ -211,12 +211,8 @@ class _Program:
     def waits(self, state: DroneState, returning: bool, unsafe: np.ndarray) -> bool:
         """Whether a drone lands where it is and waits (``energy.wait_when_cut_off``):
         committed to flying home, outside C, its planner's last plan found no safe path to C
-        from there (``home_closed``), A (``unsafe`` > 0) separates it from C's centre
-        (``regions.separated``), and no cell of A is within ``energy.wait_clearance_m`` of it.
-
-        A plan refused where A leaves a gap (the planner's margins) is not a closed way: in
-        traces on tuning seeds such a drone, stopped to descend, lost the seconds in which
-        the gap opened to a plan; pressing on, it gets through as before.
+        from there (``home_closed``), and no cell of A (``unsafe`` > 0) within
+        ``energy.wait_clearance_m`` of it.
 
         Hovering at a closed corridor spends c_2 a second of the battery the way home needs
         once it opens; on the ground the battery is kept, and h_E with it. On the way down
@@ -236,11 +232,8 @@ class _Program:
                 and not state.docked):
             return False
         x, y = np.asarray(state.position_m, dtype=float).tolist()
-        if self.charger.contains(x, y) or self.unsafe_within(unsafe, x, y,
-                                                             self.energy.wait_clearance_m):
-            return False
-        return separated(np.asarray(unsafe) > 0.0, self.grid, np.array([[x, y]]),
-                         self.charger.center_m)[0]
+        return not (self.charger.contains(x, y)
+                    or self.unsafe_within(unsafe, x, y, self.energy.wait_clearance_m))
 
     def unsafe_within(self, unsafe: np.ndarray, x: float, y: float, radius_m: float) -> bool:
         """Whether a cell of A (``unsafe`` > 0) has its centre within ``radius_m`` of (x, y)."""
