@@ -3,9 +3,6 @@ asks its vehicle to land (``land_cmd``); the built-in vehicle and the PX4 bridge
 PX4-like simulator, over MAVLink) land where they are and take off again once the way home
 is open."""
 
-import threading
-import time
-
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -19,11 +16,13 @@ from fire_env import messages as m
 from fire_env.regions import unsafe_region
 from firefleet.mission_config import mission_nodes
 from firefleet.scenario import load_scenario
-from px4_bridge.px4_sim import Px4Sim, Px4SimParams
 from tests.ros_kit import build, ros_domain, spin
 from tests.test_field_wait import wall_fire
-from tests.test_px4_bridge_node import BRIDGE, Pilot
-from tests.udp_kit import free_ports
+from tests import test_px4_bridge_node
+
+
+# The bridge on the PX4-like simulator, with a pilot playing the controller.
+flight = test_px4_bridge_node.flight
 
 
 @pytest.fixture(scope='module')
@@ -98,67 +97,45 @@ def test_a_controller_told_no_path_lands_its_vehicle_which_keeps_its_battery(exp
             np.hypot(*(where - experiment.charger.center_m)) - 0.1
 
 
-def test_the_bridge_lands_px4_outside_c_on_land_cmd_and_takes_off_when_it_is_withdrawn():
+def test_the_bridge_lands_px4_outside_c_on_land_cmd_and_takes_off_when_it_is_withdrawn(
+        flight):
     from px4_bridge.bridge_node import LAND_BELOW_M
     assert LAND_BELOW_M < 0.9
-    experiment = load_scenario('experiment')
-    sim_port, port = free_ports(2)
-    sim = Px4Sim(Px4SimParams(port=sim_port, client_port=port, start_enu_m=(0.5, -0.5, 0.0)))
-    stop = threading.Event()
-
-    def autopilot():
-        while not stop.is_set():
-            sim.step()
-            time.sleep(0.02)
-    thread = threading.Thread(target=autopilot, daemon=True)
-    thread.start()
-    try:
-        with ros_domain(177) as executor:
-            bridge = build(BRIDGE, experiment, port=port, peer_host='127.0.0.1',
-                           peer_port=sim_port, bind_host='127.0.0.1')
-            pilot = Pilot()
-            request = pilot.create_publisher(Bool, '/uav1/land_cmd', m.STREAM_QOS)
-            wanted = {'land': False}
-            pilot.create_timer(0.05, lambda: request.publish(Bool(data=wanted['land'])))
-            for node in (bridge, pilot):
-                executor.add_node(node)
-            pilot.start.publish(m.header(0.0))
-            spin(executor, 8.0, until=lambda: bridge.client.in_offboard)
-            assert bridge.client.in_offboard, bridge.client.reports
-            spin(executor, 4.0, until=lambda: -sim.position[2] > 0.9)    # climb 0.3 m/s
-            assert not sim.landed and -sim.position[2] > 0.9
-            # A lone request among the controller's (a corrupt one: a Bool has no stamp)
-            # lands no drone: the bridge lands on a request held for LAND_REQUEST_S.
-            request.publish(Bool(data=True))
-            spin(executor, 1.0)
-            assert bridge.client.in_offboard and not bridge.waiting and not sim.landed
-            pilot.velocity, pilot.climb = np.zeros(2), 0.0
-            wanted['land'] = True
-            # Asked to land, it is the controller's descent (cmd_vel) that brings it down to
-            # LAND_BELOW_M, where the bridge hands the last of it to PX4's AUTO.LAND.
-            spin(executor, 1.0)
-            assert bridge.client.in_offboard and not bridge.waiting
-            pilot.climb = -0.5
-            spin(executor, 12.0, until=lambda: sim.landed and not sim.armed)
-            assert sim.landed and not sim.armed and bridge.waiting
-            assert any(r.startswith('no safe way home: landing at') for r in
-                       bridge.client.reports)
-            battery = sim.battery
-            spin(executor, 1.0)
-            assert sim.battery == battery and not sim.armed       # motors off: kept
-            assert not bridge.grounded                            # not the failsafe
-            values = m.diagnostics_values(pilot.got['diagnostics'][-1])[1][0][3]
-            assert values['waiting'] == 'True'
-            wanted['land'] = False
-            pilot.velocity, pilot.climb = np.array([0.2, 0.0]), 0.3
-            spin(executor, 8.0, until=lambda: bridge.client.in_offboard and not sim.landed)
-            assert bridge.client.in_offboard and not bridge.waiting
-            assert 'a way home: taking off' in bridge.client.reports
-            bridge.close()
-    finally:
-        stop.set()
-        thread.join(timeout=5)
-        sim.close()
+    sim, bridge, pilot, executor = flight         # at (0.5, -0.5): outside C
+    request = pilot.create_publisher(Bool, '/uav1/land_cmd', m.STREAM_QOS)
+    wanted = {'land': False}
+    pilot.create_timer(0.05, lambda: request.publish(Bool(data=wanted['land'])))
+    pilot.start.publish(m.header(0.0))
+    spin(executor, 8.0, until=lambda: bridge.client.in_offboard)
+    assert bridge.client.in_offboard, bridge.client.reports
+    spin(executor, 4.0, until=lambda: -sim.position[2] > 0.9)    # climb 0.3 m/s
+    assert not sim.landed and -sim.position[2] > 0.9
+    # A lone request among the controller's (a corrupt one: a Bool has no stamp) lands no
+    # drone: the bridge lands on a request held for LAND_REQUEST_S.
+    request.publish(Bool(data=True))
+    spin(executor, 1.0)
+    assert bridge.client.in_offboard and not bridge.waiting and not sim.landed
+    pilot.velocity, pilot.climb = np.zeros(2), 0.0
+    wanted['land'] = True
+    # Asked to land, it is the controller's descent (cmd_vel) that brings it down to
+    # LAND_BELOW_M, where the bridge hands the last of it to PX4's AUTO.LAND.
+    spin(executor, 1.0)
+    assert bridge.client.in_offboard and not bridge.waiting
+    pilot.climb = -0.5
+    spin(executor, 12.0, until=lambda: sim.landed and not sim.armed)
+    assert sim.landed and not sim.armed and bridge.waiting
+    assert any(r.startswith('no safe way home: landing at') for r in bridge.client.reports)
+    battery = sim.battery
+    spin(executor, 1.0)
+    assert sim.battery == battery and not sim.armed       # motors off: kept
+    assert not bridge.grounded                            # not the failsafe
+    values = m.diagnostics_values(pilot.got['diagnostics'][-1])[1][0][3]
+    assert values['waiting'] == 'True'
+    wanted['land'] = False
+    pilot.velocity, pilot.climb = np.array([0.2, 0.0]), 0.3
+    spin(executor, 8.0, until=lambda: bridge.client.in_offboard and not sim.landed)
+    assert bridge.client.in_offboard and not bridge.waiting
+    assert 'a way home: taking off' in bridge.client.reports
 
 
 def test_a_land_request_alone_brings_no_built_in_vehicle_down_from_the_air(experiment):

@@ -200,24 +200,22 @@ def _print_summary(summary: dict[str, Any]) -> None:
             return ', '.join(f'{k} {fmt(v)}' for k, v in value.items())
         return str(value)
 
+    def landing(d: dict[str, Any]) -> str:
+        """Who came down where and when, with what battery (forced landings, waits)."""
+        return (f'uav{d["drone"]} at {d["time_s"]:.2f} s, ({d["position_m"][0]:.2f}, '
+                f'{d["position_m"][1]:.2f}) m, battery {d["battery"]:.3f}')
+
     def landings(value: list[dict[str, Any]]) -> str:
-        if not value:
-            return 'none'
         return '; '.join(
-            f'uav{d["drone"]} at {d["time_s"]:.2f} s, ({d["position_m"][0]:.2f}, '
-            f'{d["position_m"][1]:.2f}) m, battery {d["battery"]:.3f}, '
-            + ('not reached by A' if d['engulfed_s'] is None
-               else f'reached by A at {d["engulfed_s"]:.2f} s') for d in value)
+            landing(d) + (', not reached by A' if d['engulfed_s'] is None
+                          else f', reached by A at {d["engulfed_s"]:.2f} s')
+            for d in value) or 'none'
 
     def waits(value: list[dict[str, Any]]) -> str:
-        if not value:
-            return 'none'
         return '; '.join(
-            f'uav{d["drone"]} at {d["time_s"]:.2f} s, ({d["position_m"][0]:.2f}, '
-            f'{d["position_m"][1]:.2f}) m, battery {d["battery"]:.3f}, down '
-            f'{d["waited_s"]:.2f} s' + (f', reached by A at {d["engulfed_s"]:.2f} s'
-                                        if d.get('engulfed_s') is not None else '')
-            for d in value)
+            landing(d) + f', down {d["waited_s"]:.2f} s'
+            + (f', reached by A at {d["engulfed_s"]:.2f} s'
+               if d.get('engulfed_s') is not None else '') for d in value) or 'none'
     keys = ('scenario', 'controller', 'drones', 'seed', 'duration_s', 'extinction_time_s',
             'peak_fire_area_m2', 'peak_time_s', 'burned_fraction', 'min_battery',
             'energy_violations', 'forced_landings', 'field_waits', 'charge_visits',
