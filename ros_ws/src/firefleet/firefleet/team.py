@@ -227,7 +227,7 @@ class TeamRun:
         flows = np.array([min(r.flow_ps, v.water / dt) for r, v in zip(results, self.vehicles)])
         sprays = np.column_stack([self.position, flows])
         # A drone asked to land touches down once its descent has brought it to the ground
-        # (``climb``); until then it hovers where it is, on its battery.
+        # (``climb``); until then it holds its place within its barriers, on its battery.
         self.vehicles = [step_energy(v, velocity[i], flows[i], dt,
                                      sc.charger.contains(*self.position[i]), sc.energy,
                                      land=results[i].land and self.altitude[i] <= 0.0)

@@ -69,8 +69,8 @@ TICK_HZ = 50.0
 # A land_cmd must say true this long before the bridge lands the drone [s]: six of the
 # controller's 20 Hz requests, so that a lone or corrupt one (a Bool has no stamp) lands none.
 LAND_REQUEST_S = 0.3
-# Asked to land outside C, the controller's cmd_vel descends the drone in OFFBOARD, flying its
-# program on the way; the bridge hands the last of the descent to PX4 below this [m].
+# Asked to land outside C, the controller's cmd_vel descends the drone in OFFBOARD, holding its
+# place within its barriers; the bridge hands the last of the descent to PX4 below this [m].
 LAND_BELOW_M = 0.5
 
 

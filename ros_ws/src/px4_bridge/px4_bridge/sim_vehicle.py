@@ -165,8 +165,8 @@ class SimVehicle(FleetNode):
                 f'({self.energy.emergency_energy}) outside the charger: landed at '
                 f'({self.position[0]:.2f}, {self.position[1]:.2f}), down for the rest of the '
                 f'mission')
-        # Docking and landing to wait land at once; the step that grounds a drone was flown
-        # (and sprayed).
+        # Docking and the touch-down to wait are at once; the step that grounds a drone was
+        # flown (and sprayed).
         if self.state.docked or self.state.landed or was_grounded:
             u, released = np.zeros(2), 0.0
         noise = self.rng.normal(size=2) * math.sqrt(2.0 * self.p.motion_diffusion_m2ps * dt)
