@@ -126,6 +126,14 @@ class Grid:
         return (slice(max(row0, 0), max(min(row1, self.ny), 0)),
                 slice(max(col0, 0), max(min(col1, self.nx), 0)))
 
+    def disc(self, x: float, y: float, radius_m: float) -> tuple[slice, slice, np.ndarray]:
+        """The cells whose centres lie within ``radius_m`` of (x, y): the ``window`` and,
+        over it, the mask of those centres (rows × columns of the window)."""
+        rows, cols = self.window(x, y, radius_m)
+        dx = self.x_centres[cols] - x
+        dy = self.y_centres[rows] - y
+        return rows, cols, dy[:, None] ** 2 + dx[None, :] ** 2 <= radius_m * radius_m
+
     def bbox(self, points: np.ndarray, radius_m: float) -> tuple[slice, slice]:
         """Row and column slices of the cells within ``radius_m`` of any of ``points`` (n, 2).
 

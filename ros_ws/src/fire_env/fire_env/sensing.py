@@ -93,10 +93,7 @@ def _usable_cells(scan: ThermalScan, shape: tuple[int, int]
 def scan_disc(grid: Grid, temperature: np.ndarray, x: float, y: float, radius_m: float,
               stamp_s: float) -> ThermalScan:
     """What a downward thermal camera at (x, y) sees: every cell centre within ``radius_m``."""
-    rows, cols = grid.window(x, y, radius_m)
-    dx = grid.x_centres[cols] - x
-    dy = grid.y_centres[rows] - y
-    inside = dy[:, None] ** 2 + dx[None, :] ** 2 <= radius_m * radius_m
+    rows, cols, inside = grid.disc(x, y, radius_m)
     r, c = np.nonzero(inside)
     r += rows.start
     c += cols.start

@@ -284,13 +284,18 @@ def record_forced_landings(team: TeamTimeline, time_s: float, positions: np.ndar
     ``after`` (VehicleEnergy per drone), and when A reaches a grounded drone."""
     for i, (old, new) in enumerate(zip(before, after)):
         if new.grounded and not old.grounded:
-            team.forced_landings.append({
-                'drone': i + 1, 'time_s': round(time_s, 9),
-                'position_m': [round(float(v), 4) for v in positions[i]],
-                'battery': round(new.energy, 6), 'engulfed_s': None})
+            team.forced_landings.append(_landing(i, time_s, positions[i], new.energy))
     for landing in team.forced_landings:
         if landing['engulfed_s'] is None and in_unsafe[landing['drone'] - 1]:
             landing['engulfed_s'] = round(time_s, 9)
+
+
+def _landing(i: int, time_s: float, position: np.ndarray, energy: float,
+             **more: float) -> dict[str, Any]:
+    """A landing outside C as the summaries list it (``engulfed_s`` None until A covers it)."""
+    return {'drone': i + 1, 'time_s': round(time_s, 9),
+            'position_m': [round(float(v), 4) for v in position],
+            'battery': round(energy, 6), **more, 'engulfed_s': None}
 
 
 def record_field_waits(team: TeamTimeline, time_s: float, dt: float, positions: np.ndarray,
@@ -303,9 +308,7 @@ def record_field_waits(team: TeamTimeline, time_s: float, dt: float, positions: 
             continue
         wait = next((w for w in reversed(team.field_waits) if w['drone'] == i + 1), None)
         if wait is None or not old.landed:
-            wait = {'drone': i + 1, 'time_s': round(time_s, 9),
-                    'position_m': [round(float(v), 4) for v in positions[i]],
-                    'battery': round(new.energy, 6), 'waited_s': 0.0, 'engulfed_s': None}
+            wait = _landing(i, time_s, positions[i], new.energy, waited_s=0.0)
             team.field_waits.append(wait)
         else:
             wait['waited_s'] = round(wait['waited_s'] + dt, 9)

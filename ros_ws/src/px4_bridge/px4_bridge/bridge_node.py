@@ -61,7 +61,7 @@ from px4_bridge.autopilot_params import (EMERGENCY_BATTERY, LOW_BATTERY_ACTION,
 from px4_bridge.offboard import OffboardClient, OffboardParams
 from px4_bridge.px4_protocol import (AutoMode, Geofence, MainMode, custom_mode, limit_speed,
                                      mode_name)
-from uav_density_controller.energy import docks, ready
+from uav_density_controller.energy import IDLE_SPEED_MPS, docks, ready
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 
 # The bridge's own tick: faster than the setpoint stream, so that a stream of 20 Hz is kept.
@@ -260,8 +260,7 @@ class BridgeNode(FleetNode):
         if not (np.isfinite(t.position_enu).all() and math.isfinite(t.battery)):
             return
         water = self.water() if math.isfinite(self.water()) else 1.0
-        fresh = c.command is not None and now - c.command_s <= c.p.command_timeout_s
-        command = c.command if fresh else np.zeros(2)
+        command = self.command_now(now)
         in_c = self.charger.contains(*self.map_position()[:2])
         if self.grounded:
             return
@@ -270,10 +269,16 @@ class BridgeNode(FleetNode):
             c.land(now)
             self.docking = True
         elif self.docking and t.landed and not t.armed \
-                and ready(t.battery, water, self.energy) and np.hypot(*command) > 0.01:
+                and ready(t.battery, water, self.energy) and np.hypot(*command) > IDLE_SPEED_MPS:
             c.report('charged: taking off')
             self.docking = False
             c.start(now)
+
+    def command_now(self, now: float) -> np.ndarray:
+        """The controller's horizontal command while fresh, else zero (standing still)."""
+        c = self.client
+        fresh = c.command is not None and now - c.command_s <= c.p.command_timeout_s
+        return c.command if fresh else np.zeros(2)
 
     def _wait(self, now: float) -> None:
         """Waiting on the ground outside C (``land_cmd``, the way home closed): land where
@@ -286,8 +291,7 @@ class BridgeNode(FleetNode):
         asked = request is not None and request.value
         self.land_asked_s = min(self.land_asked_s, now) if asked else math.inf
         land = asked and now - self.land_asked_s >= LAND_REQUEST_S
-        fresh = c.command is not None and now - c.command_s <= c.p.command_timeout_s
-        moving = fresh and float(np.hypot(*c.command)) > 0.01
+        moving = float(np.hypot(*self.command_now(now))) > IDLE_SPEED_MPS
         x, y, z = self.map_position()
         if c.phase == 'offboard' and land and z < LAND_BELOW_M \
                 and not self.charger.contains(x, y):

@@ -237,13 +237,8 @@ class _Program:
 
     def unsafe_within(self, unsafe: np.ndarray, x: float, y: float, radius_m: float) -> bool:
         """Whether a cell of A (``unsafe`` > 0) has its centre within ``radius_m`` of (x, y)."""
-        rows, cols = self.grid.window(x, y, radius_m)
-        near = np.asarray(unsafe)[rows, cols] > 0.0
-        if not near.any():
-            return False
-        dy = self.grid.y_centres[rows][:, None] - y
-        dx = self.grid.x_centres[cols][None, :] - x
-        return bool((near & (dx * dx + dy * dy <= radius_m * radius_m)).any())
+        rows, cols, inside = self.grid.disc(x, y, radius_m)
+        return bool((inside & (np.asarray(unsafe)[rows, cols] > 0.0)).any())
 
     def landing(self, state: DroneState, returning: bool) -> bool:
         """Docked, landed outside C (``waits``), or over C while flying home: on or
