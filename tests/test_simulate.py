@@ -274,6 +274,21 @@ def test_the_study_resumes_without_redoing_finished_runs(tmp_path):
     assert 'holds' in claims and 'baseline' in claims
 
 
+def test_the_study_lists_the_seeds_of_the_runs_that_broke_a_barrier(tmp_path):
+    out = tmp_path / 'study'
+    study.run_study('paper', ['run.duration_s=0.5'], (2,), 2, 1, str(out), ('decentralized',),
+                    progress=False)
+    assert study.format_seeds_by_event(study.report(str(out))).startswith('no run broke')
+    run = out / 'runs' / 'decentralized-n2-s1001.json'
+    broken = json.loads(run.read_text())
+    broken.update(energy_violations=4, collisions=1)
+    run.write_text(json.dumps(broken))
+    summary = study.report(str(out))
+    assert summary['groups'][0]['seeds_by_event'] == {'E < E_min': [1001], 'collision': [1001]}
+    assert 'decentralized   2  E < E_min: 1001; collision: 1001' in (
+        study.format_seeds_by_event(summary))
+
+
 @pytest.mark.parametrize('args, message', [
     (['--seeds', '0'], 'must be >= 1'),
     (['--sizes', '0'], 'expected positive integers'),

@@ -510,6 +510,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
         print(f'{counts["runs"]} runs: {counts["done"]} run now, {counts["skipped"]} already '
               f'finished; results in {args.out}')
         print(study.format_summary_table(summary))
+        print(study.format_seeds_by_event(summary))
         print(Path(args.out, 'claims.md').read_text())
     return 0
 

@@ -7,7 +7,10 @@ thinned to ``SERIES_EVERY`` steps), atomically, so an interrupted study resumes 
 stopped. ``report`` then reads every run back and writes:
 
 * ``runs.csv``: one row per run;
-* ``summary.json``: per controller and team size, the means, spreads and extremes;
+* ``summary.json``: per controller and team size, the means, spreads and extremes, and the
+  seeds of the runs that broke E_min, entered A or collided, where the battery failsafe
+  landed a drone, and where one waited on the ground (``seeds_by_event``: the runs to
+  trace; the command prints them under its table);
 * ``fig4_a_fire_area.png`` … ``fig4_e_controller_time.png``: the paper's five panels;
 * ``claims.md``: the paper's claims (SPEC §3) and the issue's requirements beside what was
   measured, each marked "holds" or "does not hold", with the criterion used.
@@ -232,12 +235,47 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
                                                       for r in members),
             'controller_ms_p95': statistics.median(r['controller_ms_p95'] for r in members),
             'wall_time_s': _stats([r['wall_time_s'] for r in members]),
+            # Which runs to trace (``firefleet simulate ... --seed S --trace``).
+            'seeds_by_event': _seeds_by_event(members),
         })
     return {'baseline': None if baseline is None else {
                 'peak_fire_area_m2': baseline['peak_fire_area_m2'],
                 'extinction_time_s': baseline['extinction_time_s'],
                 'burned_fraction': baseline['burned_fraction']},
             'groups': rows}
+
+
+# What a reader of the study traces, by name in ``seeds_by_event``: the barriers broken,
+# the failsafe's landings, the waits on the ground.
+_EVENTS = {
+    'E < E_min': lambda r: r['energy_violations'] > 0,
+    'in A': lambda r: r['a_entries'] > 0,
+    'collision': lambda r: r['collisions'] > 0,
+    'forced landing': lambda r: bool(r.get('forced_landings')),
+    'waited': lambda r: bool(r.get('field_waits')),
+}
+
+
+def _seeds_by_event(members: list[dict[str, Any]]) -> dict[str, list[int]]:
+    """The seeds of the runs with each event, where any had it."""
+    seeds = {name: sorted(r['seed'] for r in members if had(r))
+             for name, had in _EVENTS.items()}
+    return {name: found for name, found in seeds.items() if found}
+
+
+def format_seeds_by_event(summary: dict[str, Any]) -> str:
+    """The seeds of the runs with each event, by (controller, size): the runs to trace."""
+    lines = []
+    for g in summary['groups']:
+        events = g.get('seeds_by_event') or {}
+        if events:
+            listed = '; '.join(f'{name}: {" ".join(map(str, seeds))}'
+                               for name, seeds in events.items())
+            lines.append(f'{g["controller"]:>13} {g["drones"]:>3}  {listed}')
+    if not lines:
+        return 'no run broke E_min, entered A, collided, landed by the failsafe or waited'
+    return '\n'.join(['the runs by seed (one rerun alone is the same run: firefleet simulate '
+                      '--controller C --drones N --seed S --trace T.csv)', *lines])
 
 
 def _group(summary, controller, n):
