@@ -289,6 +289,17 @@ def test_the_study_lists_the_seeds_of_the_runs_that_broke_a_barrier(tmp_path):
         study.format_seeds_by_event(summary))
 
 
+def test_the_study_command_prints_the_seeds_under_its_table_and_writes_them(tmp_path, capsys):
+    out, written = tmp_path / 'study', tmp_path / 'study.json'
+    assert main(['study', '--sizes', '2', '--seeds', '1', '--controllers', 'decentralized',
+                 '--set', 'run.duration_s=0.5', '--workers', '1', '--no-progress',
+                 '--out', str(out), '--json', str(written)]) == 0
+    printed = capsys.readouterr().out
+    table_end = printed.index('(ext s: median extinction')
+    assert printed.index('no run broke E_min', table_end) < printed.index('| claim |')
+    assert json.loads(written.read_text())['groups'][0]['seeds_by_event'] == {}
+
+
 @pytest.mark.parametrize('args, message', [
     (['--seeds', '0'], 'must be >= 1'),
     (['--sizes', '0'], 'expected positive integers'),
