@@ -43,7 +43,8 @@ def test_each_group_has_its_lowest_safety_and_its_shares_of_steps(runs):
         r['safety_min_h_true'] for r in members if r['controller'] == 'decentralized')
 
 
-def test_the_command_prints_and_writes_the_figures_and_refuses_an_empty_folder(runs, tmp_path):
+def test_the_command_prints_and_writes_the_figures_and_refuses_what_it_cannot_read(
+        runs, tmp_path):
     out = subprocess.run([sys.executable, str(TOOL), str(runs), '--json',
                           str(tmp_path / 'facts.json')], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
@@ -54,3 +55,11 @@ def test_the_command_prints_and_writes_the_figures_and_refuses_an_empty_folder(r
     empty = subprocess.run([sys.executable, str(TOOL), str(tmp_path)], capture_output=True,
                            text=True)
     assert empty.returncode == 1 and 'no run files' in empty.stderr
+    old = tmp_path / 'old'
+    (old / 'runs').mkdir(parents=True)
+    run = json.loads(next((runs / 'runs').glob('centralized-*.json')).read_text())
+    del run['safety_min_h_measured']
+    (old / 'runs' / 'centralized-n2-s1000.json').write_text(json.dumps(run))
+    stale = subprocess.run([sys.executable, str(TOOL), str(old)], capture_output=True,
+                           text=True)
+    assert stale.returncode == 1 and "no field 'safety_min_h_measured'" in stale.stderr

@@ -91,7 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     if not runs:
         print(f'no run files under {args.out}/runs', file=sys.stderr)
         return 1
-    rows = facts(runs)
+    try:
+        rows = facts(runs)
+    except KeyError as missing:
+        # Run files of a study made before the summary had this field.
+        print(f'a run file under {args.out}/runs has no field {missing}', file=sys.stderr)
+        return 1
     print(format_facts(rows))
     if args.json:
         with open(args.json, 'w') as f:
