@@ -51,7 +51,7 @@ from firefleet.simulate import (UNSOLVED, FireTimeline, TeamTimeline, _team_safe
                                 record_forced_landings)
 from uav_density_controller.densities import Region
 from uav_density_controller.energy import VehicleEnergy
-from uav_density_controller.home_status import landed_outside
+from uav_density_controller.home_status import HomeStatus, landed_outside
 
 CONTROLLERS = ('decentralized', 'centralized')
 # How long the monitor, done, waits for the ground station to record the last step [s].
@@ -133,6 +133,8 @@ class MissionMonitor(FleetNode):
         # ... and its planner's newest result ('ok', 'no_path', 'start_unsafe', ...; '' before
         # the first): a path kept because no new one could be planned shows here.
         self.planner_status = [''] * n
+        # Read as the controllers read it (its freshness is theirs to judge, not the record's).
+        self.plan_status = [HomeStatus(i + 1) for i in range(n)]
         self.planner_series: list[list[str]] = []
         self.last_fire_t = -math.inf                # the fire's last step [s]
         # Node clock when the last fire step was taken (the start, before the first): the
@@ -186,9 +188,8 @@ class MissionMonitor(FleetNode):
             for m in inp.take(f'diagnostics{i}'):
                 self._on_diag(i, m)
             for m in inp.take(f'planner{i}'):
-                for name, _, _, values in msg.diagnostics_values(m)[1]:
-                    if name == f'uav{i + 1}/charger_planner':
-                        self.planner_status[i] = str(values.get('status', ''))[:32]
+                self.plan_status[i].take(now, msg.diagnostics_values(m)[1])
+                self.planner_status[i] = self.plan_status[i].status[:32]
         temperature = inp.get('temperature', now)
         if temperature is not None:
             self.temperature = temperature.value
