@@ -16,22 +16,16 @@ import json
 import statistics
 import sys
 
-from firefleet.study import load_runs
+from firefleet.study import group_runs, infeasible_shares, load_runs
 
 
 def facts(runs: list[dict]) -> list[dict]:
-    groups: dict[tuple[str, int], list[dict]] = {}
-    for run in runs:
-        if run['controller'] != 'none':
-            groups.setdefault((run['controller'], run['drones']), []).append(run)
     rows = []
-    for (controller, drones), members in sorted(groups.items()):
+    for (controller, drones), members in group_runs(runs):
         steps = [round(r['duration_s'] / r['dt_s']) for r in members]
         lowest = min(members, key=lambda r: r['safety_min_h_true'])
         given = min(members, key=lambda r: r['safety_min_h_measured'])
-        solved = sum(r['solved_steps'] for r in members)
-        gave_way = {k: sum(r['infeasible_steps'][k] for r in members) / max(solved, 1)
-                    for k in ('energy', 'safety', 'collision')}
+        gave_way = infeasible_shares(members)
         below = [r for r in members if r['energy_violations'] > 0]
         waits = [w for r in members for w in r.get('field_waits') or ()]
         rows.append({
@@ -45,7 +39,8 @@ def facts(runs: list[dict]) -> list[dict]:
                 r['safety_violations_measured'] / n for r, n in zip(members, steps)),
             'below_e_min_burning': sum(r['extinction_time_s'] is None for r in below),
             'below_e_min_out': sum(r['extinction_time_s'] is not None for r in below),
-            'infeasible_share_by_constraint': gave_way,
+            'infeasible_share_by_constraint': {k: gave_way[k]
+                                               for k in ('energy', 'safety', 'collision')},
             'wait_runs': sum(bool(r.get('field_waits')) for r in members),
             'wait_s': sum(w['waited_s'] for w in waits),
             'charged_under_twice_runs': sum(min(r['charge_visits']) < 2 for r in members),

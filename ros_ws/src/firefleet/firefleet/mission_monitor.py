@@ -131,9 +131,8 @@ class MissionMonitor(FleetNode):
         self.energy_barrier_series: list[list[float]] = []
         self.returning_series: list[list[bool]] = []
         # ... and its planner's newest result ('ok', 'no_path', 'start_unsafe', ...; '' before
-        # the first): a path kept because no new one could be planned shows here.
-        self.planner_status = [''] * n
-        # Read as the controllers read it (its freshness is theirs to judge, not the record's).
+        # the first), read as the controllers read it: a path kept because no new one could
+        # be planned shows here (its freshness is theirs to judge, not the record's).
         self.plan_status = [HomeStatus(i + 1) for i in range(n)]
         self.planner_series: list[list[str]] = []
         self.last_fire_t = -math.inf                # the fire's last step [s]
@@ -189,7 +188,6 @@ class MissionMonitor(FleetNode):
                 self._on_diag(i, m)
             for m in inp.take(f'planner{i}'):
                 self.plan_status[i].take(now, msg.diagnostics_values(m)[1])
-                self.planner_status[i] = self.plan_status[i].status[:32]
         temperature = inp.get('temperature', now)
         if temperature is not None:
             self.temperature = temperature.value
@@ -342,7 +340,7 @@ class MissionMonitor(FleetNode):
         self.position_series.append([[round(float(c), 4) for c in xy] for xy in self.true_pos])
         self.energy_barrier_series.append([round(float(h), 5) for h in self.energy_barrier])
         self.returning_series.append(list(self.returning))
-        self.planner_series.append(list(self.planner_status))
+        self.planner_series.append([status.status[:32] for status in self.plan_status])
         if any(self.vehicle_state):
             self.vehicle_series.append([dict(v) for v in self.vehicle_state])
         if t >= self.duration - 1e-9:

@@ -190,21 +190,36 @@ def _stats(values: list[float]) -> dict[str, float | None]:
             'median': float(np.median(values))}
 
 
-def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    baseline = next((r for r in runs if r['controller'] == 'none'), None)
+Group = tuple[tuple[str, int], list[dict[str, Any]]]
+
+
+def group_runs(runs: list[dict[str, Any]]) -> list[Group]:
+    """The runs with drones by (controller, team size), in that order."""
     groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for r in runs:
         if r['controller'] != 'none':
             groups.setdefault((r['controller'], r['drones']), []).append(r)
+    return sorted(groups.items())
+
+
+def infeasible_shares(members: list[dict[str, Any]]) -> dict[str, float]:
+    """The share of the runs' solved steps where a constraint gave way: in all
+    (``total``) and by constraint."""
+    solved = sum(r['solved_steps'] for r in members)
+    return {k: sum(r['infeasible_steps'][k] for r in members) / max(solved, 1)
+            for k in ('total', 'energy', 'safety', 'collision')}
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    baseline = next((r for r in runs if r['controller'] == 'none'), None)
     rows = []
-    for (controller, n), members in sorted(groups.items()):
+    for (controller, n), members in group_runs(runs):
         duration = members[0]['duration_s']
         # A fire that outlives the run counts as burning to its end (a lower bound).
         extinction = [r['extinction_time_s'] if r['extinction_time_s'] is not None
                       else duration for r in members]
-        solved = sum(r['solved_steps'] for r in members)
-        gave_way = {k: sum(r['infeasible_steps'][k] for r in members)
-                    for k in ('total', 'energy', 'safety', 'collision')}
+        gave_way = infeasible_shares(members)
+        events = _seeds_by_event(members)
         rows.append({
             'controller': controller, 'drones': n, 'runs': len(members),
             'peak_fire_area_m2': _stats([r['peak_fire_area_m2'] for r in members]),
@@ -212,31 +227,31 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             'extinguished_runs': sum(r['extinction_time_s'] is not None for r in members),
             'burned_fraction': _stats([r['burned_fraction'] for r in members]),
             'min_battery': min(r['min_battery'] for r in members),
-            'energy_violation_runs': sum(r['energy_violations'] > 0 for r in members),
+            'energy_violation_runs': len(events.get('E < E_min', ())),
             'min_charge_visits': min(min(r['charge_visits']) for r in members),
             # Runs of a study made before the battery failsafe have no such key: none.
-            'forced_landing_runs': sum(bool(r.get('forced_landings')) for r in members),
+            'forced_landing_runs': len(events.get('forced landing', ())),
             'engulfed_landings': sum(landing['engulfed_s'] is not None for r in members
                                      for landing in r.get('forced_landings') or ()),
             # Runs made before waiting on the ground have no such key: none.
-            'field_wait_runs': sum(bool(r.get('field_waits')) for r in members),
+            'field_wait_runs': len(events.get('waited', ())),
             'engulfed_waits': sum(wait.get('engulfed_s') is not None for r in members
                                   for wait in r.get('field_waits') or ()),
             'safety_min_h_true': min(r['safety_min_h_true'] for r in members),
             'safety_violation_runs': sum(r['safety_violations'] > 0 for r in members),
             'safety_violation_runs_measured': sum(r['safety_violations_measured'] > 0
                                                   for r in members),
-            'a_entry_runs': sum(r['a_entries'] > 0 for r in members),
-            'collision_runs': sum(r['collisions'] > 0 for r in members),
-            'infeasible_share': gave_way['total'] / max(solved, 1),
-            'infeasible_by_constraint': {k: gave_way[k] / max(solved, 1)
+            'a_entry_runs': len(events.get('in A', ())),
+            'collision_runs': len(events.get('collision', ())),
+            'infeasible_share': gave_way['total'],
+            'infeasible_by_constraint': {k: gave_way[k]
                                          for k in ('energy', 'safety', 'collision')},
             'controller_ms_median': statistics.median(r['controller_ms_median']
                                                       for r in members),
             'controller_ms_p95': statistics.median(r['controller_ms_p95'] for r in members),
             'wall_time_s': _stats([r['wall_time_s'] for r in members]),
             # Which runs to trace (``firefleet simulate ... --seed S --trace``).
-            'seeds_by_event': _seeds_by_event(members),
+            'seeds_by_event': events,
         })
     return {'baseline': None if baseline is None else {
                 'peak_fire_area_m2': baseline['peak_fire_area_m2'],
