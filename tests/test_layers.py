@@ -14,6 +14,9 @@ def test_a_drone_climbs_to_its_layer_and_holds_it():
     assert climb_rate(WORKING_ALTITUDE_M, returning=False) == 0.0
     assert climb_rate(TRANSIT_ALTITUDE_M, returning=False) < 0.0
     assert in_transit(TRANSIT_ALTITUDE_M) and not in_transit(WORKING_ALTITUDE_M)
+    # Asked to land where it is and wait: down at the climb limit, whatever its layer.
+    assert climb_rate(TRANSIT_ALTITUDE_M, returning=True, land=True) == -MAX_CLIMB_MPS
+    assert climb_rate(0.5, returning=False, transit_clear=False, land=True) == -MAX_CLIMB_MPS
 
 
 def test_a_drone_flying_home_waits_below_a_teammate_of_the_transit_layer():

@@ -42,8 +42,8 @@ from uav_density_controller.clustered import ClusteredController
 from uav_density_controller.controllers import (CentralizedController, DecentralizedController,
                                                 DroneState, StepResult)
 from uav_density_controller.energy import VehicleEnergy, step_energy, straight_path
-from uav_density_controller.layers import (MAX_CLIMB_MPS, WORKING_ALTITUDE_M, climb_rate,
-                                           in_transit, transit_clear)
+from uav_density_controller.layers import (WORKING_ALTITUDE_M, climb_rate, in_transit,
+                                           transit_clear)
 from uav_density_controller.local_map import LocalMap
 from uav_density_controller.localiser import PositionFilter
 
@@ -257,7 +257,7 @@ class TeamRun:
                 continue
             clear = transit_clear(measured[i], [(measured[j], up[j]) for j in range(self.n)
                                                 if j != i], radius)
-            rate = (-MAX_CLIMB_MPS if self.last and self.last[i].land
-                    else climb_rate(float(altitude[i]), returning[i], clear))
+            rate = climb_rate(float(altitude[i]), returning[i], clear,
+                              land=bool(self.last) and self.last[i].land)
             altitude[i] = max(0.0, altitude[i] + rate * dt)
         return altitude

@@ -63,8 +63,7 @@ from uav_density_controller.controllers import DecentralizedController, DroneSta
 from uav_density_controller.energy import straight_path
 from uav_density_controller.home_status import (DEFAULT_PLAN_STATUS_TIMEOUT_S, HomeStatus,
                                                 landed_outside)
-from uav_density_controller.layers import (MAX_CLIMB_MPS, climb_rate, in_transit, on_pad,
-                                           transit_clear)
+from uav_density_controller.layers import climb_rate, in_transit, on_pad, transit_clear
 from uav_density_controller.local_map import LocalMap, merge_own_scans
 from uav_density_controller.params import ChargerParams, ControllerParams, EnergyParams
 from fire_env.ros_inputs import Inputs
@@ -331,9 +330,8 @@ class ControllerNode(FleetNode):
         if not np.isfinite(velocity).all():          # never: the controllers guarantee it
             result = hover('non-finite command replaced by hover')
             velocity = np.zeros(2)
-        # Asked to land (``StepResult.land``): down at the climb limit to touch-down.
-        vz = (0.0 if z is None else -MAX_CLIMB_MPS if result.land
-              else climb_rate(z, returning, self.transit_clear))
+        vz = (0.0 if z is None
+              else climb_rate(z, returning, self.transit_clear, land=result.land))
         if command:
             self.pub_cmd.publish(msg.twist_message(now, velocity, vz))
             self.pub_land.publish(Bool(data=bool(result.land)))

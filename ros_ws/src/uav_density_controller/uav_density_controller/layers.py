@@ -64,8 +64,11 @@ def in_transit(altitude_m: float) -> bool:
     return altitude_m > TRANSIT_ABOVE_M
 
 
-def climb_rate(altitude_m: float, returning: bool, transit_clear: bool = True) -> float:
-    """Vertical velocity [m/s, up] that brings a drone to its layer's altitude.
+def climb_rate(altitude_m: float, returning: bool, transit_clear: bool = True,
+               land: bool = False) -> float:
+    """Vertical velocity [m/s, up] that brings a drone to its layer's altitude, or down at
+    the climb limit to touch-down where its controller asks it to land and wait (``land``:
+    ``StepResult.land``).
 
     A drone flying home climbs into the transit layer only where it is clear
     (``transit_clear``: no drone of that layer within the collision radius): climbing under a
@@ -73,6 +76,8 @@ def climb_rate(altitude_m: float, returning: bool, transit_clear: bool = True) -
     since until it crosses ``TRANSIT_ABOVE_M`` the teammate does not count it as a drone of
     its layer. Until then it waits at the working altitude.
     """
+    if land:
+        return -MAX_CLIMB_MPS
     if returning and not transit_clear and altitude_m <= TRANSIT_ABOVE_M:
         target = WORKING_ALTITUDE_M
     else:

@@ -31,7 +31,7 @@ from uav_density_controller.controllers import CentralizedController, DroneState
 from uav_density_controller.energy import straight_path
 from uav_density_controller.home_status import (DEFAULT_PLAN_STATUS_TIMEOUT_S, HomeStatus,
                                                 landed_outside)
-from uav_density_controller.layers import MAX_CLIMB_MPS, climb_rate, in_transit, transit_clear
+from uav_density_controller.layers import climb_rate, in_transit, transit_clear
 from fire_env.ros_inputs import Inputs
 
 
@@ -126,10 +126,10 @@ class TeamControllerNode(FleetNode):
             z = altitudes[k]
             others = [(states[j].position_m, in_transit(a)) for j, a in enumerate(altitudes)
                       if j != k and a is not None]
-            vz = 0.0 if z is None else -MAX_CLIMB_MPS if result.land else climb_rate(
+            vz = 0.0 if z is None else climb_rate(
                 z, self.controller.returning[k],
                 transit_clear(states[k].position_m, others,
-                              self.controller.p.collision_radius_m))
+                              self.controller.p.collision_radius_m), land=result.land)
             self.pub_cmd[k].publish(msg.twist_message(now, velocity, vz))
             self.pub_land[k].publish(Bool(data=bool(result.land)))
             # From the pose's stamp to this drone's command handed to DDS.
