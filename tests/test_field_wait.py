@@ -1,6 +1,7 @@
 """Waiting on the ground while the way home is closed: a drone committed to flying home whose
 planner finds no safe path lands where it is, keeps its battery, and takes off again when a
-path opens or A comes near (``energy.wait_when_cut_off``, ``controllers._Program.waits``)."""
+path opens that its battery can fly, or A comes near (``energy.wait_when_cut_off``,
+``controllers._Program.waits``)."""
 
 import dataclasses
 import math
@@ -13,8 +14,9 @@ from fire_env.regions import unsafe_region
 from firefleet.scenario import load_scenario
 from firefleet.simulate import TeamTimeline, record_field_waits
 from firefleet.team import TeamRun
-from uav_density_controller.controllers import DESCENDING, WAITING, DroneState
-from uav_density_controller.energy import VehicleEnergy, step_energy
+from uav_density_controller.controllers import (DESCENDING, WAITING, WAITING_SHORTER,
+                                                DroneState)
+from uav_density_controller.energy import VehicleEnergy, path_energy, step_energy
 from uav_density_controller.home_status import HomeStatus, landed_outside
 from uav_density_controller.layers import WORKING_ALTITUDE_M
 
@@ -81,6 +83,47 @@ def test_committed_home_with_no_path_the_decentralized_drone_lands_and_waits(pap
     again = ctl.step(0.15, dataclasses.replace(here, landed=True), [],
                      known_map(paper, temperature, 0.0), unsafe, path)
     assert not again.land and np.hypot(*again.velocity_mps) > 0.1
+
+
+def step_one(controller: str, paper, state: DroneState, temperature, unsafe, path):
+    """One step of a committed drone alone, by the named program: (result, still committed)."""
+    if controller == 'decentralized':
+        ctl = decentralized(paper)
+        ctl.returning = True
+        result = ctl.step(0.0, state, [], known_map(paper, temperature, 0.0), unsafe, path)
+        return result, ctl.returning
+    ctl = centralized(paper, 1)
+    ctl.returning = [True]
+    result = ctl.step(0.0, [state], temperature, unsafe, [path]).drones[0]
+    return result, ctl.returning[0]
+
+
+@pytest.mark.parametrize('controller', ['decentralized', 'centralized'])
+def test_landed_it_takes_off_only_on_a_way_home_its_battery_can_fly(controller, paper):
+    temperature, unsafe, here, straight = committed(paper)
+    here = dataclasses.replace(here, energy=0.3, landed=True, home_open=True)
+    detour = np.array([[1.0, -1.6], paper.charger.center_m])      # round the fire: 4.1 m
+    e = paper.energy
+    for path, affordable in ((straight, True), (detour, False)):
+        home = path_energy(here.position_m, path, paper.charger, e)
+        assert (here.energy - e.min_energy - e.landing_reserve - home.energy >= 0) == affordable
+    # The planner found a way again, but a detour it cannot fly with E_min left: it stays
+    # down, battery kept, still committed home.
+    result, committed_home = step_one(controller, paper, here, temperature, unsafe, detour)
+    assert result.status == 'waiting' and result.land and result.reason == WAITING_SHORTER
+    assert result.velocity_mps.tolist() == [0.0, 0.0] and committed_home
+    # The short way open again: it takes off at once.
+    result, _ = step_one(controller, paper, here, temperature, unsafe, straight)
+    assert not result.land and np.hypot(*result.velocity_mps) > 0.1
+    # Its planner refusing the start (A near: neither closed nor open), it takes off on
+    # whatever path it has, to flee.
+    fleeing = dataclasses.replace(here, home_open=False)
+    result, _ = step_one(controller, paper, fleeing, temperature, unsafe, detour)
+    assert not result.land and result.status != 'waiting'
+    # In the air, a long way home is flown, not waited out: the rule is for drones down.
+    flying = dataclasses.replace(here, landed=False)
+    result, _ = step_one(controller, paper, flying, temperature, unsafe, detour)
+    assert not result.land and np.hypot(*result.velocity_mps) > 0.1
 
 
 def test_no_wait_at_work_over_c_or_with_the_rule_off(paper):
@@ -223,8 +266,11 @@ def test_the_planner_s_word_closes_the_way_home_only_while_fresh(paper):
     assert not home.closed(10.0)                         # another drone's planner
     home.take(10.0, [(planner, 1, 'no safe path', {'status': 'no_path', 'plan_ms': '3'})])
     assert home.closed(12.9) and not home.closed(13.1)
+    assert not home.open(12.0)
     home.take(11.0, [(planner, 1, 'start unsafe', {'status': 'start_unsafe'})])
-    assert not home.closed(11.0)
+    assert not home.closed(11.0) and not home.open(11.0)
+    home.take(12.0, [(planner, 1, 'ok', {'status': 'ok'})])
+    assert home.open(14.9) and not home.open(15.1) and not home.closed(12.0)
     with pytest.raises(ValueError, match='timeout'):
         HomeStatus(1, timeout_s=0.0)
     # On the ground outside C: a waiting drone; on a pad or in the air: none.

@@ -1,7 +1,7 @@
 """Waiting on the ground over real DDS: the controller node hears its planner's no_path and
 asks its vehicle to land (``land_cmd``); the built-in vehicle and the PX4 bridge (to the
-PX4-like simulator, over MAVLink) land where they are and take off again once the way home
-is open."""
+PX4-like simulator, over MAVLink) land where they are, stay down while the way home is
+longer than the battery allows, and take off again when A comes near or a way opens."""
 
 import numpy as np
 import pytest
@@ -87,7 +87,13 @@ def test_a_controller_told_no_path_lands_its_vehicle_which_keeps_its_battery(exp
         assert poses[-1].pose.position.z == 0.0 and poses[-1].header.frame_id == 'map'
         assert batteries[-1].power_supply_status == \
             BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
-        planner.status = 'ok'                # a path home: it takes off and flies there
+        # A path home again, but 3.1 m long: more than this battery can fly with E_min
+        # left (h_E < 0 on it). It stays down, battery kept.
+        planner.status = 'ok'
+        spin(executor, 1.5)
+        assert vehicle.state.landed and vehicle.state.energy == energy and land[-1]
+        # A near (the planner refuses the start): it takes off and flies home.
+        planner.status = 'start_unsafe'
         spin(executor, 3.0, until=lambda: not vehicle.state.landed
              and vehicle.altitude > 0.2)
         assert not vehicle.state.landed and not land[-1]

@@ -184,11 +184,13 @@ class TeamRun:
         # Whose broadcasts reach whom: the radio's part, not the controllers'.
         near_of = self.within_detection(measured)
         self.plan(t, measured, unsafe > 0.0, near_of)
-        # The way home is closed where this step's plan (or the last one) found no path.
-        closed = [p.last is not None and p.last.status == 'no_path' for p in self.planners]
+        # The way home is closed where this step's plan (or the last one) found no path, and
+        # open where it found one (the path the controller has is that plan's).
+        status = [p.last.status if p.last is not None else '' for p in self.planners]
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
                              returning[i], in_transit=up[i], number=i + 1,
-                             grounded=v.grounded, home_closed=closed[i], landed=v.landed)
+                             grounded=v.grounded, home_closed=status[i] == 'no_path',
+                             home_open=status[i] == 'ok', landed=v.landed)
                   for i, v in enumerate(self.vehicles)]
         if self.mode == 'centralized':
             started = time.perf_counter()

@@ -54,6 +54,7 @@ _FAR_AWAY = np.array([1e6, 1e6])
 _PAD_BUSY = 'docked: a teammate in the air over the pad'
 GROUNDED = 'grounded: landed by the battery failsafe'
 WAITING = 'waiting on the ground: no safe path home'
+WAITING_SHORTER = 'waiting on the ground: the way home is longer than the battery allows'
 DESCENDING = 'no safe path home: descending to wait on the ground'
 
 
@@ -93,6 +94,10 @@ class DroneState:
         Its planner's last plan found no safe path to C from where it is (status
         ``no_path``: a valid start, the way home closed by A): committed home, it waits on
         the ground (``_Program.waits``).
+    home_open : bool
+        Its planner's last plan found a safe path to C (status ``ok``): the path the
+        controller has is that plan's. Landed to wait, a drone takes off again only when
+        this path is one its battery can fly (``_Program.waits``).
     landed : bool
         On the ground outside C, waiting (``energy.VehicleEnergy.landed``; over DDS, a
         teammate's altitude below ``layers.ON_PAD_BELOW_M`` outside C): below the traffic,
@@ -109,6 +114,7 @@ class DroneState:
     number: int | None = None
     grounded: bool = False
     home_closed: bool = False
+    home_open: bool = False
     landed: bool = False
 
 
@@ -208,11 +214,14 @@ class _Program:
         return bool(state.docked) or bool(state.landed) or self.charger.contains(
             *np.asarray(state.position_m, dtype=float).tolist())
 
-    def waits(self, state: DroneState, returning: bool, unsafe: np.ndarray) -> bool:
+    def waits(self, state: DroneState, returning: bool, unsafe: np.ndarray,
+              path: np.ndarray | None = None) -> bool:
         """Whether a drone lands where it is and waits (``energy.wait_when_cut_off``):
         committed to flying home, outside C, its planner's last plan found no safe path to C
         from there (``home_closed``), and no cell of A (``unsafe`` > 0) within
-        ``energy.wait_clearance_m`` of it.
+        ``energy.wait_clearance_m`` of it. Once landed it also stays down while its
+        planner's new path (``home_open``) is longer than its battery allows, h_E < 0 on it
+        (``waits_for_shorter``).
 
         Hovering at a closed corridor spends c_2 a second of the battery the way home needs
         once it opens; on the ground the battery is kept, and h_E with it. On the way down
@@ -221,19 +230,40 @@ class _Program:
         preferred velocity of 0 instead of home and without the energy row, which budgets a
         path that does not exist (pressing home along a closed path only rode A's edge, where
         it could not land); once down (``DroneState.landed``) its step is the hover. It takes
-        off again when a
-        plan succeeds, or when A comes so near that its
-        start breaks the barrier (the planner's ``start_unsafe``, not ``no_path``), or within
-        the clearance: then its barriers fly it away. The clearance is for a real vehicle,
-        which needs seconds to arm and climb (the PX4 bridge's start sequence) while the front
-        advances (~0.12 m/s). Not in the paper (docs/results.md, "Waiting on the ground").
+        off again when a plan succeeds with a path its battery can fly, or when A comes so
+        near that its start breaks the barrier (the planner's ``start_unsafe``, not
+        ``no_path``), or within the clearance: then its barriers fly it away. The clearance
+        is for a real vehicle, which needs seconds to arm and climb (the PX4 bridge's start
+        sequence) while the front advances (~0.12 m/s). Not in the paper (docs/results.md,
+        "Waiting on the ground").
         """
-        if not (self.energy.wait_when_cut_off and returning and state.home_closed
-                and not state.docked):
+        if not (self.energy.wait_when_cut_off and returning and not state.docked):
+            return False
+        if not (state.home_closed or self.waits_for_shorter(state, path)):
             return False
         x, y = np.asarray(state.position_m, dtype=float).tolist()
         return not (self.charger.contains(x, y)
                     or self.unsafe_within(unsafe, x, y, self.energy.wait_clearance_m))
+
+    def waits_for_shorter(self, state: DroneState, path: np.ndarray | None) -> bool:
+        """A drone landed to wait whose planner found a way home again (``home_open``) that
+        is longer than its battery allows (h_E < 0 on it): it stays down.
+
+        The corridor that closed was the short way home; the plan that succeeds first is
+        often a detour round the fire. In the traces of the runs below E_min after a wait
+        (docs/results.md, "Waiting for a way home the battery can fly"), drones took off on
+        paths 0.9–2.5 m longer than the one cut, with h_E of −0.09 to −0.22, and ended below
+        E_min on the way; on the ground the battery is kept while the fire burns out the
+        short way. A path that cannot bound the energy (``PathError``) is left to the
+        program, which reports it.
+        """
+        if not (state.landed and state.home_open) or path is None:
+            return False
+        try:
+            h_energy, _, _ = self.energy_row(state, path)
+        except PathError:
+            return False
+        return h_energy < 0.0
 
     def unsafe_within(self, unsafe: np.ndarray, x: float, y: float, radius_m: float) -> bool:
         """Whether a cell of A (``unsafe`` > 0) has its centre within ``radius_m`` of (x, y)."""
@@ -457,6 +487,12 @@ class _Program:
         return -home.gradient / norm * speed, why
 
 
+def waiting_on_ground(state: DroneState) -> StepResult:
+    """The step of a drone landed to wait (``_Program.waits``): motors off, and why."""
+    return hover(WAITING if state.home_closed else WAITING_SHORTER, status='waiting',
+                 land=True)
+
+
 def _relaxed(energy: float, safety: float, collision: float,
              clamped: tuple[str, ...] = ()) -> tuple[str, ...]:
     """The constraints that gave way: relaxed beyond the tolerance, or demanding more than
@@ -524,9 +560,9 @@ class DecentralizedController(_Program):
         if self.pad_busy(own, neighbours):
             self.returning = False
             return hover(_PAD_BUSY, status='docked')
-        descend = self.waits(own, self.returning, unsafe)
+        descend = self.waits(own, self.returning, unsafe, path)
         if descend and own.landed:
-            return hover(WAITING, status='waiting', land=True)
+            return waiting_on_ground(own)
         x = np.asarray(own.position_m, dtype=float)
         water = min(max(float(own.water), 0.0), 1.0)
         try:
@@ -848,7 +884,8 @@ class CentralizedController(_Program):
         # Drones to wait on the ground: those down there are out of the program, as those on
         # their pads; those descending fly it on their way down.
         descend = [not (reasons[i] or charging[i] or d.docked)
-                   and self.waits(d, self.returning[i], unsafe) for i, d in enumerate(drones)]
+                   and self.waits(d, self.returning[i], unsafe, paths[i])
+                   for i, d in enumerate(drones)]
         waiting = [w and d.landed for w, d in zip(descend, drones)]
         held = [bool(r) or bool(c) or w for r, c, w in zip(reasons, charging, waiting)]
         positions = np.array([_FAR_AWAY if r else np.asarray(d.position_m, dtype=float)
@@ -940,7 +977,7 @@ class CentralizedController(_Program):
             elif charging[i]:
                 results.append(hover(charging[i], status='docked'))
             elif waiting[i]:
-                results.append(hover(WAITING, status='waiting', land=True))
+                results.append(waiting_on_ground(d))
             elif takes_off and self.pad_busy(d, leaving):
                 # Of two ready side by side, the first leaves now and the second when it is
                 # clear; on its pad the second is out of every collision pair, so holding it

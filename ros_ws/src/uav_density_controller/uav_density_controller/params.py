@@ -149,7 +149,8 @@ class EnergyParams:
                                     'none, it comes down where its battery runs out')
     wait_when_cut_off: bool = param(True, '', 'a drone flying home whose planner finds no safe '
                                     'path to C from where it is lands there and waits, '
-                                    'battery kept, until one opens or A comes near (false: '
+                                    'battery kept, until one opens that its battery can '
+                                    'fly (h_E >= 0) or A comes near (false: '
                                     'it hovers on, as in the paper)')
     wait_clearance_m: float = param(0.0, 'm', 'a drone waits on the ground only where no cell '
                                     'of A is this near, and takes off when one comes this '
