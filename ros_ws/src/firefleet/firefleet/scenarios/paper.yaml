@@ -84,9 +84,11 @@
       # energy barrier failed, better than a battery run flat in the air (docs/controller.md).
       emergency_energy: 0.05
       # Ours: a drone flying home whose planner finds no safe path to C from where it is
-      # lands there and waits, battery kept, until a path opens or A comes near. Hovering at
-      # a closed corridor spent what the way home needed once it opened: most of the small
-      # teams' runs below E_min (docs/results.md, "Waiting on the ground").
+      # lands there and waits, battery kept, until a path opens that its battery can fly
+      # (h_E >= 0 on it) or A comes near. Hovering at a closed corridor spent what the way
+      # home needed once it opened, and taking off on the first detour round the fire what
+      # the drone did not have: most of the small teams' runs below E_min (docs/results.md,
+      # "Waiting on the ground", "Waiting for a way home the battery can fly").
       wait_when_cut_off: true
       # The built-in vehicles take off at once: a waiting drone leaves when the planner
       # refuses its start (~0.3 m from A). The MAVLink backends raise it to 0.5 m, the front's
