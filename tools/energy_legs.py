@@ -7,11 +7,14 @@ when it committed, its battery and the length of the path home it budgeted then,
 truly flew on the leg (its true positions every half second, so that the motion noise of
 single steps does not add up), on how many of the leg's steps its planner refused its start
 (``start_unsafe``: the path kept was older) and on how many the fire had cut it off from C
-(``home_cut``). A trace with no drone below E_min says so.
+(``home_cut``), and each touchdown to wait on the leg (``energy.wait_when_cut_off``): when it
+landed and the length of the path home it had then, and when it took off again, on what
+path, with what h_E and what its planner said. A trace with no drone below E_min says so.
 
     python tools/energy_legs.py TRACE.csv [...] [--min-energy 0.1] [--json PATH]
 
-docs/results.md (The runs below E_min, leg by leg) was printed by it.
+docs/results.md (The runs below E_min, leg by leg, and Waiting for a way home the battery can
+fly) was printed by it.
 """
 
 from __future__ import annotations
@@ -24,6 +27,29 @@ import sys
 from pathlib import Path
 
 SAMPLE_STEPS = 10       # the trace's rows of one drone per distance sample: 0.5 s at 20 Hz
+
+
+def touchdowns(leg: list[dict[str, str]]) -> list[dict]:
+    """Each wait on the ground of one drone's leg: landed and took off again (None: it was
+    still down when the leg ended), the path home before it landed and when it took off.
+
+    Traces written before drones waited have no ``landed`` column: no touchdowns.
+    """
+    out = []
+    for before, now in zip(leg, leg[1:]):
+        down, was_down = now.get('landed') == '1', before.get('landed') == '1'
+        if down and not was_down:
+            out.append({'landed_s': float(now['time_s']),
+                        'path_before_m': _number(before['path_m']),
+                        'took_off_s': None, 'path_m': None, 'h_energy': None, 'planner': ''})
+        elif was_down and not down and out:
+            out[-1].update(took_off_s=float(now['time_s']), path_m=_number(now['path_m']),
+                           h_energy=_number(now['h_energy']), planner=now['planner'])
+    return out
+
+
+def _number(text: str) -> float | None:
+    return float(text) if text else None
 
 
 def leg_below(rows: list[dict[str, str]], min_energy: float) -> dict | None:
@@ -48,17 +74,32 @@ def leg_below(rows: list[dict[str, str]], min_energy: float) -> dict | None:
             'flown_m': sum(math.dist(a, b) for a, b in zip(points, points[1:])),
             'steps': len(leg),
             'start_refused_steps': sum(r['planner'] == 'start_unsafe' for r in leg),
-            'cut_off_steps': sum(r['home_cut'] == '1' for r in leg)}
+            'cut_off_steps': sum(r['home_cut'] == '1' for r in leg),
+            'touchdowns': touchdowns(leg)}
 
 
 def describe(name: str, leg: dict | None) -> str:
     if leg is None:
         return f'{name}: no drone below E_min'
-    return (f'{name}: drone {leg["drone"]} committed at {leg["committed_s"]:.2f} s, '
+    text = (f'{name}: drone {leg["drone"]} committed at {leg["committed_s"]:.2f} s, '
             f'E {leg["committed_energy"]:.3f}, path {leg["committed_path_m"]:.2f} m; below '
             f'E_min at {leg["below_s"]:.2f} s after {leg["flown_m"]:.2f} m; start refused '
             f'{leg["start_refused_steps"]}/{leg["steps"]} steps, cut off '
             f'{leg["cut_off_steps"]}')
+    for wait in leg['touchdowns']:
+        text += f'\n  landed at {wait["landed_s"]:.2f} s, path {_metres(wait["path_before_m"])}'
+        if wait['took_off_s'] is None:
+            text += '; still down'
+        else:
+            h = wait['h_energy']
+            text += (f'; took off at {wait["took_off_s"]:.2f} s on a path of '
+                     f'{_metres(wait["path_m"])}, h_E {"-" if h is None else f"{h:.3f}"} '
+                     f'(planner {wait["planner"] or "-"})')
+    return text
+
+
+def _metres(value: float | None) -> str:
+    return '-' if value is None else f'{value:.2f} m'
 
 
 def main(argv: list[str] | None = None) -> int:
