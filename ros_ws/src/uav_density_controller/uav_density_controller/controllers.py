@@ -215,7 +215,7 @@ class _Program:
             *np.asarray(state.position_m, dtype=float).tolist())
 
     def waits(self, state: DroneState, returning: bool, unsafe: np.ndarray,
-              path: np.ndarray | None = None) -> bool:
+              path: np.ndarray | None) -> bool:
         """Whether a drone lands where it is and waits (``energy.wait_when_cut_off``):
         committed to flying home, outside C, its planner's last plan found no safe path to C
         from there (``home_closed``), and no cell of A (``unsafe`` > 0) within
