@@ -16,7 +16,7 @@ import json
 import statistics
 import sys
 
-from firefleet.study import group_runs, infeasible_shares, load_runs
+from firefleet.study import EVENTS, group_runs, infeasible_shares, load_runs
 
 
 def facts(runs: list[dict]) -> list[dict]:
@@ -26,7 +26,7 @@ def facts(runs: list[dict]) -> list[dict]:
         lowest = min(members, key=lambda r: r['safety_min_h_true'])
         given = min(members, key=lambda r: r['safety_min_h_measured'])
         gave_way = infeasible_shares(members)
-        below = [r for r in members if r['energy_violations'] > 0]
+        below = [r for r in members if EVENTS['E < E_min'](r)]
         waits = [w for r in members for w in r.get('field_waits') or ()]
         rows.append({
             'controller': controller, 'drones': drones, 'runs': len(members),
@@ -41,7 +41,7 @@ def facts(runs: list[dict]) -> list[dict]:
             'below_e_min_out': sum(r['extinction_time_s'] is not None for r in below),
             'infeasible_share_by_constraint': {k: gave_way[k]
                                                for k in ('energy', 'safety', 'collision')},
-            'wait_runs': sum(bool(r.get('field_waits')) for r in members),
+            'wait_runs': sum(EVENTS['waited'](r) for r in members),
             'wait_s': sum(w['waited_s'] for w in waits),
             'charged_under_twice_runs': sum(min(r['charge_visits']) < 2 for r in members),
             'wall_time_s_total': sum(r['wall_time_s'] for r in members),

@@ -261,8 +261,9 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 # What a reader of the study traces, by name in ``seeds_by_event``: the barriers broken,
-# the failsafe's landings, the waits on the ground.
-_EVENTS = {
+# the failsafe's landings, the waits on the ground (each event's one test of a run, which
+# tools/study_facts.py uses too).
+EVENTS = {
     'E < E_min': lambda r: r['energy_violations'] > 0,
     'in A': lambda r: r['a_entries'] > 0,
     'collision': lambda r: r['collisions'] > 0,
@@ -274,7 +275,7 @@ _EVENTS = {
 def _seeds_by_event(members: list[dict[str, Any]]) -> dict[str, list[int]]:
     """The seeds of the runs with each event, where any had it."""
     seeds = {name: sorted(r['seed'] for r in members if had(r))
-             for name, had in _EVENTS.items()}
+             for name, had in EVENTS.items()}
     return {name: found for name, found in seeds.items() if found}
 
 
