@@ -10,6 +10,8 @@ from uav_density_controller.clustered import (ClusteredController, detection_gro
                                               pooled_map)
 from uav_density_controller.local_map import LocalMap
 from fire_env.sensing import ThermalScan
+from uav_density_controller.controllers import DESCENDING
+from uav_density_controller.energy import path_energy
 
 from controller_kit import known_map, ring_fire, state, unsafe_of
 
@@ -124,3 +126,27 @@ def test_the_claims_table_compares_the_clustered_controller_apart_from_the_paper
     assert rows['(ours) the clustered controller keeps the barriers'].endswith('does not hold |')
     comparison = next(v for k, v in rows.items() if k.startswith('(issue) coordination'))
     assert 'peak lower at N = [2]' in comparison and comparison.endswith('does not hold |')
+
+
+def test_a_drone_asked_to_land_in_a_group_goes_on_down_when_its_own_program_takes_over(paper):
+    fire = ring_fire(paper.grid)
+    unsafe = unsafe_of(paper, fire)
+    ctl = clustered(paper, 2)
+    ctl.solo[0].returning = True
+    # Committed home, its way closed: in the group at the fire, the joint program lands it.
+    cut_off = dataclasses.replace(state(0.9, 0.0, energy=0.3, returning=True),
+                                  home_closed=True)
+    states = [cut_off, state(0.9, 0.7)]
+    maps = [known_map(paper, fire, 0.0) for _ in range(2)]
+    straight = np.array([paper.charger.center_m])
+    results, _ = ctl.step(0.0, states, states, maps, unsafe, [straight] * 2)
+    assert ctl.last_groups == [[0, 1]] and results[0].land
+    # Alone the next step, on a detour its battery cannot fly: its own program knows it was
+    # asked to land, and it goes on down.
+    detour = np.array([[1.6, -1.6], paper.charger.center_m])
+    e = paper.energy
+    home = path_energy(cut_off.position_m, detour, paper.charger, e)
+    assert cut_off.energy - e.min_energy - e.landing_reserve - home.energy < 0.0
+    alone = [dataclasses.replace(cut_off, home_closed=False, home_open=True), state(-1.6, 1.6)]
+    results, _ = ctl.step(0.05, alone, alone, maps, unsafe, [detour, straight])
+    assert ctl.last_groups == [] and results[0].land and DESCENDING in results[0].reason

@@ -207,9 +207,11 @@ def test_a_checkpoint_restores_the_map_and_refuses_what_is_not_this_drones(tmp_p
     local = LocalMap(grid, 5.0)
     local.temperature[3, 4], local.stamp[3, 4] = 450.0, 99.0
     path = tmp_path / 'uav2_controller.npz'
-    checkpoint.save(path, 2, 100.0, local, True)
+    checkpoint.save(path, 2, 100.0, local, True, True)
     found, why = checkpoint.load(path, 2, grid.shape, 103.0)
-    assert why == '' and found.returning
+    assert why == '' and found.returning and found.descending
+    checkpoint.save(path, 2, 100.0, local, True, False)
+    assert not checkpoint.load(path, 2, grid.shape, 103.0)[0].descending
     fresh = LocalMap(grid, 5.0)
     checkpoint.restore(fresh, found)
     assert fresh.temperature[3, 4] == 450.0 and fresh.stamp[3, 4] == 99.0

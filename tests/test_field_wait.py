@@ -126,6 +126,45 @@ def test_landed_it_takes_off_only_on_a_way_home_its_battery_can_fly(controller, 
     assert not result.land and np.hypot(*result.velocity_mps) > 0.1
 
 
+def committed_program(controller: str, paper, temperature, unsafe):
+    """A committed drone's program, kept from step to step: step(t, state, path) -> result."""
+    if controller == 'decentralized':
+        ctl = decentralized(paper)
+        ctl.returning = True
+        return lambda t, state, path: ctl.step(t, state, [], known_map(paper, temperature, 0.0),
+                                               unsafe, path)
+    ctl = centralized(paper, 1)
+    ctl.returning = [True]
+    return lambda t, state, path: ctl.step(t, [state], temperature, unsafe, [path]).drones[0]
+
+
+@pytest.mark.parametrize('controller', ['decentralized', 'centralized'])
+def test_on_its_way_down_it_lands_unless_the_new_way_home_is_one_its_battery_can_fly(
+        controller, paper):
+    temperature, unsafe, here, straight = committed(paper)
+    here = dataclasses.replace(here, energy=0.3)
+    detour = np.array([[1.0, -1.6], paper.charger.center_m])      # unaffordable, as above
+    for path, lands in ((detour, True), (straight, False)):
+        step = committed_program(controller, paper, temperature, unsafe)
+        asked = step(0.0, dataclasses.replace(here, home_closed=True), straight)
+        assert asked.land and DESCENDING in asked.reason
+        # Still in the air, its planner finds a way again: a detour its battery cannot fly
+        # is no reason to climb away, it goes on down; the short way open, it flies home.
+        result = step(0.05, dataclasses.replace(here, home_open=True), path)
+        assert result.land == lands
+        assert (DESCENDING in result.reason) == lands
+        assert (np.hypot(*result.velocity_mps) > 0.1) == (not lands)
+        if lands:
+            down = step(0.1, dataclasses.replace(here, home_open=True, landed=True), path)
+            assert down.status == 'waiting' and down.reason == WAITING_SHORTER
+    # Asked to land, then not (A near: its planner refuses the start), it forgets it asked:
+    # the detour found next is flown, as by any drone in the air.
+    step = committed_program(controller, paper, temperature, unsafe)
+    assert step(0.0, dataclasses.replace(here, home_closed=True), straight).land
+    assert not step(0.05, here, detour).land
+    assert not step(0.1, dataclasses.replace(here, home_open=True), detour).land
+
+
 def test_no_wait_at_work_over_c_or_with_the_rule_off(paper):
     temperature, unsafe, here, path = committed(paper, home_closed=True)
     at_work = dataclasses.replace(here, energy=0.9)

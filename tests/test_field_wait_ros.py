@@ -1,7 +1,7 @@
 """Waiting on the ground over real DDS: the controller node hears its planner's no_path and
 asks its vehicle to land (``land_cmd``); the built-in vehicle and the PX4 bridge (to the
-PX4-like simulator, over MAVLink) land where they are, stay down while the way home is
-longer than the battery allows, and take off again when A comes near or a way opens."""
+PX4-like simulator, over MAVLink) land where they are, go on down and stay down while the
+way home is longer than the battery allows, and take off again when A comes near or a way opens."""
 
 import numpy as np
 import pytest
@@ -77,8 +77,14 @@ def test_a_controller_told_no_path_lands_its_vehicle_which_keeps_its_battery(exp
         feeder.create_subscription(BatteryState, '/uav1/battery', batteries.append,
                                    m.STREAM_QOS)
         feeder.create_publisher(Header, '/mission/start', m.LATCHED_QOS).publish(m.header(0.0))
+        spin(executor, 10.0, until=lambda: land and land[-1])
+        assert land and land[-1] and not vehicle.state.landed, controller.controller.returning
+        high = vehicle.altitude
+        # On its way down, a path home again, but 3.1 m long: more than this battery can fly
+        # with E_min left (h_E < 0 on it). It goes on down.
+        planner.status = 'ok'
         spin(executor, 10.0, until=lambda: vehicle.state.landed)
-        assert vehicle.state.landed and land and land[-1], controller.controller.returning
+        assert vehicle.state.landed and land[-1] and high > 0.5, controller.controller.returning
         energy, where = vehicle.state.energy, vehicle.position.copy()
         spin(executor, 1.5)
         # Down: on the ground where it landed, the battery kept, the request still on.
@@ -87,8 +93,9 @@ def test_a_controller_told_no_path_lands_its_vehicle_which_keeps_its_battery(exp
         assert poses[-1].pose.position.z == 0.0 and poses[-1].header.frame_id == 'map'
         assert batteries[-1].power_supply_status == \
             BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
-        # A path home again, but 3.1 m long: more than this battery can fly with E_min
-        # left (h_E < 0 on it). It stays down, battery kept.
+        # The way closed again, then the long path again: it stays down, battery kept.
+        planner.status = 'no_path'
+        spin(executor, 1.0)
         planner.status = 'ok'
         spin(executor, 1.5)
         assert vehicle.state.landed and vehicle.state.energy == energy and land[-1]

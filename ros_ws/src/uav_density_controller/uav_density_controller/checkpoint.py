@@ -2,8 +2,9 @@
 
 What a drone's controller knows and cannot get back at once from its inputs: its fused
 local map (the temperature and when each cell was measured; a teammate shares only its own
-scans, so what this drone measured would be lost) and whether it is committed to flying
-home. The vehicle, battery and tank are re-read from their streams.
+scans, so what this drone measured would be lost), whether it is committed to flying
+home and whether it was asked to land to wait (``_Program.waits``). The vehicle, battery
+and tank are re-read from their streams.
 
 ``save`` writes atomically (a temporary file, then a rename), so a crash while writing leaves
 the previous checkpoint, and keeps only the cells ever measured: the write costs what the
@@ -38,9 +39,11 @@ class Checkpoint:
     temperature: np.ndarray         # local map T̂ [K], NaN where unknown, shape (ny, nx)
     stamp: np.ndarray               # when each cell was measured [s], -inf where never
     returning: bool                 # committed to flying home
+    descending: bool                # asked to land to wait, on its way down
 
 
-def save(path: Path, drone: int, now_s: float, local_map: LocalMap, returning: bool) -> None:
+def save(path: Path, drone: int, now_s: float, local_map: LocalMap, returning: bool,
+         descending: bool) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + '.part')
@@ -48,7 +51,8 @@ def save(path: Path, drone: int, now_s: float, local_map: LocalMap, returning: b
     with open(tmp, 'wb') as out:
         np.savez(out, drone=drone, saved_s=now_s, shape=np.array(local_map.stamp.shape),
                  rows=rows, cols=cols, temperature=local_map.temperature[rows, cols],
-                 stamp=local_map.stamp[rows, cols], returning=returning)
+                 stamp=local_map.stamp[rows, cols], returning=returning,
+                 descending=descending)
     os.replace(tmp, path)
 
 
@@ -70,8 +74,10 @@ def load(path: Path, drone: int, shape: tuple[int, int], now_s: float,
             cells = (data['rows'], data['cols'])
             temperature[cells] = data['temperature']
             stamp[cells] = data['stamp']
+            # Written before the flag was kept: not on its way down.
+            descending = bool(data['descending']) if 'descending' in data.files else False
             found = Checkpoint(drone, float(data['saved_s']), temperature, stamp,
-                               bool(data['returning']))
+                               bool(data['returning']), descending)
     except (OSError, ValueError, KeyError, IndexError, zipfile.BadZipFile, EOFError) as exc:
         return None, f'unreadable checkpoint {path}: {exc}'
     age = now_s - found.saved_s

@@ -120,12 +120,15 @@ class ClusteredController:
             if pooled is not None and all(usable[group]) and self.in_suppression(*pooled):
                 program = self.joint(len(group))
                 program.set_previous_weight(*previous)
+                # Each drone's memory is its own controller's, whichever program steps it.
                 program.returning = [self.solo[i].returning for i in group]
+                program.descending = [self.solo[i].descending for i in group]
                 team = program.step(time_s, [states[i] for i in group], pooled[0], unsafe,
                                     [paths[i] for i in group], certainty=pooled[1])
                 for k, i in enumerate(group):
                     results[i] = team.drones[k]
                     self.solo[i].returning = program.returning[k]
+                    self.solo[i].descending = program.descending[k]
                 self.last_groups.append(group)
                 calls.append((group, time.perf_counter() - started))
                 continue

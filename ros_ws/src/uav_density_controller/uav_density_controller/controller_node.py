@@ -186,11 +186,13 @@ class ControllerNode(FleetNode):
             return
         checkpoint.restore(self.map, found)
         self.controller.returning = found.returning
+        self.controller.descending = found.descending
         age = self.now_s() - found.saved_s
         self.resumed = f'{age:.1f} s old checkpoint'
         self.get_logger().info(f'resumed from its {self.resumed} ({self.checkpoint_path}): '
                                f'{int(np.isfinite(self.map.temperature).sum())} mapped cells, '
-                               f'flying home: {found.returning}')
+                               f'flying home: {found.returning}, '
+                               f'on its way down to wait: {found.descending}')
 
     def _checkpoint(self, now: float) -> None:
         if self.checkpoint_path is None or now - self.checkpointed_s < CHECKPOINT_PERIOD_S:
@@ -198,7 +200,7 @@ class ControllerNode(FleetNode):
         self.checkpointed_s = now
         try:
             checkpoint.save(self.checkpoint_path, self.drone, now, self.map,
-                            self.controller.returning)
+                            self.controller.returning, self.controller.descending)
         except OSError as exc:            # a full disk must not stop the drone
             self.get_logger().warning(f'checkpoint not written: {exc}',
                                       throttle_duration_sec=10.0)

@@ -215,13 +215,14 @@ class _Program:
             *np.asarray(state.position_m, dtype=float).tolist())
 
     def waits(self, state: DroneState, returning: bool, unsafe: np.ndarray,
-              path: np.ndarray | None) -> bool:
+              path: np.ndarray | None, descending: bool) -> bool:
         """Whether a drone lands where it is and waits (``energy.wait_when_cut_off``):
         committed to flying home, outside C, its planner's last plan found no safe path to C
         from there (``home_closed``), and no cell of A (``unsafe`` > 0) within
         ``energy.wait_clearance_m`` of it. Once landed it also stays down while its
         planner's new path (``home_open``) is longer than its battery allows, h_E < 0 on it
-        (``waits_for_shorter``).
+        (``waits_for_shorter``), and so does a drone on its way down (``descending``: its
+        program asked it to land the step before).
 
         Hovering at a closed corridor spends c_2 a second of the battery the way home needs
         once it opens; on the ground the battery is kept, and h_E with it. On the way down
@@ -239,25 +240,29 @@ class _Program:
         """
         if not (self.energy.wait_when_cut_off and returning and not state.docked):
             return False
-        if not (state.home_closed or self.waits_for_shorter(state, path)):
+        if not (state.home_closed or self.waits_for_shorter(state, path, descending)):
             return False
         x, y = np.asarray(state.position_m, dtype=float).tolist()
         return not (self.charger.contains(x, y)
                     or self.unsafe_within(unsafe, x, y, self.energy.wait_clearance_m))
 
-    def waits_for_shorter(self, state: DroneState, path: np.ndarray | None) -> bool:
-        """A drone landed to wait whose planner found a way home again (``home_open``) that
-        is longer than its battery allows (h_E < 0 on it): it stays down.
+    def waits_for_shorter(self, state: DroneState, path: np.ndarray | None,
+                          descending: bool) -> bool:
+        """A drone landed to wait, or on its way down (``descending``), whose planner found a
+        way home again (``home_open``) that is longer than its battery allows (h_E < 0 on
+        it): it stays down, or goes on down.
 
         The corridor that closed was the short way home; the plan that succeeds first is
         often a detour round the fire. In the traces of the runs below E_min after a wait
         (docs/results.md, "Waiting for a way home the battery can fly"), drones took off on
         paths 0.9–2.5 m longer than the one cut, with h_E of −0.09 to −0.22, and ended below
         E_min on the way; on the ground the battery is kept while the fire burns out the
-        short way. A path that cannot bound the energy (``PathError``) is left to the
-        program, which reports it.
+        short way. The same holds on the way down: traced, the centralized pair 1007 of the
+        study of 932a64f climbed away 5 cm from the ground on a detour with h_E −0.145 and
+        ended below E_min (docs/results.md, "Going on down to wait"). A path that cannot bound
+        the energy (``PathError``) is left to the program, which reports it.
         """
-        if not (state.landed and state.home_open) or path is None:
+        if not ((state.landed or descending) and state.home_open) or path is None:
             return False
         try:
             h_energy, _, _ = self.energy_row(state, path)
@@ -519,6 +524,7 @@ class DecentralizedController(_Program):
         self.programs = [TeamQP(1, [(0, None)] * k, self.settings)
                          for k in range(self.p.max_neighbours + 1)]
         self.returning = False     # committed to flying home (see ``return_velocity``)
+        self.descending = False    # asked to land the step before (see ``waits``)
 
     def epsilon_share(self, neighbourhood_size: int) -> float:
         """ε_i, this drone's part of ε with ``neighbourhood_size`` drones within d, itself
@@ -547,7 +553,7 @@ class DecentralizedController(_Program):
             Waypoints to the charger.
         """
         if own.grounded:
-            self.returning = False
+            self.returning = self.descending = False
             return hover(GROUNDED, status='grounded')
         problem = self.position_problem(own) or self.unsafe_problem(
             unsafe, self.grid.window(*own.position_m,
@@ -555,12 +561,13 @@ class DecentralizedController(_Program):
         if problem:
             return hover(problem)
         if own.docked and not ready(own.energy, own.water, self.energy):
-            self.returning = False
+            self.returning = self.descending = False
             return hover('docked: charging', status='docked')
         if self.pad_busy(own, neighbours):
-            self.returning = False
+            self.returning = self.descending = False
             return hover(_PAD_BUSY, status='docked')
-        descend = self.waits(own, self.returning, unsafe, path)
+        descend = self.waits(own, self.returning, unsafe, path, self.descending)
+        self.descending = descend
         if descend and own.landed:
             return waiting_on_ground(own)
         x = np.asarray(own.position_m, dtype=float)
@@ -849,6 +856,7 @@ class CentralizedController(_Program):
         self.qp = TeamQP(n, self.pairs, self.settings)
         self.region = Region.whole(self.grid)
         self.returning = [False] * n   # per drone (see ``return_velocity``)
+        self.descending = [False] * n  # per drone, asked to land the step before (``waits``)
         self.safety_epsilon = self.p.safety_epsilon   # the team's ε (a group's: ``clustered``)
 
     def step(self, time_s: float, drones: Sequence[DroneState], temperature: np.ndarray,
@@ -884,8 +892,9 @@ class CentralizedController(_Program):
         # Drones to wait on the ground: those down there are out of the program, as those on
         # their pads; those descending fly it on their way down.
         descend = [not (reasons[i] or charging[i] or d.docked)
-                   and self.waits(d, self.returning[i], unsafe, paths[i])
+                   and self.waits(d, self.returning[i], unsafe, paths[i], self.descending[i])
                    for i, d in enumerate(drones)]
+        self.descending = list(descend)
         waiting = [w and d.landed for w, d in zip(descend, drones)]
         held = [bool(r) or bool(c) or w for r, c, w in zip(reasons, charging, waiting)]
         positions = np.array([_FAR_AWAY if r else np.asarray(d.position_m, dtype=float)
