@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 import pytest
@@ -245,11 +246,67 @@ def test_a_negative_escape_distance_is_refused_by_name():
 
 @pytest.mark.parametrize('changes,name', [({'attempts': 0}, 'planner.attempts'),
                                           ({'attempts': 2.5}, 'planner.attempts'),
-                                          ({'straight_enough': 0.9}, 'planner.straight_enough')])
+                                          ({'straight_enough': 0.9}, 'planner.straight_enough'),
+                                          ({'max_plan_iterations': 0},
+                                           'planner.max_plan_iterations'),
+                                          ({'max_plan_iterations': 100.0},
+                                           'planner.max_plan_iterations'),
+                                          ({'max_plan_iterations': True},
+                                           'planner.max_plan_iterations'),
+                                          ({'max_plan_time_s': 0.0},
+                                           'planner.max_plan_time_s')])
 def test_bad_attempt_settings_are_refused_by_name(changes, name):
     from fire_env.params import ParameterError
     with pytest.raises(ParameterError, match=name):
         PlannerParams(**changes)
+
+
+def narrow_gap(paper):
+    """``wall`` with a gap at y in (0.6, 1.4): RRT-Connect needs tens to hundreds of
+    iterations to find it (0.75 m wide, none in 4000)."""
+    return wall(paper, gap=(0.6, 1.4))
+
+
+def test_a_search_stops_after_its_iterations_and_says_so(paper):
+    x, y = np.meshgrid(paper.grid.x_centres, paper.grid.y_centres)
+    sealed = np.abs(np.hypot(x + 1.2, y + 1.2) - 0.9) < 0.15
+    result = plan(paper, (1.0, 1.0), sealed, max_plan_iterations=700)
+    assert result.status == 'no_path' and result.iterations == 700 and not result.timed_out
+    assert 'in 700 iterations' in result.reason
+    capped = plan(paper, (1.0, 1.0), sealed, max_plan_iterations=10 ** 9, max_plan_time_s=0.01)
+    assert capped.status == 'no_path' and capped.timed_out and 'in 0.01 s' in capped.reason
+    found = plan(paper, (1.5, -0.5), narrow_gap(paper), attempts=1)
+    assert found.status == 'ok' and 0 < found.iterations < 700 and not found.timed_out
+
+
+def test_a_plan_is_the_same_on_a_slower_machine(paper, monkeypatch):
+    # The search's budget is counted in iterations, so a machine that checks states slower
+    # finds the same path from the same seed: here each check costs 40 µs more. This seed's
+    # search of the narrow gap takes 570 iterations, and slowed so it had found nothing in
+    # the 0.02 s its budget once was (35 iterations).
+    unsafe = narrow_gap(paper)
+    paths = []
+    for delay_s in (0.0, 40e-6):
+        checker = BarrierField.validity_checker
+
+        def slow(field, delay_s=delay_s, checker=checker):
+            valid = checker(field)
+
+            def check(state):
+                until = time.perf_counter() + delay_s
+                while time.perf_counter() < until:
+                    pass
+                return valid(state)
+            return check
+        monkeypatch.setattr(BarrierField, 'validity_checker', slow)
+        planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(attempts=1), SIGMA,
+                                 EPS, seed=26)
+        result = planner.update(0.0, (1.5, -0.5), unsafe)
+        assert result.status == 'ok' and not result.timed_out
+        paths.append((result.path.round(12).tolist(), result.iterations, result.plan_time_s))
+        monkeypatch.undo()
+    assert paths[0][:2] == paths[1][:2] and paths[0][1] > 300
+    assert paths[1][2] > 0.02, 'the slow machine took longer than the old budget'
 
 
 def test_the_validity_callback_is_is_valid(paper):

@@ -175,6 +175,7 @@ def test_the_summary_says_how_much_planning_the_run_did(paper):
     assert run['planner_plans'] >= 2
     assert 0.0 < run['planner_s_total'] < run['wall_time_s']
     assert run['planner_ms_median'] > 0.0
+    assert run['planner_timeouts'] == 0         # every search ran to its iterations or a path
     from firefleet.bench import bench_study, format_study_table
     short = dataclasses.replace(paper, run=dataclasses.replace(paper.run, duration_s=0.5))
     result = bench_study(short, sizes=(2,), seeds_per_size=1)
@@ -281,12 +282,19 @@ def test_the_study_lists_the_seeds_of_the_runs_that_broke_a_barrier(tmp_path):
     assert study.format_seeds_by_event(study.report(str(out))).startswith('no run broke')
     run = out / 'runs' / 'decentralized-n2-s1001.json'
     broken = json.loads(run.read_text())
-    broken.update(energy_violations=4, collisions=1)
+    assert broken['planner_timeouts'] == 0
+    broken.update(energy_violations=4, collisions=1, planner_timeouts=2)
     run.write_text(json.dumps(broken))
     summary = study.report(str(out))
-    assert summary['groups'][0]['seeds_by_event'] == {'E < E_min': [1001], 'collision': [1001]}
-    assert 'decentralized   2  E < E_min: 1001; collision: 1001' in (
-        study.format_seeds_by_event(summary))
+    assert summary['groups'][0]['seeds_by_event'] == {'E < E_min': [1001], 'collision': [1001],
+                                                      'planner timed out': [1001]}
+    assert ('decentralized   2  E < E_min: 1001; collision: 1001; planner timed out: 1001'
+            in study.format_seeds_by_event(summary))
+    with open(out / 'runs.csv', newline='') as f:
+        column = {(row['controller'], row['seed']): row['planner_timeouts']
+                  for row in csv.DictReader(f)}
+    assert column == {('decentralized', '1000'): '0', ('decentralized', '1001'): '2',
+                      ('none', '0'): ''}
 
 
 def test_the_study_command_prints_the_seeds_under_its_table_and_writes_them(tmp_path, capsys):

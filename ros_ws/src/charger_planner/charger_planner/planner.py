@@ -67,7 +67,13 @@ FRONT_WINDOW_S = 1.0
 class PlannerParams:
     """Scenario section ``planner``."""
 
-    max_plan_time_s: float = param(0.02, 's', 'planning time budget per plan')
+    max_plan_iterations: int = param(4000, '', 'RRT-Connect iterations per search at most: '
+                                              'the budget that makes a plan the same on any '
+                                              'machine')
+    max_plan_time_s: float = param(0.25, 's', 'a search stops after this long even short of '
+                                              'its iterations: a safety net for a slow '
+                                              'machine (a plan it stops depends on the '
+                                              "machine's speed)")
     check_resolution_m: float = param(0.025, 'm', 'edges are checked every this many metres')
     goal_margin_m: float = param(0.1, 'm', 'paths end at least this far inside C')
     replan_period_s: float = param(2.0, 's', 'replan at least this often')
@@ -91,9 +97,11 @@ class PlannerParams:
                                              'advance (with front_reach)')
 
     def __post_init__(self) -> None:
-        if not isinstance(self.attempts, int) or self.attempts < 1:
-            raise ParameterError(f'planner.attempts must be an integer >= 1, got '
-                                 f'{self.attempts!r}')
+        for name in ('attempts', 'max_plan_iterations'):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ParameterError(f'planner.{name} must be an integer >= 1, got '
+                                     f'{value!r}')
         if not self.straight_enough >= 1.0:
             raise ParameterError(f'planner.straight_enough must be >= 1, got '
                                  f'{self.straight_enough!r}')
@@ -115,6 +123,11 @@ class PlanResult:
     field: BarrierField | None = dataclasses.field(default=None, repr=False)
     # How far the start was from the valid point the plan started from (0: it was valid).
     escape_m: float = 0.0
+    # RRT-Connect iterations, all searches of the plan together.
+    iterations: int = 0
+    # A search was stopped by the wall-clock cap (max_plan_time_s) short of its iterations:
+    # this plan depends on the machine's speed.
+    timed_out: bool = False
 
 
 class BarrierField:
@@ -264,8 +277,11 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
 
     escape = 0.0
 
+    search = _SearchBudget(params)
+
     def result(status: str, reason: str, path: np.ndarray | None = None) -> PlanResult:
-        return PlanResult(status, path, reason, time.perf_counter() - started, field, escape)
+        return PlanResult(status, path, reason, time.perf_counter() - started, field, escape,
+                          search.iterations, search.timed_out)
 
     unsafe = np.asarray(unsafe)
     if unsafe.shape != grid.shape:
@@ -343,7 +359,7 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     for attempt in range(params.attempts):
         if attempt:
             setup.clear()
-        if not (setup.solve(params.max_plan_time_s) and setup.haveExactSolutionPath()):
+        if not (setup.solve(search.condition(ob)) and setup.haveExactSolutionPath()):
             break       # a way hard to find is not sought again
         found = og.PathGeometric(setup.getSolutionPath())
         if simplifier is None:
@@ -365,12 +381,43 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     del a, b, setup, space, bounds, info
     if path is None:
         return result('no_path', 'no safe path to the charger found in '
-                                 f'{params.max_plan_time_s} s')
+                                 + (f'{params.max_plan_time_s} s' if search.timed_out else
+                                    f'{params.max_plan_iterations} iterations'))
     path = path_into_disc(path, (cx, cy), goal_radius)
     if escape > 0.0:
         # The valid point the plan started from is the first waypoint.
         return result('ok', f'planned from the nearest valid point, {escape:.2f} m away', path)
     return result('ok', '', path[1:] if len(path) > 1 else path)
+
+
+class _SearchBudget:
+    """When an RRT-Connect search stops: after ``max_plan_iterations`` iterations, or after
+    ``max_plan_time_s`` of wall-clock time if that comes first.
+
+    RRT-Connect asks its termination condition once per iteration, so counting the questions
+    counts iterations: with the same seed a search then samples the same states and finds the
+    same path, or none, on a fast machine and a slow one. A budget in seconds alone made a
+    search that runs into it (a way hard or impossible to find) end sooner on a slower
+    machine, and a study's runs changed with the machine's speed (docs/results.md)."""
+
+    def __init__(self, params: PlannerParams) -> None:
+        self.limit, self.cap_s = params.max_plan_iterations, params.max_plan_time_s
+        self.iterations, self.timed_out = 0, False
+
+    def condition(self, ob):
+        """A fresh OMPL termination condition for one search of the plan."""
+        deadline = time.perf_counter() + self.cap_s
+        start = self.iterations
+
+        def stop() -> bool:
+            if self.iterations - start >= self.limit:
+                return True
+            if time.perf_counter() >= deadline:
+                self.timed_out = True
+                return True
+            self.iterations += 1
+            return False
+        return ob.PlannerTerminationCondition(stop)
 
 
 def advanced_front(grid: Grid, unsafe: np.ndarray, growth: np.ndarray,

@@ -1,12 +1,12 @@
 """The charger planner node: one per quadcopter, keeps ``charge_path`` (nav_msgs/Path, latched).
 
-Its own process, so replanning (RRT, up to ``planner.max_plan_time_s``) never delays the
-control loop. At 10 Hz (or the control rate if slower) it runs the planner's policy
-(``ChargerPlanner.update``: replan when there is no path, periodically, or when the drone
-strays or A moves near the path) on the drone's measured pose, the broadcast unsafe region
-and the teammates within the detection radius, and publishes the path whenever it changes
-(waypoints already reached are dropped). Without a fresh pose or unsafe region it does
-nothing: the controller keeps the last path it got.
+Its own process, so replanning (RRT, up to ``planner.max_plan_iterations`` a search, capped at
+``planner.max_plan_time_s``) never delays the control loop. At 10 Hz (or the control rate if
+slower) it runs the planner's policy (``ChargerPlanner.update``: replan when there is no path,
+periodically, or when the drone strays or A moves near the path) on the drone's measured pose,
+the broadcast unsafe region and the teammates within the detection radius, and publishes the
+path whenever it changes (waypoints already reached are dropped). Without a fresh pose or
+unsafe region it does nothing: the controller keeps the last path it got.
 
 It is also the drone's fallback pilot (``charger_planner.fallback``): once the mission runs,
 if no trustworthy step of the drone's controller (its ``diagnostics``) came for

@@ -425,6 +425,7 @@ def bench_planner(base: Scenario, stages_s: tuple[float, ...] = PLANNER_STAGES_S
                      'long_way_share': {name: long_ways[name] / paths[name] if paths[name]
                                         else None for name in planners}})
     return {'benchmark': 'planner', 'starts_per_stage': starts, 'repeats': repeats,
+            'max_plan_iterations': base.planner.max_plan_iterations,
             'max_plan_time_s': base.planner.max_plan_time_s,
             'attempts': base.planner.attempts, 'long_way_factor': LONG_WAY,
             'machine': machine(),
@@ -434,7 +435,8 @@ def bench_planner(base: Scenario, stages_s: tuple[float, ...] = PLANNER_STAGES_S
 def format_planner_table(result: dict[str, Any]) -> str:
     lines = [f'planner: time per plan to the charger from up to {result["starts_per_stage"]} '
              f'random safe starts, {result["repeats"]} plans each (budget '
-             f'{result["max_plan_time_s"]} s, up to {result["attempts"]} attempts)',
+             f'{result["max_plan_iterations"]} iterations or {result["max_plan_time_s"]} s '
+             f'a search, up to {result["attempts"]} attempts)',
              f'{"fire t s":>8} {"A m2":>6} {"timed":>5} {"median ms":>9} {"p95 ms":>8} '
              f'{"long 1":>7} {"long":>6}  statuses']
 

@@ -223,7 +223,7 @@ def _print_summary(summary: dict[str, Any]) -> None:
             'safety_violations',
             'safety_min_h_measured', 'safety_violations_measured', 'a_entries', 'collisions',
             'water_used', 'infeasible_steps', 'controller_ms_median', 'controller_ms_p95',
-            'wall_time_s')
+            'planner_plans', 'planner_timeouts', 'wall_time_s')
     for key in keys:
         if key in summary:
             text = fmt(summary[key])

@@ -36,6 +36,9 @@ controller_ms_median/p95  wall time per controller call (per drone decentralized
                           centralized)
 planner_plans             plans to C the drones' planners made (``planner_ms_median``: wall
                           time per plan; ``planner_s_total``: of all of them together)
+planner_timeouts          plans a search of which the wall-clock cap stopped short of its
+                          iterations (``planner.max_plan_time_s``): a run with none is the
+                          same on any machine
 ========================  ====================================================================
 """
 
@@ -223,7 +226,8 @@ def simulate(scenario: Scenario, controller: str = 'none', drones: int | None = 
         plans = run.plan_times
         summary.update({'planner_plans': len(plans),
                         'planner_ms_median': statistics.median(plans) * 1e3 if plans else None,
-                        'planner_s_total': float(sum(plans))})
+                        'planner_s_total': float(sum(plans)),
+                        'planner_timeouts': run.plan_timeouts})
         series.update({'battery': team.battery, 'water': team.water, 'h_true': team.h_true,
                        'h_measured': team.h_measured, 'controller_ms': team.controller_ms})
     summary['series'] = series

@@ -45,7 +45,7 @@ CSV_FIELDS = ('controller', 'drones', 'seed', 'extinction_time_s', 'peak_fire_ar
               'safety_violations_measured', 'a_entries', 'collisions', 'water_used',
               'infeasible_share', 'infeasible_energy', 'infeasible_safety',
               'infeasible_collision', 'solved_steps', 'controller_ms_median',
-              'controller_ms_p95', 'wall_time_s')
+              'controller_ms_p95', 'planner_timeouts', 'wall_time_s')
 
 
 def run_name(controller: str, drones: int, seed: int) -> str:
@@ -269,6 +269,8 @@ EVENTS = {
     'collision': lambda r: r['collisions'] > 0,
     'forced landing': lambda r: bool(r.get('forced_landings')),
     'waited': lambda r: bool(r.get('field_waits')),
+    # A run whose planner's wall-clock cap stopped a search depends on the machine's speed.
+    'planner timed out': lambda r: bool(r.get('planner_timeouts')),
 }
 
 
@@ -289,7 +291,8 @@ def format_seeds_by_event(summary: dict[str, Any]) -> str:
                                for name, seeds in events.items())
             lines.append(f'{g["controller"]:>13} {g["drones"]:>3}  {listed}')
     if not lines:
-        return 'no run broke E_min, entered A, collided, landed by the failsafe or waited'
+        return ('no run broke E_min, entered A, collided, landed by the failsafe, waited '
+                'or had a plan stopped by its time cap')
     return '\n'.join(['the runs by seed (one rerun alone is the same run: firefleet simulate '
                       '--controller C --drones N --seed S --trace T.csv)', *lines])
 

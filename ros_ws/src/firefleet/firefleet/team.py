@@ -106,6 +106,8 @@ class TeamRun:
                                                        mode == 'centralized', n, drone=i)
                          for i in range(n)]
         self.plan_times: list[float] = []
+        # Plans a search of which the wall-clock cap stopped (planner.max_plan_time_s).
+        self.plan_timeouts = 0
         self.noise_m = sc.controller.sigma_localization_m
         self.diffusion = sc.controller.motion_diffusion_m2ps
         self.filter = (PositionFilter(n, self.noise_m, self.diffusion)
@@ -152,6 +154,7 @@ class TeamRun:
             result = planner.update(time_s, measured[i], unsafe, measured[near_of[i]])
             if result is not None:
                 self.plan_times.append(result.plan_time_s)
+                self.plan_timeouts += result.timed_out
             if planner.path is not None:
                 self.paths[i] = planner.path
 

@@ -86,7 +86,10 @@
       detection_radius_m: 1.1
       certainty_decay_s: 5.0
     planner:
-      max_plan_time_s: 0.02
+      # A search stops after this many RRT-Connect iterations, so that a plan is the same on
+      # any machine (docs/planner.md, One plan); the seconds are only a slow machine's cap.
+      max_plan_iterations: 4000
+      max_plan_time_s: 0.25
       check_resolution_m: 0.025
       goal_margin_m: 0.1
       replan_period_s: 2.0
