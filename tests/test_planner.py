@@ -272,11 +272,13 @@ def test_a_search_stops_after_its_iterations_and_says_so(paper):
     sealed = np.abs(np.hypot(x + 1.2, y + 1.2) - 0.9) < 0.15
     result = plan(paper, (1.0, 1.0), sealed, max_plan_iterations=700)
     assert result.status == 'no_path' and result.iterations == 700 and not result.timed_out
+    assert result.searches == ((700, False),)
     assert 'in 700 iterations' in result.reason
     capped = plan(paper, (1.0, 1.0), sealed, max_plan_iterations=10 ** 9, max_plan_time_s=0.01)
     assert capped.status == 'no_path' and capped.timed_out and 'in 0.01 s' in capped.reason
     found = plan(paper, (1.5, -0.5), narrow_gap(paper), attempts=1)
     assert found.status == 'ok' and 0 < found.iterations < 700 and not found.timed_out
+    assert found.searches == ((found.iterations, True),)
 
 
 def test_a_plan_is_the_same_on_a_slower_machine(paper, monkeypatch):

@@ -128,6 +128,8 @@ class PlanResult:
     # A search was stopped by the wall-clock cap (max_plan_time_s) short of its iterations:
     # this plan depends on the machine's speed.
     timed_out: bool = False
+    # Each search of the plan, in order: (iterations, whether it found a path).
+    searches: tuple[tuple[int, bool], ...] = ()
 
 
 class BarrierField:
@@ -281,7 +283,7 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
 
     def result(status: str, reason: str, path: np.ndarray | None = None) -> PlanResult:
         return PlanResult(status, path, reason, time.perf_counter() - started, field, escape,
-                          search.iterations, search.timed_out)
+                          search.iterations, search.timed_out, tuple(search.searches))
 
     unsafe = np.asarray(unsafe)
     if unsafe.shape != grid.shape:
@@ -359,7 +361,9 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
     for attempt in range(params.attempts):
         if attempt:
             setup.clear()
-        if not (setup.solve(search.condition(ob)) and setup.haveExactSolutionPath()):
+        solved = bool(setup.solve(search.condition(ob))) and setup.haveExactSolutionPath()
+        search.found(solved)
+        if not solved:
             break       # a way hard to find is not sought again
         found = og.PathGeometric(setup.getSolutionPath())
         if simplifier is None:
@@ -403,11 +407,13 @@ class _SearchBudget:
     def __init__(self, params: PlannerParams) -> None:
         self.limit, self.cap_s = params.max_plan_iterations, params.max_plan_time_s
         self.iterations, self.timed_out = 0, False
+        self.searches: list[tuple[int, bool]] = []
+        self._start = 0
 
     def condition(self, ob):
         """A fresh OMPL termination condition for one search of the plan."""
         deadline = time.perf_counter() + self.cap_s
-        start = self.iterations
+        self._start = start = self.iterations
 
         def stop() -> bool:
             if self.iterations - start >= self.limit:
@@ -418,6 +424,10 @@ class _SearchBudget:
             self.iterations += 1
             return False
         return ob.PlannerTerminationCondition(stop)
+
+    def found(self, solved: bool) -> None:
+        """The search just made ended, with a path or without."""
+        self.searches.append((self.iterations - self._start, solved))
 
 
 def advanced_front(grid: Grid, unsafe: np.ndarray, growth: np.ndarray,
