@@ -263,7 +263,7 @@ def test_bad_attempt_settings_are_refused_by_name(changes, name):
 
 def narrow_gap(paper):
     """``wall`` with a gap at y in (0.6, 1.4): RRT-Connect needs tens to hundreds of
-    iterations to find it (0.75 m wide, none in 4000)."""
+    iterations to find it (a gap 0.05 m narrower: none in 4000)."""
     return wall(paper, gap=(0.6, 1.4))
 
 
@@ -285,7 +285,8 @@ def test_a_plan_is_the_same_on_a_slower_machine(paper, monkeypatch):
     # The search's budget is counted in iterations, so a machine that checks states slower
     # finds the same path from the same seed: here each check costs 40 µs more. This seed's
     # search of the narrow gap takes 570 iterations, and slowed so it had found nothing in
-    # the 0.02 s its budget once was (35 iterations).
+    # the 0.02 s its budget once was (35 iterations). The wall-clock cap is lifted: the slowed
+    # search takes about 0.15 s, and the cap is not what this is about.
     unsafe = narrow_gap(paper)
     paths = []
     for delay_s in (0.0, 40e-6):
@@ -301,8 +302,9 @@ def test_a_plan_is_the_same_on_a_slower_machine(paper, monkeypatch):
                 return valid(state)
             return check
         monkeypatch.setattr(BarrierField, 'validity_checker', slow)
-        planner = ChargerPlanner(paper.grid, paper.charger, PlannerParams(attempts=1), SIGMA,
-                                 EPS, seed=26)
+        planner = ChargerPlanner(paper.grid, paper.charger,
+                                 PlannerParams(attempts=1, max_plan_time_s=60.0), SIGMA, EPS,
+                                 seed=26)
         result = planner.update(0.0, (1.5, -0.5), unsafe)
         assert result.status == 'ok' and not result.timed_out
         paths.append((result.path.round(12).tolist(), result.iterations, result.plan_time_s))

@@ -410,8 +410,9 @@ class _SearchBudget:
         self.searches: list[tuple[int, bool]] = []
         self._start = 0
 
-    def condition(self, ob):
-        """A fresh OMPL termination condition for one search of the plan."""
+    def condition(self, ompl_base):
+        """A fresh OMPL termination condition (``ompl_base``: the module ``ompl.base``,
+        imported where a plan is made) for one search of the plan."""
         deadline = time.perf_counter() + self.cap_s
         self._start = start = self.iterations
 
@@ -423,7 +424,7 @@ class _SearchBudget:
                 return True
             self.iterations += 1
             return False
-        return ob.PlannerTerminationCondition(stop)
+        return ompl_base.PlannerTerminationCondition(stop)
 
     def found(self, solved: bool) -> None:
         """The search just made ended, with a path or without."""
