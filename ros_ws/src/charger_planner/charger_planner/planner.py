@@ -123,13 +123,16 @@ class PlanResult:
     field: BarrierField | None = dataclasses.field(default=None, repr=False)
     # How far the start was from the valid point the plan started from (0: it was valid).
     escape_m: float = 0.0
-    # RRT-Connect iterations, all searches of the plan together.
-    iterations: int = 0
     # A search was stopped by the wall-clock cap (max_plan_time_s) short of its iterations:
     # this plan depends on the machine's speed.
     timed_out: bool = False
-    # Each search of the plan, in order: (iterations, whether it found a path).
+    # Each search of the plan, in order: (RRT-Connect iterations, whether it found a path).
     searches: tuple[tuple[int, bool], ...] = ()
+
+    @property
+    def iterations(self) -> int:
+        """RRT-Connect iterations, all searches of the plan together."""
+        return sum(count for count, _ in self.searches)
 
 
 class BarrierField:
@@ -283,7 +286,7 @@ def plan_to_charger(grid: Grid, start: Sequence[float], unsafe: np.ndarray,
 
     def result(status: str, reason: str, path: np.ndarray | None = None) -> PlanResult:
         return PlanResult(status, path, reason, time.perf_counter() - started, field, escape,
-                          search.iterations, search.timed_out, tuple(search.searches))
+                          search.timed_out, tuple(search.searches))
 
     unsafe = np.asarray(unsafe)
     if unsafe.shape != grid.shape:
@@ -406,29 +409,29 @@ class _SearchBudget:
 
     def __init__(self, params: PlannerParams) -> None:
         self.limit, self.cap_s = params.max_plan_iterations, params.max_plan_time_s
-        self.iterations, self.timed_out = 0, False
+        self.timed_out = False
         self.searches: list[tuple[int, bool]] = []
-        self._start = 0
+        self._count = 0             # iterations of the search under way
 
     def condition(self, ompl_base):
         """A fresh OMPL termination condition (``ompl_base``: the module ``ompl.base``,
         imported where a plan is made) for one search of the plan."""
         deadline = time.perf_counter() + self.cap_s
-        self._start = start = self.iterations
+        self._count = 0
 
         def stop() -> bool:
-            if self.iterations - start >= self.limit:
+            if self._count >= self.limit:
                 return True
             if time.perf_counter() >= deadline:
                 self.timed_out = True
                 return True
-            self.iterations += 1
+            self._count += 1
             return False
         return ompl_base.PlannerTerminationCondition(stop)
 
     def found(self, solved: bool) -> None:
         """The search just made ended, with a path or without."""
-        self.searches.append((self.iterations - self._start, solved))
+        self.searches.append((self._count, solved))
 
 
 def advanced_front(grid: Grid, unsafe: np.ndarray, growth: np.ndarray,
