@@ -135,7 +135,7 @@ def test_a_drone_asked_to_land_in_a_group_goes_on_down_when_its_own_program_take
     ctl.solo[0].returning = True
     # Committed home, its way closed: in the group at the fire, the joint program lands it.
     cut_off = dataclasses.replace(state(0.9, 0.0, energy=0.3, returning=True),
-                                  home_closed=True)
+                                  plan_status='no_path')
     states = [cut_off, state(0.9, 0.7)]
     maps = [known_map(paper, fire, 0.0) for _ in range(2)]
     straight = np.array([paper.charger.center_m])
@@ -147,6 +147,6 @@ def test_a_drone_asked_to_land_in_a_group_goes_on_down_when_its_own_program_take
     e = paper.energy
     home = path_energy(cut_off.position_m, detour, paper.charger, e)
     assert cut_off.energy - e.min_energy - e.landing_reserve - home.energy < 0.0
-    alone = [dataclasses.replace(cut_off, home_closed=False, home_open=True), state(-1.6, 1.6)]
+    alone = [dataclasses.replace(cut_off, plan_status='ok'), state(-1.6, 1.6)]
     results, _ = ctl.step(0.05, alone, alone, maps, unsafe, [detour, straight])
     assert ctl.last_groups == [] and results[0].land and DESCENDING in results[0].reason

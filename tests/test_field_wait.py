@@ -68,7 +68,7 @@ def test_committed_home_with_no_path_the_decentralized_drone_lands_and_waits(pap
     assert ctl.returning and not flown.land and np.hypot(*flown.velocity_mps) > 0.1
     # The way closed: on the way down it holds its place within its barriers, asking to
     # land (h_E < 0 here: without the energy row, which budgets a path that is not there).
-    closed = dataclasses.replace(here, home_closed=True)
+    closed = dataclasses.replace(here, plan_status='no_path')
     down = ctl.step(0.05, closed, [], known_map(paper, temperature, 0.0), unsafe, path)
     assert down.land and down.status == 'ok' and DESCENDING in down.reason
     assert down.energy_value < 0.0 and 'energy' not in down.relaxed
@@ -101,7 +101,7 @@ def step_one(controller: str, paper, state: DroneState, temperature, unsafe, pat
 @pytest.mark.parametrize('controller', ['decentralized', 'centralized'])
 def test_landed_it_takes_off_only_on_a_way_home_its_battery_can_fly(controller, paper):
     temperature, unsafe, here, straight = committed(paper)
-    here = dataclasses.replace(here, energy=0.3, landed=True, home_open=True)
+    here = dataclasses.replace(here, energy=0.3, landed=True, plan_status='ok')
     detour = np.array([[1.0, -1.6], paper.charger.center_m])      # round the fire: 4.1 m
     e = paper.energy
     for path, affordable in ((straight, True), (detour, False)):
@@ -117,7 +117,7 @@ def test_landed_it_takes_off_only_on_a_way_home_its_battery_can_fly(controller, 
     assert not result.land and np.hypot(*result.velocity_mps) > 0.1
     # Its planner refusing the start (A near: neither closed nor open), it takes off on
     # whatever path it has, to flee.
-    fleeing = dataclasses.replace(here, home_open=False)
+    fleeing = dataclasses.replace(here, plan_status='start_unsafe')
     result, _ = step_one(controller, paper, fleeing, temperature, unsafe, detour)
     assert not result.land and result.status != 'waiting'
     # In the air, a long way home is flown, not waited out: the rule is for drones down.
@@ -146,27 +146,27 @@ def test_on_its_way_down_it_lands_unless_the_new_way_home_is_one_its_battery_can
     detour = np.array([[1.0, -1.6], paper.charger.center_m])      # unaffordable, as above
     for path, lands in ((detour, True), (straight, False)):
         step = committed_program(controller, paper, temperature, unsafe)
-        asked = step(0.0, dataclasses.replace(here, home_closed=True), straight)
+        asked = step(0.0, dataclasses.replace(here, plan_status='no_path'), straight)
         assert asked.land and DESCENDING in asked.reason
         # Still in the air, its planner finds a way again: a detour its battery cannot fly
         # is no reason to climb away, it goes on down; the short way open, it flies home.
-        result = step(0.05, dataclasses.replace(here, home_open=True), path)
+        result = step(0.05, dataclasses.replace(here, plan_status='ok'), path)
         assert result.land == lands
         assert (DESCENDING in result.reason) == lands
         assert (np.hypot(*result.velocity_mps) > 0.1) == (not lands)
         if lands:
-            down = step(0.1, dataclasses.replace(here, home_open=True, landed=True), path)
+            down = step(0.1, dataclasses.replace(here, plan_status='ok', landed=True), path)
             assert down.status == 'waiting' and down.reason == WAITING_SHORTER
     # Asked to land, then not (A near: its planner refuses the start), it forgets it asked:
     # the detour found next is flown, as by any drone in the air.
     step = committed_program(controller, paper, temperature, unsafe)
-    assert step(0.0, dataclasses.replace(here, home_closed=True), straight).land
+    assert step(0.0, dataclasses.replace(here, plan_status='no_path'), straight).land
     assert not step(0.05, here, detour).land
-    assert not step(0.1, dataclasses.replace(here, home_open=True), detour).land
+    assert not step(0.1, dataclasses.replace(here, plan_status='ok'), detour).land
 
 
 def test_no_wait_at_work_over_c_or_with_the_rule_off(paper):
-    temperature, unsafe, here, path = committed(paper, home_closed=True)
+    temperature, unsafe, here, path = committed(paper, plan_status='no_path')
     at_work = dataclasses.replace(here, energy=0.9)
     ctl = decentralized(paper)
     result = ctl.step(0.0, at_work, [], known_map(paper, temperature, 0.0), unsafe, path)
@@ -176,7 +176,7 @@ def test_no_wait_at_work_over_c_or_with_the_rule_off(paper):
     assert not ctl.step(0.0, over_c, [], known_map(paper, temperature, 0.0), unsafe,
                         path).land
     # Within the clearance of A it does not land: it could not arm and climb away in time.
-    near = DroneState(np.array([-0.14, -0.14]), 1.0, 0.25, home_closed=True)
+    near = DroneState(np.array([-0.14, -0.14]), 1.0, 0.25, plan_status='no_path')
     for clearance, lands in ((0.1, True), (0.4, False)):    # A 0.3 m away
         ctl = decentralized(dataclasses.replace(paper, energy=dataclasses.replace(
             paper.energy, wait_clearance_m=clearance)))
@@ -191,7 +191,7 @@ def test_no_wait_at_work_over_c_or_with_the_rule_off(paper):
 
 
 def test_the_team_program_holds_a_waiting_drone_and_flies_the_other(paper):
-    temperature, unsafe, here, path = committed(paper, home_closed=True)
+    temperature, unsafe, here, path = committed(paper, plan_status='no_path')
     worker = DroneState(np.array([0.2, 0.9]), 1.0, 0.9)
     ctl = centralized(paper, 2)
     ctl.returning = [True, False]
@@ -302,14 +302,19 @@ def test_the_planner_s_word_closes_the_way_home_only_while_fresh(paper):
     home = HomeStatus(2, timeout_s=3.0)
     planner = 'uav2/charger_planner'
     home.take(10.0, [('uav1/charger_planner', 1, 'x', {'status': 'no_path'})])
-    assert not home.closed(10.0)                         # another drone's planner
+    assert home.current(10.0) == ''                      # another drone's planner
     home.take(10.0, [(planner, 1, 'no safe path', {'status': 'no_path', 'plan_ms': '3'})])
-    assert home.closed(12.9) and not home.closed(13.1)
-    assert not home.open(12.0)
+    assert home.current(12.9) == 'no_path' and home.current(13.1) == ''
     home.take(11.0, [(planner, 1, 'start unsafe', {'status': 'start_unsafe'})])
-    assert not home.closed(11.0) and not home.open(11.0)
+    assert home.current(11.0) == 'start_unsafe'
     home.take(12.0, [(planner, 1, 'ok', {'status': 'ok'})])
-    assert home.open(14.9) and not home.open(15.1) and not home.closed(12.0)
+    assert home.current(14.9) == 'ok' and home.current(15.1) == ''
+    # What the controller reads of it: closed on no_path only, open on ok only.
+    here = DroneState(np.zeros(2), 1.0, 0.5)
+    assert dataclasses.replace(here, plan_status='no_path').home_closed
+    assert not dataclasses.replace(here, plan_status='start_unsafe').home_closed
+    assert dataclasses.replace(here, plan_status='ok').home_open
+    assert not (here.home_open or here.home_closed)
     with pytest.raises(ValueError, match='timeout'):
         HomeStatus(1, timeout_s=0.0)
     # On the ground outside C: a waiting drone; on a pad or in the air: none.

@@ -165,8 +165,8 @@ def _time_fire(sc: Scenario, water: np.ndarray, simulated_s: float,
 
 def format_fire_table(result: dict[str, Any]) -> str:
     header = (f'fire model: wall time per {result["dt_s"]} s of simulated time (one core)\n'
-              f'{"grid":>10} {"cell m":>7} {"sprays":>6} {"substeps":>8} {"median ms":>10} {"p95 ms":>9} '
-              f'{"ns/cell":>8} {"x realtime":>10}')
+              f'{"grid":>10} {"cell m":>7} {"sprays":>6} {"substeps":>8} {"median ms":>10} '
+              f'{"p95 ms":>9} {"ns/cell":>8} {"x realtime":>10}')
     lines = [header]
     for r in result['rows']:
         lines.append(f'{r["grid"]:>10} {r["cell_m"]:>7g} {r["sprays"]:>6d} '

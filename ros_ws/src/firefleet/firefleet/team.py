@@ -192,8 +192,7 @@ class TeamRun:
         status = [p.last.status if p.last is not None else '' for p in self.planners]
         states = [DroneState(measured[i], v.water, v.energy, self.velocity[i], v.docked,
                              returning[i], in_transit=up[i], number=i + 1,
-                             grounded=v.grounded, home_closed=status[i] == 'no_path',
-                             home_open=status[i] == 'ok', landed=v.landed)
+                             grounded=v.grounded, plan_status=status[i], landed=v.landed)
                   for i, v in enumerate(self.vehicles)]
         if self.mode == 'centralized':
             started = time.perf_counter()

@@ -243,8 +243,7 @@ class ControllerNode(FleetNode):
             self.home.take(now, msg.diagnostics_values(m)[1])
         own = DroneState(xy, water.value, energy, self.last_velocity, docked,
                          self.controller.returning, in_transit=in_transit(z), number=self.drone,
-                         grounded=grounded, home_closed=self.home.closed(now),
-                         home_open=self.home.open(now),
+                         grounded=grounded, plan_status=self.home.current(now),
                          landed=landed_outside(self.charger, xy, z, docked))
         for scan in inp.drain('thermal'):
             self.map.measure(scan)

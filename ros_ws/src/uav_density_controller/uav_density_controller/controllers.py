@@ -90,14 +90,12 @@ class DroneState:
         Landed outside C by its vehicle's battery failsafe (``energy.VehicleEnergy``), for good:
         its controller commands nothing, and to its teammates it is no neighbour (on the
         ground: nobody to avoid, no water to spray).
-    home_closed : bool
-        Its planner's last plan found no safe path to C from where it is (status
-        ``no_path``: a valid start, the way home closed by A): committed home, it waits on
-        the ground (``_Program.waits``).
-    home_open : bool
-        Its planner's last plan found a safe path to C (status ``ok``): the path the
-        controller has is that plan's. Landed to wait, a drone takes off again only when
-        this path is one its battery can fly (``_Program.waits``).
+    plan_status : str
+        Its planner's newest plan status, while fresh ('' where unknown or stale): ``ok``
+        (a safe path to C found; the path the controller has is that plan's), ``no_path`` (a
+        valid start, the way home closed by A), ``start_unsafe`` (A so near that the start
+        breaks the barrier), … (``charger_planner.planner.PlanResult.status``). Read through
+        ``home_closed`` and ``home_open``.
     landed : bool
         On the ground outside C, waiting (``energy.VehicleEnergy.landed``; over DDS, a
         teammate's altitude below ``layers.ON_PAD_BELOW_M`` outside C): below the traffic,
@@ -113,9 +111,20 @@ class DroneState:
     in_transit: bool | None = None
     number: int | None = None
     grounded: bool = False
-    home_closed: bool = False
-    home_open: bool = False
+    plan_status: str = ''
     landed: bool = False
+
+    @property
+    def home_closed(self) -> bool:
+        """Its planner found no safe path to C from where it is (``no_path``): committed
+        home, it waits on the ground (``_Program.waits``)."""
+        return self.plan_status == 'no_path'
+
+    @property
+    def home_open(self) -> bool:
+        """Its planner found a safe path to C (``ok``). Landed to wait, a drone takes off
+        again only when this path is one its battery can fly (``_Program.waits``)."""
+        return self.plan_status == 'ok'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -463,9 +472,9 @@ class _Program:
         has landed in C (``returning``; reset on docking), whatever the fire. Without the
         commitment the energy CBF lets a drone work until h_E = 0 and then holds it there,
         flying home at exactly v_r with no margin, where the per-step localisation noise in
-        P(x̂) (e_m σ_l ≈ 0.02 with the defaults) makes the program infeasible on many steps. It flies at the most economical
-        speed, min(u_max, √(c_2/c_1)), the one with the least energy per metre, so h_E grows
-        on the way. Every barrier still holds: this only sets the cost's preferred velocity
+        P(x̂) (e_m σ_l ≈ 0.02 with the defaults) makes the program infeasible on many steps.
+        It flies at the most economical speed, min(u_max, √(c_2/c_1)), the one with the least
+        energy per metre, so h_E grows on the way. Every barrier still holds: this only sets the cost's preferred velocity
         and drops the CLF.
         """
         x = np.asarray(state.position_m, dtype=float)
@@ -532,6 +541,12 @@ class DecentralizedController(_Program):
         return drone_epsilon(self.p.safety_epsilon, self.p.safety_share, self.team_size,
                              neighbourhood_size)
 
+    def _at_rest(self, result: StepResult) -> StepResult:
+        """``result``, for a drone grounded, or on its pad: no longer committed home, nor on
+        its way down to wait."""
+        self.returning = self.descending = False
+        return result
+
     def step(self, time_s: float, own: DroneState, neighbours: Sequence[DroneState],
              local_map: LocalMap, unsafe: np.ndarray, path: np.ndarray | None) -> StepResult:
         """Command of this drone for one control step.
@@ -553,19 +568,16 @@ class DecentralizedController(_Program):
             Waypoints to the charger.
         """
         if own.grounded:
-            self.returning = self.descending = False
-            return hover(GROUNDED, status='grounded')
+            return self._at_rest(hover(GROUNDED, status='grounded'))
         problem = self.position_problem(own) or self.unsafe_problem(
             unsafe, self.grid.window(*own.position_m,
                                      self.reach_m + self.sensing.detection_radius_m))
         if problem:
             return hover(problem)
         if own.docked and not ready(own.energy, own.water, self.energy):
-            self.returning = self.descending = False
-            return hover('docked: charging', status='docked')
+            return self._at_rest(hover('docked: charging', status='docked'))
         if self.pad_busy(own, neighbours):
-            self.returning = self.descending = False
-            return hover(_PAD_BUSY, status='docked')
+            return self._at_rest(hover(_PAD_BUSY, status='docked'))
         descend = self.waits(own, self.returning, unsafe, path, self.descending)
         self.descending = descend
         if descend and own.landed:

@@ -12,8 +12,8 @@ SPEC §2.5::
 Flying home along the path at v_r keeps h_E constant, so the disc is non-empty whenever
 h_E ≥ 0. E_land (``landing_reserve``, 0 in the paper) is what the descent onto the pad costs
 a vehicle that lands rather than docks on arrival (PX4's AUTO.LAND from the transit layer:
-c_2 × altitude / landing speed), so that E_min still holds on the pad. Docking (hysteresis): a drone in C below ``dock_energy``, out of water, or idle there,
-docks (lands
+c_2 × altitude / landing speed), so that E_min still holds on the pad. Docking
+(hysteresis): a drone in C below ``dock_energy``, out of water, or idle there, docks (lands
 on a pad) and stays, charging and refilling its tank, until E ≥ E_full and the tank is full
 (``ready``). A ready drone stays parked on its pad until its controller commands it to move.
 

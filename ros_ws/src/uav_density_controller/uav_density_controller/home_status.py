@@ -2,12 +2,11 @@
 
 Over DDS the planner node says what each plan gave on ``planner_diagnostics`` (its
 ``uavI/charger_planner`` status, value ``status``: ``ok``, ``no_path``, ``start_unsafe``, …),
-only when it plans. The controller takes the way home as closed (``DroneState.home_closed``)
-while the newest of those says ``no_path`` and is younger than ``timeout_s``: the planner
-tries again at least every ``planner.replan_period_s`` (2 s by default), so an older word is
-one that a planner which stopped planning left behind, and a drone must not wait on it. It
-takes the way home as open (``DroneState.home_open``) while the newest says ``ok``, as
-fresh.
+only when it plans. The controller takes the newest of those as its drone's plan status
+(``DroneState.plan_status``: ``no_path`` closes the way home, ``ok`` opens it) while it is
+younger than ``timeout_s``: the planner tries again at least every
+``planner.replan_period_s`` (2 s by default), so an older word is one that a planner which
+stopped planning left behind, and a drone must not wait on it.
 """
 
 from __future__ import annotations
@@ -39,14 +38,9 @@ class HomeStatus:
             if name == self.name and values.get('status'):
                 self.status, self.heard_s = str(values['status']), now_s
 
-    def closed(self, now_s: float) -> bool:
-        """The planner's newest plan, fresh, found no safe path to C."""
-        return self.status == 'no_path' and now_s - self.heard_s <= self.timeout_s
-
-    def open(self, now_s: float) -> bool:
-        """The planner's newest plan, fresh, found a safe path to C: the path it published
-        with it is the way home (``DroneState.home_open``)."""
-        return self.status == 'ok' and now_s - self.heard_s <= self.timeout_s
+    def current(self, now_s: float) -> str:
+        """The planner's newest plan status while fresh, else '' (unknown)."""
+        return self.status if now_s - self.heard_s <= self.timeout_s else ''
 
 
 def landed_outside(charger: ChargerParams, xy, altitude_m: float, docked: bool) -> bool:

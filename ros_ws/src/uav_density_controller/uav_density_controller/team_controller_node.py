@@ -103,8 +103,7 @@ class TeamControllerNode(FleetNode):
                                          self.controller.returning[k - 1],
                                          in_transit=in_transit(pose.value[1]), number=k,
                                          grounded=grounded,
-                                         home_closed=self.home[k - 1].closed(now),
-                                         home_open=self.home[k - 1].open(now),
+                                         plan_status=self.home[k - 1].current(now),
                                          landed=landed_outside(self.charger, pose.value[0],
                                                                pose.value[1], docked)))
                 altitudes.append(pose.value[1])
