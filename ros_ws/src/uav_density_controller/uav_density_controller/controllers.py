@@ -474,8 +474,8 @@ class _Program:
         flying home at exactly v_r with no margin, where the per-step localisation noise in
         P(x̂) (e_m σ_l ≈ 0.02 with the defaults) makes the program infeasible on many steps.
         It flies at the most economical speed, min(u_max, √(c_2/c_1)), the one with the least
-        energy per metre, so h_E grows on the way. Every barrier still holds: this only sets the cost's preferred velocity
-        and drops the CLF.
+        energy per metre, so h_E grows on the way. Every barrier still holds: this only sets
+        the cost's preferred velocity and drops the CLF.
         """
         x = np.asarray(state.position_m, dtype=float)
         over_charger = self.charger.contains(*x.tolist())
