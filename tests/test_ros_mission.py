@@ -219,8 +219,10 @@ def test_a_teammate_whose_pose_stops_stays_an_obstacle_where_last_seen_until_los
 def test_a_drone_the_battery_failsafe_grounds_stays_down_and_leaves_the_team(experiment):
     # Two drones 0.9 m apart (neighbours: d = 1.1 m), the second with a battery at the
     # failsafe's level: it lands at once, where it is, and its teammate flies on without it.
+    # The teammate has the fire at (0.5, -0.4) in view, so that it flies to it: with no fire
+    # in view it holds still, and what it moves is the motion noise's random walk.
     team = dataclasses.replace(experiment.team, size=2, start_x_m=(1.2, 1.2),
-                               start_y_m=(1.3, 0.4), start_energy=(0.9, 0.053))
+                               start_y_m=(0.4, 1.3), start_energy=(0.9, 0.053))
     scenario = dataclasses.replace(experiment, team=team)
     with ros_domain(174) as executor:
         nodes = mission(executor, scenario, 2, duration_s=3.0)
