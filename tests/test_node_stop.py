@@ -10,6 +10,8 @@ import sys
 import textwrap
 import time
 
+import pytest
+
 # A process with a StopWatch on a context that has already shut down; ``closed`` says
 # whether its records were closed before it hangs (in a function named after the phase).
 SCRIPT = textwrap.dedent('''
@@ -256,15 +258,42 @@ def test_a_teardown_hang_ended_by_the_backstop_is_told_apart_from_a_failing_tear
     """A fire node's teardown hung holding the interpreter (Fast DDS's deadlock) and its
     backstop ended it with status 1, after its records were closed: nothing was lost, and
     a fault case failed on it. An exception in the teardown also exits 1, and stays a failure."""
-    from firefleet.mission import stopped_cleanly
+    from firefleet.mission import TEARDOWN_CRASH_SIGNALS, stopped_cleanly
     hung = stop_the_misbehaving_node('greedy', tmp_path, 169)
     assert hung.popen.returncode == 1, hung.tail()
     assert hung.teardown_crash() == 'hang'
     assert stopped_cleanly({'exit_status': 1, 'teardown_crash': 'hang'})
     failing = stop_the_misbehaving_node('raise-teardown', tmp_path, 169)
-    assert failing.popen.returncode == 1, failing.tail()
+    # Status 1; or, where its half-destroyed node then crashes Fast DDS at the interpreter's
+    # exit (it did in a CI run), that signal: a failure either way.
+    code = failing.popen.returncode
+    assert code == 1 or -code in TEARDOWN_CRASH_SIGNALS, failing.tail()
     assert 'a bug in the teardown' in failing.log.read_text()
     assert failing.teardown_crash() is None
+
+
+@pytest.mark.parametrize('code', [1, -signal.SIGSEGV])
+def test_an_exception_in_the_teardown_stays_a_failure_whatever_ends_the_process(
+        tmp_path, code):
+    """The log of the CI run where 'raise-teardown' ended in SIGSEGV, and the same with
+    status 1; an exception Python ignored at exit is no failure of the node."""
+    from types import SimpleNamespace
+    from fire_env.ros_node import RECORDS_CLOSED_LINE
+    from firefleet.mission import Process
+    log = tmp_path / 'node.log'
+    crash = ('Fatal Python error: Segmentation fault\n\n'
+             'Thread 0x00007fe5c38884c0 (most recent call first):\n  <no Python frame>\n')
+    raised = ('Traceback (most recent call last):\n  File "ros_node.py", line 417, in run_node\n'
+              '    node.destroy_node()\nRuntimeError: a bug in the teardown\n')
+    ignored = ('Exception ignored in: <function Node.__del__>\n'
+               'Traceback (most recent call last):\n  File "node.py", line 1, in __del__\n'
+               'RuntimeError: context invalid\n')
+    process = Process(spec=None, popen=SimpleNamespace(returncode=code), log=log,
+                      stopped_by='SIGINT', stop_s=0.05)
+    log.write_text(f'up\n{RECORDS_CLOSED_LINE}\n{raised}{crash}')
+    assert process.teardown_crash() is None
+    log.write_text(f'up\n{RECORDS_CLOSED_LINE}\n{ignored}{crash}')
+    assert process.teardown_crash() == ('SIGSEGV' if code < 0 else None)
 
 
 def test_the_launcher_removes_shared_memory_no_live_process_holds():

@@ -95,7 +95,11 @@ class Process:
     def teardown_crash(self) -> str | None:
         """How this node's DDS teardown failed, if the launcher stopped it and it failed only
         after writing that its records were closed (``fire_env.ros_node.run_node``): the
-        crash signal's name, or ``hang`` for a teardown its backstop ended; else None."""
+        crash signal's name, or ``hang`` for a teardown its backstop ended; else None.
+
+        An exception of the node's own code after that line is a failure even where a crash
+        follows it (its half-destroyed node, left to the interpreter's exit, crashed Fast DDS
+        in a CI run): a Python traceback there, other than one Python ignored, says so."""
         code = self.popen.returncode
         hung = code == 1
         if self.stopped_by is None or code is None or \
@@ -106,7 +110,7 @@ class Process:
                 RECORDS_CLOSED_LINE)
         except OSError:
             return None
-        if not closed:
+        if not closed or _raised(after):
             return None
         if hung:
             return 'hang' if TEARDOWN_BACKSTOP_MARK in after else None
@@ -117,6 +121,15 @@ class Process:
             return '\n'.join(self.log.read_text(errors='replace').splitlines()[-lines:])
         except OSError:
             return ''
+
+
+def _raised(log: str) -> bool:
+    """Whether a log has the traceback of an exception that was not ignored (Python prints
+    'Exception ignored in …' above those it ignores, e.g. in destructors at exit)."""
+    lines = log.splitlines()
+    return any(line.startswith('Traceback (most recent call last):')
+               and not (k > 0 and lines[k - 1].startswith('Exception ignored'))
+               for k, line in enumerate(lines))
 
 
 def _environment(domain_id: int) -> dict[str, str]:
