@@ -172,20 +172,36 @@ MISBEHAVING_NODE = textwrap.dedent('''
 ''')
 
 
+# Tries of a 'greedy' stop: Fast DDS itself may crash (SIGSEGV) while the teardown hangs,
+# after the records closed (1 run in 8 with the other core busy), which ends the process
+# before the backstop does: a crash the launcher counts as one (``teardown_crash``), and
+# nothing this test can see of the backstop, so it tries again.
+GREEDY_TRIES = 4
+
+
+def dds_crashed_first(returncode: int, log: str) -> bool:
+    from fire_env.ros_node import RECORDS_CLOSED_LINE
+    return returncode == -signal.SIGSEGV and RECORDS_CLOSED_LINE in log
+
+
 def test_a_teardown_that_holds_the_interpreter_is_ended_from_c_with_its_stack():
     env = {**os.environ, 'ROS_DOMAIN_ID': '177',
            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    proc = subprocess.Popen([sys.executable, '-c', MISBEHAVING_NODE, 'greedy'],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        assert proc.stdout.readline().strip() == 'up'
-        started = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
-        took = time.monotonic() - started
-    finally:
-        proc.kill()
-        _, err = proc.communicate(timeout=10)
+    for _ in range(GREEDY_TRIES):
+        proc = subprocess.Popen([sys.executable, '-c', MISBEHAVING_NODE, 'greedy'],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=env)
+        try:
+            assert proc.stdout.readline().strip() == 'up'
+            started = time.monotonic()
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=20)
+            took = time.monotonic() - started
+        finally:
+            proc.kill()
+            _, err = proc.communicate(timeout=10)
+        if not dds_crashed_first(proc.returncode, err):
+            break
     assert proc.returncode == 1, err
     assert took < 15                               # not the regular expression's lifetime
     assert 'Timeout' in err and 'destroy_node' in err, err
@@ -259,7 +275,11 @@ def test_a_teardown_hang_ended_by_the_backstop_is_told_apart_from_a_failing_tear
     backstop ended it with status 1, after its records were closed: nothing was lost, and
     a fault case failed on it. An exception in the teardown also exits 1, and stays a failure."""
     from firefleet.mission import TEARDOWN_CRASH_SIGNALS, stopped_cleanly
-    hung = stop_the_misbehaving_node('greedy', tmp_path, 169)
+    for _ in range(GREEDY_TRIES):
+        hung = stop_the_misbehaving_node('greedy', tmp_path, 169)
+        if not dds_crashed_first(hung.popen.returncode, hung.log.read_text()):
+            break
+        assert hung.teardown_crash() == 'SIGSEGV'    # counted as the crash it is
     assert hung.popen.returncode == 1, hung.tail()
     assert hung.teardown_crash() == 'hang'
     assert stopped_cleanly({'exit_status': 1, 'teardown_crash': 'hang'})
