@@ -15,6 +15,7 @@ from fire_env.regions import fire_area_m2
 from firefleet import study
 from firefleet.cli import main
 from firefleet.run_trace import COLUMNS, home_cut
+from firefleet.scenario import dump_scenario, load_scenario
 from firefleet.simulate import TeamTimeline, _team_summary, airborne_collisions_3d, simulate
 
 SHORT_S = 2.0
@@ -273,6 +274,30 @@ def test_the_study_resumes_without_redoing_finished_runs(tmp_path):
         assert (tmp_path / 'study' / name).stat().st_size > 0
     claims = (tmp_path / 'study' / 'claims.md').read_text()
     assert 'holds' in claims and 'baseline' in claims
+
+
+def test_the_study_resumes_only_on_the_parameters_its_runs_were_made_with(tmp_path):
+    out = tmp_path / 'study'
+    short = ['run.duration_s=0.5']
+    study.run_study('paper', short, (1,), 1, 1, str(out), ('decentralized',), progress=False)
+    # The record is the scenario itself, every parameter resolved.
+    recorded = load_scenario(str(out / study.SCENARIO_FILE))
+    assert dump_scenario(recorded) == dump_scenario(load_scenario('paper', short))
+    stamps = {p.name: p.stat().st_mtime_ns for p in (out / 'runs').iterdir()}
+    with pytest.raises(ParameterError, match=r'fire\.spray_cooling_K: 4800\.0 there, 9600\.0 now'):
+        study.run_study('paper', [*short, 'fire.spray_cooling_K=9600'], (1,), 1, 1, str(out),
+                        ('decentralized',), progress=False)
+    with pytest.raises(ParameterError, match=r'run\.duration_s: 0\.5 there, 50\.0 now'):
+        study.run_study('paper', [], (1,), 1, 1, str(out), ('decentralized',), progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in (out / 'runs').iterdir()} == stamps
+    # The same parameters spelt out are the same study: nothing is redone.
+    same = study.run_study('paper', [*short, 'fire.spray_cooling_K=4800'], (1,), 1, 1,
+                           str(out), ('decentralized',), progress=False)
+    assert same == {'runs': 2, 'done': 0, 'skipped': 2}
+    (out / study.SCENARIO_FILE).unlink()
+    with pytest.raises(ParameterError, match='holds runs but no scenario.yaml'):
+        study.run_study('paper', short, (1,), 1, 1, str(out), ('decentralized',),
+                        progress=False)
 
 
 def test_the_study_lists_the_seeds_of_the_runs_that_broke_a_barrier(tmp_path):

@@ -4,7 +4,10 @@
 (controller, team size, seed), each as one ``simulate`` call in a worker process. Each finished
 run is written at once to ``OUT/runs/<controller>-n<N>-s<seed>.json`` (summary and a series
 thinned to ``SERIES_EVERY`` steps), atomically, so an interrupted study resumes where it
-stopped. ``report`` then reads every run back and writes:
+stopped. The folder's ``scenario.yaml`` is the scenario its runs were made with, every
+parameter resolved (``--set`` applied): a study resumes only on the same parameters, so a run
+of one scenario is never reported beside runs of another (``check_scenario``). ``report``
+then reads every run back and writes:
 
 * ``runs.csv``: one row per run;
 * ``summary.json``: per controller and team size, the means, spreads and extremes, and the
@@ -30,10 +33,14 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import yaml
 
 from fire_env.params import ParameterError
 
 SEED_BASE = 1000
+SCENARIO_FILE = 'scenario.yaml'
+# Differences named in the refusal to resume on other parameters.
+NAMED_DIFFERENCES = 3
 SERIES_EVERY = 10
 CONTROLLERS = ('decentralized', 'centralized', 'clustered')
 # The paper's study compares these two; the clustered controller is ours (its suggestion).
@@ -106,10 +113,11 @@ def run_study(scenario_name: str, overrides: Sequence[str], sizes: Sequence[int]
               seed_base: int = SEED_BASE, progress: bool = True) -> dict[str, int]:
     """Run what is not finished yet; returns how many runs were done and skipped."""
     from firefleet.scenario import load_scenario
-    load_scenario(scenario_name, overrides)          # refuse a bad scenario before any work
+    scenario = load_scenario(scenario_name, overrides)   # refuse a bad one before any work
     if workers < 1:
         raise ParameterError(f'--workers must be >= 1, got {workers}')
     runs = plan_runs(sizes, seeds, controllers, seed_base)
+    check_scenario(out, scenario)
     folder = Path(out) / 'runs'
     folder.mkdir(parents=True, exist_ok=True)
     todo = [r for r in runs if not (folder / f'{run_name(*r)}.json').exists()]
@@ -118,6 +126,53 @@ def run_study(scenario_name: str, overrides: Sequence[str], sizes: Sequence[int]
     if todo:
         _execute(scenario_name, overrides, todo, workers, out, progress)
     return {'runs': len(runs), 'done': len(todo), 'skipped': len(runs) - len(todo)}
+
+
+def check_scenario(out: str, scenario) -> None:
+    """Record the scenario of the study in ``out`` (``SCENARIO_FILE``), or refuse to go on
+    where the runs already there were made with other parameters.
+
+    Finished runs are found by name alone (controller, size, seed), so without this a study
+    resumed with another ``--set``, another scenario file or an edited one would keep the old
+    runs and report them beside the new as one study. Raises ParameterError naming the
+    parameters that differ; a folder with runs but no record (written before studies kept
+    one) is refused too, since what made its runs cannot be told.
+    """
+    from firefleet.scenario import dump_scenario
+    folder = Path(out)
+    record = folder / SCENARIO_FILE
+    now = dump_scenario(scenario)
+    if record.exists():
+        differences = _differences(_parameters(record.read_text()), _parameters(now))
+        if differences:
+            named = '; '.join(f'{key}: {there!r} there, {here!r} now'
+                              for key, there, here in differences[:NAMED_DIFFERENCES])
+            more = len(differences) - NAMED_DIFFERENCES
+            raise ParameterError(
+                f'--out {out} holds runs of other parameters ({named}'
+                f'{f"; {more} more" if more > 0 else ""}): give a new --out, or remove '
+                f'{folder}/runs and {record.name} to start again')
+        return
+    if any((folder / 'runs').glob('*.json')):
+        raise ParameterError(f'--out {out} holds runs but no {record.name} saying what made '
+                             f'them (a study from before studies kept one): give a new --out')
+    folder.mkdir(parents=True, exist_ok=True)
+    partial = record.with_suffix('.part')
+    partial.write_text(now)
+    os.replace(partial, record)
+
+
+def _parameters(text: str) -> dict[str, Any]:
+    """A scenario's YAML text as {'section.key': value}."""
+    (body,) = yaml.safe_load(text).values()
+    return {f'{section}.{key}': value
+            for section, mapping in body['ros__parameters'].items()
+            for key, value in mapping.items()}
+
+
+def _differences(there: dict[str, Any], here: dict[str, Any]) -> list[tuple[str, Any, Any]]:
+    return [(key, there.get(key), here.get(key)) for key in sorted(set(there) | set(here))
+            if there.get(key) != here.get(key)]
 
 
 def _execute(scenario_name, overrides, todo, workers, out, progress) -> None:
