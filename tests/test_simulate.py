@@ -333,6 +333,23 @@ def test_the_study_command_prints_the_seeds_under_its_table_and_writes_them(tmp_
     assert json.loads(written.read_text())['groups'][0]['seeds_by_event'] == {}
 
 
+def test_the_study_command_reports_the_runs_it_asked_for(tmp_path, capsys):
+    out, written = tmp_path / 'study', tmp_path / 'study.json'
+    common = ['study', '--seeds', '1', '--controllers', 'decentralized', '--set',
+              'run.duration_s=0.5', '--workers', '1', '--no-progress', '--out', str(out)]
+    assert main([*common, '--sizes', '1,2']) == 0
+    capsys.readouterr()
+    assert main([*common, '--sizes', '2', '--json', str(written)]) == 0
+    printed = capsys.readouterr().out
+    assert ('2 runs: 0 run now, 2 already finished; results in '
+            f'{out} (1 other runs there left out of this report)') in printed
+    summary = json.loads(written.read_text())
+    assert [(g['controller'], g['drones']) for g in summary['groups']] == [('decentralized', 2)]
+    assert summary['runs'] == {'runs': 2, 'done': 0, 'skipped': 2, 'other': 1}
+    with open(out / 'runs.csv', newline='') as f:
+        assert sorted(row['drones'] for row in csv.DictReader(f)) == ['0', '2']
+
+
 @pytest.mark.parametrize('args, message', [
     (['--seeds', '0'], 'must be >= 1'),
     (['--sizes', '0'], 'expected positive integers'),

@@ -502,13 +502,19 @@ def _cmd_study(args: argparse.Namespace) -> int:
     counts = study.run_study(args.scenario, args.overrides, args.sizes, args.seeds,
                              args.workers, args.out, tuple(args.controllers), args.seed_base,
                              progress=not args.no_progress)
-    summary = study.report(args.out)
+    # The report is of the runs this command asked for, whatever else the folder holds.
+    asked = {study.run_name(*run) for run in study.plan_runs(
+        args.sizes, args.seeds, tuple(args.controllers), args.seed_base)}
+    summary = study.report(args.out, asked)
+    counts['other'] = len(study.finished_names(args.out) - asked)
     summary['runs'] = counts
     if args.json is not None:
         _write_json(args.json, summary)
     if args.json != '-':
+        others = (f' ({counts["other"]} other runs there left out of this report)'
+                  if counts['other'] else '')
         print(f'{counts["runs"]} runs: {counts["done"]} run now, {counts["skipped"]} already '
-              f'finished; results in {args.out}')
+              f'finished; results in {args.out}{others}')
         print(study.format_summary_table(summary))
         print(study.format_seeds_by_event(summary))
         print(Path(args.out, 'claims.md').read_text())

@@ -7,7 +7,8 @@ thinned to ``SERIES_EVERY`` steps), atomically, so an interrupted study resumes 
 stopped. The folder's ``scenario.yaml`` is the scenario its runs were made with, every
 parameter resolved (``--set`` applied): a study resumes only on the same parameters, so a run
 of one scenario is never reported beside runs of another (``check_scenario``). ``report``
-then reads every run back and writes:
+then reads the runs back (the command's own: those its sizes, seeds and controllers ask for,
+whatever else the folder holds) and writes:
 
 * ``runs.csv``: one row per run;
 * ``summary.json``: per controller and team size, the means, spreads and extremes, and the
@@ -30,7 +31,7 @@ import os
 import statistics
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Collection, Sequence
 
 import numpy as np
 import yaml
@@ -120,7 +121,8 @@ def run_study(scenario_name: str, overrides: Sequence[str], sizes: Sequence[int]
     check_scenario(out, scenario)
     folder = Path(out) / 'runs'
     folder.mkdir(parents=True, exist_ok=True)
-    todo = [r for r in runs if not (folder / f'{run_name(*r)}.json').exists()]
+    finished = finished_names(out)
+    todo = [r for r in runs if run_name(*r) not in finished]
     # Longest first (big teams), so the last workers are not left with the slowest runs.
     todo.sort(key=lambda r: (-r[1], r[0]))
     if todo:
@@ -153,7 +155,7 @@ def check_scenario(out: str, scenario) -> None:
                 f'{f"; {more} more" if more > 0 else ""}): give a new --out, or remove '
                 f'{folder}/runs and {record.name} to start again')
         return
-    if any((folder / 'runs').glob('*.json')):
+    if finished_names(out):
         raise ParameterError(f'--out {out} holds runs but no {record.name} saying what made '
                              f'them (a study from before studies kept one): give a new --out')
     folder.mkdir(parents=True, exist_ok=True)
@@ -198,9 +200,16 @@ def _execute(scenario_name, overrides, todo, workers, out, progress) -> None:
 # -- report --------------------------------------------------------------------------------
 
 
-def load_runs(out: str) -> list[dict[str, Any]]:
+def finished_names(out: str) -> set[str]:
+    """The names (``run_name``) of the runs finished under ``out``."""
+    return {p.stem for p in (Path(out) / 'runs').glob('*.json')}
+
+
+def load_runs(out: str, names: Collection[str] | None = None) -> list[dict[str, Any]]:
+    """The finished runs under ``out``: all of them, or those ``names`` lists (``run_name``)."""
     folder = Path(out) / 'runs'
-    return [json.loads(p.read_text()) for p in sorted(folder.glob('*.json'))]
+    return [json.loads(p.read_text()) for p in sorted(folder.glob('*.json'))
+            if names is None or p.stem in names]
 
 
 def _row(run: dict[str, Any]) -> dict[str, Any]:
@@ -218,9 +227,11 @@ def _row(run: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def report(out: str) -> dict[str, Any]:
-    """Write runs.csv, summary.json, the Fig. 4 panels and claims.md from the finished runs."""
-    runs = load_runs(out)
+def report(out: str, names: Collection[str] | None = None) -> dict[str, Any]:
+    """Write runs.csv, summary.json, the Fig. 4 panels and claims.md from the finished runs:
+    all of the folder's, or those ``names`` lists (the runs one command asked for, where the
+    folder holds more from an earlier, larger study)."""
+    runs = load_runs(out, names)
     if not runs:
         raise ParameterError(f'no finished runs under {Path(out) / "runs"}')
     folder = Path(out)
