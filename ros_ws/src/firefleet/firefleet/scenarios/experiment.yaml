@@ -69,8 +69,9 @@
       # 4 m field, not in the cage, whose missions over DDS the tests and the fault suite fly.
       collision_margin_m: 0.0
     energy:
-      # (E_full - E_min) / (c_2 + c_1 u_max^2) = 20 s of flight at full speed per charge: every
-      # drone needs at least two charging visits in 50 s.
+      # (E_full - E_min) / (c_2 + c_1 u_max^2) = 20 s of flight at full speed per charge, 40 s
+      # hovering (c_2 alone): a drone flying at full speed needs two charging visits in 50 s,
+      # one that hovers at the fire one (docs/results.md, Where the claims do not hold).
       motion_cost: 0.08
       hover_cost: 0.02
       min_energy: 0.1
