@@ -1,8 +1,11 @@
 """The firefleet command line, run as a user runs it (the installed console script)."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -172,3 +175,28 @@ def test_a_mission_lists_only_the_maps_it_wrote(tmp_path):
     new.write_bytes(b'png')
     (tmp_path / 'notes.txt').write_text('not a map')
     assert written_since(tmp_path, started) == [new]
+
+
+def test_a_study_stopped_with_ctrl_c_keeps_its_finished_runs_and_resumes(tmp_path):
+    out = tmp_path / 'study'
+    command = [FIREFLEET, 'study', '--sizes', '2', '--seeds', '60', '--controllers',
+               'decentralized', '--set', 'run.duration_s=1', '--workers', '2',
+               '--no-progress', '--out', str(out)]
+    study = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, start_new_session=True)
+    waited = time.monotonic()
+    while not list((out / 'runs').glob('decentralized-*.json')):
+        assert time.monotonic() - waited < 60, 'no run finished in 60 s'
+        time.sleep(0.02)
+    os.killpg(study.pid, signal.SIGINT)      # what Ctrl-C sends: the whole process group
+    _, err = study.communicate(timeout=60)
+    assert study.returncode == 130, err
+    assert 'Traceback' not in err
+    kept = sorted(p.name for p in (out / 'runs').glob('*.json'))
+    assert f'study interrupted; {len(kept)} of its 61 runs are finished' in err
+    assert 0 < len(kept) < 61 and not list((out / 'runs').glob('*.part'))
+    for name in kept:
+        json.loads((out / 'runs' / name).read_text())       # each whole
+    resumed = firefleet(*command[1:]).stdout
+    assert (f'61 runs: {61 - len(kept)} run now, {len(kept)} already finished'
+            in resumed)

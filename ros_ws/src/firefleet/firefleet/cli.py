@@ -499,12 +499,19 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    counts = study.run_study(args.scenario, args.overrides, args.sizes, args.seeds,
-                             args.workers, args.out, tuple(args.controllers), args.seed_base,
-                             progress=not args.no_progress)
-    # The report is of the runs this command asked for, whatever else the folder holds.
+    # The report is of the runs this command asks for, whatever else the folder holds.
     asked = {study.run_name(*run) for run in study.plan_runs(
         args.sizes, args.seeds, tuple(args.controllers), args.seed_base)}
+    try:
+        counts = study.run_study(args.scenario, args.overrides, args.sizes, args.seeds,
+                                 args.workers, args.out, tuple(args.controllers),
+                                 args.seed_base, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        kept = len(study.finished_names(args.out) & asked)
+        print(f'firefleet: study interrupted; {kept} of its {len(asked)} runs are finished '
+              f'and kept in {Path(args.out) / "runs"}: the same command resumes it',
+              file=sys.stderr)
+        return 130
     summary = study.report(args.out, asked)
     counts['other'] = len(study.finished_names(args.out) - asked)
     summary['runs'] = counts

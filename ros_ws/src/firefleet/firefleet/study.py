@@ -28,6 +28,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
 import statistics
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -189,12 +190,24 @@ def _execute(scenario_name, overrides, todo, workers, out, progress) -> None:
                 _one_run(scenario_name, list(overrides), *run, out)
                 bar.advance(task)
             return
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_leave_interrupts) as pool:
             futures = [pool.submit(_one_run, scenario_name, list(overrides), *run, out)
                        for run in todo]
-            for future in as_completed(futures):
-                future.result()
-                bar.advance(task)
+            try:
+                for future in as_completed(futures):
+                    future.result()
+                    bar.advance(task)
+            except KeyboardInterrupt:
+                # Ctrl-C: the runs under way finish and are kept (seconds), the rest are not
+                # started; the same command resumes the study.
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+
+
+def _leave_interrupts() -> None:
+    """Worker start-up: Ctrl-C (SIGINT to the whole process group) is the parent's to
+    handle, so a worker finishes the run it has and writes it instead of dying mid-run."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 # -- report --------------------------------------------------------------------------------
