@@ -85,8 +85,8 @@ def test_colcon_builds_the_workspace_and_installs_runnable_executables(tmp_path)
     assert refused.returncode == 2
     assert 'controller.max_speed_mps must be > 0' in refused.stderr, refused.stderr
     where = subprocess.run(
-        ['bash', '-c', f'. install/setup.bash && {sys.executable} -c '
-                       '"import fire_env, firefleet; print(fire_env.__file__, firefleet.__file__)"'],
+        ['bash', '-c', f'. install/setup.bash && {sys.executable} -c "import fire_env, '
+                       'firefleet; print(fire_env.__file__, firefleet.__file__)"'],
         cwd=work, env=env, capture_output=True, text=True, timeout=60)
     assert where.stdout.count(str(work / 'install')) == 2, where.stdout + where.stderr
 

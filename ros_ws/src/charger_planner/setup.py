@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='firefleet maintainers',
     maintainer_email='firefleet@example.org',
-    description='Safe paths to the charging region (OMPL RRT) and the energy needed to follow them.',
+    description=('Safe paths to the charging region (OMPL RRT) and the energy needed to follow '
+                 'them.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

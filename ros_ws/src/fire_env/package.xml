@@ -3,7 +3,7 @@
 <package format="3">
   <name>fire_env</name>
   <version>0.1.0</version>
-  <description>Wildfire temperature-fuel field (PDE), world grid geometry and scenario parameter sections; later the fire-field simulator node.</description>
+  <description>Wildfire temperature-fuel field (PDE), world grid geometry, scenario parameter sections and the fire-field simulator node.</description>
   <maintainer email="firefleet@example.org">firefleet maintainers</maintainer>
   <license>Apache-2.0</license>
 

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='firefleet maintainers',
     maintainer_email='firefleet@example.org',
-    description='Wildfire temperature-fuel field (PDE), world grid geometry and scenario parameter sections; later the fire-field simulator node.',
+    description=('Wildfire temperature-fuel field (PDE), world grid geometry, scenario '
+                 'parameter sections and the fire-field simulator node.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -19,7 +19,8 @@ setup(
     zip_safe=True,
     maintainer='firefleet maintainers',
     maintainer_email='firefleet@example.org',
-    description='The firefleet command line: scenarios, batch simulation, studies, missions and benchmarks.',
+    description=('The firefleet command line: scenarios, batch simulation, studies, missions '
+                 'and benchmarks.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

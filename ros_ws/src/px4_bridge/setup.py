@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='firefleet maintainers',
     maintainer_email='firefleet@example.org',
-    description='MAVLink offboard bridge between the density controller and PX4 autopilots or SITL.',
+    description=('MAVLink offboard bridge between the density controller and PX4 autopilots '
+                 'or SITL.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

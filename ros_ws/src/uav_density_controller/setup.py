@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='firefleet maintainers',
     maintainer_email='firefleet@example.org',
-    description='Decentralized and centralized safe, energy-aware density controllers (CLF/CBF quadratic programs) for firefighting quadcopters.',
+    description=('Decentralized and centralized safe, energy-aware density controllers '
+                 '(CLF/CBF quadratic programs) for firefighting quadcopters.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -51,7 +51,7 @@ class Case:
         return any(f.kind == 'kill' and f.target == node for f in self.parsed())
 
 
-# -- checks: each returns what failed ('' list when it held) ---------------------------------------
+# -- checks: each returns what failed ('' list when it held) --------------------------------------
 
 def safe(summary: dict, case: Case) -> list[str]:
     """Nobody in A, no collision, no energy violation."""
@@ -292,7 +292,8 @@ def lost_text(summary: dict[str, Any]) -> str:
             parts.append(f'{counts.get("delayed", 0)} {fault["target"]} messages late by '
                          f'{fault.get("s", 0):g} s')
         elif kind == 'corrupt':
-            parts.append('nothing (every corrupt message refused, or ignored as out of the domain)')
+            parts.append('nothing (every corrupt message refused, or ignored as out of the '
+                         'domain)')
         elif kind == 'cut':
             relay = fault.get('relay', {})
             parts.append(f'{relay.get("dropped", 0)} MAVLink datagrams; '
@@ -370,7 +371,8 @@ REPORT_BEGIN, REPORT_END = '<!-- faults-report:begin -->', '<!-- faults-report:e
 def write_report(rows: list[dict[str, Any]], path: Path, header: str) -> None:
     """Replace the generated part of ``path`` (between the markers) with the table."""
     path = Path(path)
-    text = path.read_text() if path.exists() else f'# Reliability\n\n{REPORT_BEGIN}\n{REPORT_END}\n'
+    empty = f'# Reliability\n\n{REPORT_BEGIN}\n{REPORT_END}\n'
+    text = path.read_text() if path.exists() else empty
     if REPORT_BEGIN not in text or REPORT_END not in text:
         text = text.rstrip('\n') + f'\n\n{REPORT_BEGIN}\n{REPORT_END}\n'
     before, rest = text.split(REPORT_BEGIN, 1)

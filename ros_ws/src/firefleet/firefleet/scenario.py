@@ -1,4 +1,5 @@
-"""Scenarios: one YAML file in the ROS 2 parameter-file layout, read by every node and the simulator.
+"""Scenarios: one YAML file in the ROS 2 parameter-file layout, read by every node and the
+simulator.
 
 Layout::
 

@@ -16,8 +16,8 @@ shared measurements, and its teammates' while they are within the detection radi
 It publishes one latched ``/ground_station/ready`` once it has recorded its first frame (the
 world's waiting state at t = 0): the mission monitor waits for it, so a recording holds the
 whole mission. A drone not heard from is drawn nowhere; a bad message is refused by the
-codec, counted and logged (``fire_env.ros_inputs``), and the last good value stands. On SIGINT/SIGTERM the
-recording is flushed and closed, so the .rrd file is whole.
+codec, counted and logged (``fire_env.ros_inputs``), and the last good value stands. On
+SIGINT/SIGTERM the recording is flushed and closed, so the .rrd file is whole.
 
 Parameters: the scenario sections run, grid, fire, regions, controller, charger, sensing;
 ``team_size``; ``recording_path`` (.rrd, '' for none); ``viewer_url`` (a viewer or proxy,

@@ -277,7 +277,7 @@ class Px4Sim:
         self.water -= flow
         self.released_ps = flow / dt
 
-    # -- what the client sends -----------------------------------------------------------------------
+    # -- what the client sends ------------------------------------------------------------------
 
     def handle(self, m, now: float) -> None:
         kind = m.get_type()

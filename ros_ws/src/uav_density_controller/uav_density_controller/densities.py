@@ -1,4 +1,5 @@
-"""Gaussian densities on a region of the grid and their moments: the one formula under every CBF/CLF.
+"""Gaussian densities on a region of the grid and their moments: the one formula under every
+CBF/CLF.
 
 Every coefficient of the programs is an integral of a field F against a drone's Gaussian or
 its derivatives (SPEC §2.2–2.4)::

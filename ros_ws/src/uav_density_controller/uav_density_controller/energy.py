@@ -187,7 +187,8 @@ def step_energy(state: VehicleEnergy, velocity: np.ndarray, flow: float, dt: flo
 
 
 def inscribed_polygon(sides: int) -> tuple[np.ndarray, float]:
-    """Unit normals (sides, 2) and the factor cos(π/sides) of a regular polygon inscribed in a disc.
+    """Unit normals (sides, 2) and the factor cos(π/sides) of a regular polygon inscribed in a
+    disc.
 
     The disc |u − c| ≤ R is replaced by n_k·(u − c) ≤ R cos(π/sides), k = 1..sides: every u of
     the polygon lies in the disc (a safe, inner approximation).

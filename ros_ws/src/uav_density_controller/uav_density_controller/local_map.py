@@ -1,4 +1,5 @@
-"""A drone's local temperature map: linearly decaying certainty, fusion, one-hop sharing (SPEC §2.9).
+"""A drone's local temperature map: linearly decaying certainty, fusion, one-hop sharing
+(SPEC §2.9).
 
 Each cell keeps the last temperature known and the time it was measured. Certainty is derived
 from that time, C(t) = max(0, 1 − (t − stamp)/τ), which is exactly the linear decay

@@ -15,11 +15,13 @@ f_max          ``max_flow_ps``                  1/s
 α_h            ``alpha_safety``                 1/s
 ε              ``safety_epsilon``               1/m²
 ε_i            ``safety_share`` (a drone's part of ε: ``coefficients.drone_epsilon``)
-δ_A            ``safety_margin_m`` (not in the paper: the band around A the barrier also guards)   m
+δ_A            ``safety_margin_m``              m  (not in the paper: the band around A that
+                                                   the barrier also guards)
 α_E            ``alpha_energy``                 1/s
 α_c            ``alpha_collision``              1/s
 d_c            ``collision_radius_m``           m
-δ_c            ``collision_margin_m`` (not in the paper: drones at work keep d_c + δ_c between their estimates)   m
+δ_c            ``collision_margin_m``           m  (not in the paper: drones at work keep
+                                                   d_c + δ_c between their estimates)
 κ, β           ``target_scale``, ``deploy_boost``   target ρ_d = κ·clip(..)·(1 + β 1_D)
 c_1, c_2       ``motion_cost``, ``hover_cost``  1/(m²/s), 1/s  (battery fraction)
 E_min          ``min_energy``                   1
