@@ -255,11 +255,11 @@ def test_the_study_resumes_without_redoing_finished_runs(tmp_path):
     out = str(tmp_path / 'study')
     overrides = ['run.duration_s=0.5']
     first = study.run_study('paper', overrides, (1, 2), 2, 1, out, progress=False)
-    assert first == {'runs': 9, 'done': 9, 'skipped': 0}
+    assert first == {'runs': 9, 'done': 9, 'skipped': 0, 'other_code': 0}
     stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / 'study' / 'runs').iterdir()}
     (tmp_path / 'study' / 'runs' / 'centralized-n2-s1001.json').unlink()
     again = study.run_study('paper', overrides, (1, 2), 2, 1, out, progress=False)
-    assert again == {'runs': 9, 'done': 1, 'skipped': 8}
+    assert again == {'runs': 9, 'done': 1, 'skipped': 8, 'other_code': 0}
     for p in (tmp_path / 'study' / 'runs').iterdir():
         if p.name != 'centralized-n2-s1001.json':
             assert p.stat().st_mtime_ns == stamps[p.name]
@@ -293,7 +293,13 @@ def test_the_study_resumes_only_on_the_parameters_its_runs_were_made_with(tmp_pa
     # The same parameters spelt out are the same study: nothing is redone.
     same = study.run_study('paper', [*short, 'fire.spray_cooling_K=4800'], (1,), 1, 1,
                            str(out), ('decentralized',), progress=False)
-    assert same == {'runs': 2, 'done': 0, 'skipped': 2}
+    assert same == {'runs': 2, 'done': 0, 'skipped': 2, 'other_code': 0}
+    # Runs of other code (the record's digest not this code's) are resumed, and said to be.
+    record = out / study.SCENARIO_FILE
+    assert record.read_text().startswith(f'# code: {study.code_digest()} ')
+    record.write_text(record.read_text().replace(study.code_digest(), '0' * 12, 1))
+    assert study.run_study('paper', short, (1,), 1, 1, str(out), ('decentralized',),
+                           progress=False)['other_code'] == 1
     (out / study.SCENARIO_FILE).unlink()
     with pytest.raises(ParameterError, match='holds runs but no scenario.yaml'):
         study.run_study('paper', short, (1,), 1, 1, str(out), ('decentralized',),
@@ -340,12 +346,19 @@ def test_the_study_command_reports_the_runs_it_asked_for(tmp_path, capsys):
     assert main([*common, '--sizes', '1,2']) == 0
     capsys.readouterr()
     assert main([*common, '--sizes', '2', '--json', str(written)]) == 0
-    printed = capsys.readouterr().out
+    printed, said = capsys.readouterr()
     assert ('2 runs: 0 run now, 2 already finished; results in '
             f'{out} (1 other runs there left out of this report)') in printed
     summary = json.loads(written.read_text())
     assert [(g['controller'], g['drones']) for g in summary['groups']] == [('decentralized', 2)]
-    assert summary['runs'] == {'runs': 2, 'done': 0, 'skipped': 2, 'other': 1}
+    assert summary['runs'] == {'runs': 2, 'done': 0, 'skipped': 2, 'other_code': 0,
+                               'other': 1}
+    assert 'other code' not in said
+    record = out / study.SCENARIO_FILE
+    record.write_text(record.read_text().replace(study.code_digest(), '0' * 12, 1))
+    assert main([*common, '--sizes', '2']) == 0
+    assert (f'warning: the runs already in {out} were made by other code'
+            in capsys.readouterr().err)
     with open(out / 'runs.csv', newline='') as f:
         assert sorted(row['drones'] for row in csv.DictReader(f)) == ['0', '2']
 

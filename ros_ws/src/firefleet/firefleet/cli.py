@@ -512,6 +512,11 @@ def _cmd_study(args: argparse.Namespace) -> int:
               f'and kept in {Path(args.out) / "runs"}: the same command resumes it',
               file=sys.stderr)
         return 130
+    if counts['other_code'] and counts['skipped']:
+        print(f'firefleet: warning: the runs already in {args.out} were made by other code '
+              f'(the digest in its {study.SCENARIO_FILE} is not {study.code_digest()}, this '
+              f'code\'s): the report puts them beside the runs made now; give a new --out to '
+              f'keep them apart', file=sys.stderr)
     summary = study.report(args.out, asked)
     counts['other'] = len(study.finished_names(args.out) - asked)
     summary['runs'] = counts

@@ -6,7 +6,8 @@ run is written at once to ``OUT/runs/<controller>-n<N>-s<seed>.json`` (summary a
 thinned to ``SERIES_EVERY`` steps), atomically, so an interrupted study resumes where it
 stopped. The folder's ``scenario.yaml`` is the scenario its runs were made with, every
 parameter resolved (``--set`` applied): a study resumes only on the same parameters, so a run
-of one scenario is never reported beside runs of another (``check_scenario``). ``report``
+of one scenario is never reported beside runs of another (``check_scenario``); its first line
+is a digest of the code that made them, and a study resumed by other code says so. ``report``
 then reads the runs back (the command's own: those its sizes, seeds and controllers ask for,
 whatever else the folder holds) and writes:
 
@@ -26,8 +27,11 @@ the seeds a study reports.
 from __future__ import annotations
 
 import csv
+import hashlib
+import importlib.util
 import json
 import os
+import re
 import signal
 import statistics
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -41,6 +45,10 @@ from fire_env.params import ParameterError
 
 SEED_BASE = 1000
 SCENARIO_FILE = 'scenario.yaml'
+# The packages whose code makes a run (``code_digest``).
+CODE_PACKAGES = ('fire_env', 'uav_density_controller', 'charger_planner', 'px4_bridge',
+                 'firefleet')
+_CODE_LINE = re.compile(r'^# code: ([0-9a-f]+)', re.MULTILINE)
 # Differences named in the refusal to resume on other parameters.
 NAMED_DIFFERENCES = 3
 SERIES_EVERY = 10
@@ -119,7 +127,7 @@ def run_study(scenario_name: str, overrides: Sequence[str], sizes: Sequence[int]
     if workers < 1:
         raise ParameterError(f'--workers must be >= 1, got {workers}')
     runs = plan_runs(sizes, seeds, controllers, seed_base)
-    check_scenario(out, scenario)
+    other_code = check_scenario(out, scenario)
     folder = Path(out) / 'runs'
     folder.mkdir(parents=True, exist_ok=True)
     finished = finished_names(out)
@@ -128,25 +136,31 @@ def run_study(scenario_name: str, overrides: Sequence[str], sizes: Sequence[int]
     todo.sort(key=lambda r: (-r[1], r[0]))
     if todo:
         _execute(scenario_name, overrides, todo, workers, out, progress)
-    return {'runs': len(runs), 'done': len(todo), 'skipped': len(runs) - len(todo)}
+    return {'runs': len(runs), 'done': len(todo), 'skipped': len(runs) - len(todo),
+            'other_code': int(other_code)}
 
 
-def check_scenario(out: str, scenario) -> None:
+def check_scenario(out: str, scenario) -> bool:
     """Record the scenario of the study in ``out`` (``SCENARIO_FILE``), or refuse to go on
-    where the runs already there were made with other parameters.
+    where the runs already there were made with other parameters. Returns whether they were
+    made by other code (``code_digest``): a resumed study then reports runs of two versions
+    side by side, which its caller should say.
 
     Finished runs are found by name alone (controller, size, seed), so without this a study
     resumed with another ``--set``, another scenario file or an edited one would keep the old
     runs and report them beside the new as one study. Raises ParameterError naming the
     parameters that differ; a folder with runs but no record (written before studies kept
-    one) is refused too, since what made its runs cannot be told.
+    one) is refused too, since what made its runs cannot be told. Other code is not refused:
+    any edit, a comment's included, changes the digest.
     """
     from firefleet.scenario import dump_scenario
     folder = Path(out)
     record = folder / SCENARIO_FILE
     now = dump_scenario(scenario)
+    code = code_digest()
     if record.exists():
-        differences = _differences(_parameters(record.read_text()), _parameters(now))
+        text = record.read_text()
+        differences = _differences(_parameters(text), _parameters(now))
         if differences:
             named = '; '.join(f'{key}: {there!r} there, {here!r} now'
                               for key, there, here in differences[:NAMED_DIFFERENCES])
@@ -155,14 +169,28 @@ def check_scenario(out: str, scenario) -> None:
                 f'--out {out} holds runs of other parameters ({named}'
                 f'{f"; {more} more" if more > 0 else ""}): give a new --out, or remove '
                 f'{folder}/runs and {record.name} to start again')
-        return
+        made_by = _CODE_LINE.search(text)
+        return made_by is None or made_by.group(1) != code
     if finished_names(out):
         raise ParameterError(f'--out {out} holds runs but no {record.name} saying what made '
                              f'them (a study from before studies kept one): give a new --out')
     folder.mkdir(parents=True, exist_ok=True)
     partial = record.with_suffix('.part')
-    partial.write_text(now)
+    partial.write_text(f'# code: {code} (firefleet.study.code_digest: the sources that made '
+                       f'these runs)\n{now}')
     os.replace(partial, record)
+    return False
+
+
+def code_digest() -> str:
+    """12 hex digits of a SHA-256 over the Python sources of ``CODE_PACKAGES``, as imported."""
+    digest = hashlib.sha256()
+    for package in CODE_PACKAGES:
+        root = Path(importlib.util.find_spec(package).origin).parent
+        for path in sorted(root.rglob('*.py')):
+            digest.update(f'{package}/{path.relative_to(root).as_posix()}\0'.encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def _parameters(text: str) -> dict[str, Any]:
