@@ -111,17 +111,23 @@ def _one_run(scenario_name: str, overrides: Sequence[str], controller: str, dron
     scenario = load_scenario(scenario_name, overrides)
     summary = _thin(simulate(scenario, controller, drones if drones else None, seed))
     name = run_name(controller, drones, seed)
-    target = Path(out) / 'runs' / f'{name}.json'
-    partial = target.with_suffix('.part')
-    partial.write_text(json.dumps(summary))
-    os.replace(partial, target)
+    _write_whole(Path(out) / 'runs' / f'{name}.json', json.dumps(summary))
     return name
+
+
+def _write_whole(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a reader, or a study resumed after a crash,
+    finds the whole file or none (the text goes to a ``.part`` file first)."""
+    partial = path.with_suffix('.part')
+    partial.write_text(text)
+    os.replace(partial, path)
 
 
 def run_study(scenario_name: str, overrides: Sequence[str], sizes: Sequence[int], seeds: int,
               workers: int, out: str, controllers: Sequence[str] = DEFAULT_CONTROLLERS,
               seed_base: int = SEED_BASE, progress: bool = True) -> dict[str, int]:
-    """Run what is not finished yet; returns how many runs were done and skipped."""
+    """Run what is not finished yet; returns how many runs were done and skipped, and
+    whether those skipped were made by other code (``other_code``, 0 or 1)."""
     from firefleet.scenario import load_scenario
     scenario = load_scenario(scenario_name, overrides)   # refuse a bad one before any work
     if workers < 1:
@@ -175,10 +181,8 @@ def check_scenario(out: str, scenario) -> bool:
         raise ParameterError(f'--out {out} holds runs but no {record.name} saying what made '
                              f'them (a study from before studies kept one): give a new --out')
     folder.mkdir(parents=True, exist_ok=True)
-    partial = record.with_suffix('.part')
-    partial.write_text(f'# code: {code} (firefleet.study.code_digest: the sources that made '
-                       f'these runs)\n{now}')
-    os.replace(partial, record)
+    _write_whole(record, f'# code: {code} (firefleet.study.code_digest: the sources that made '
+                         f'these runs)\n{now}')
     return False
 
 
